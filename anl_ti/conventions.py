@@ -1,0 +1,28 @@
+"""The conventions every module agrees on (see shared DESIGN.md)."""
+from enum import IntEnum
+
+
+class Action(IntEnum):
+    TURN_LEFT = 0  # o -> o + 1 (mod 4)
+    TURN_RIGHT = 1  # o -> o - 1 (mod 4)
+    FORWARD = 2
+
+
+class Orientation(IntEnum):
+    EAST = 0  # +col
+    NORTH = 1  # -row
+    WEST = 2  # -col
+    SOUTH = 3  # +row
+
+
+NUM_ACTIONS = len(Action)
+NUM_ORIENTATIONS = len(Orientation)
+
+# (d_row, d_col) of one FORWARD step, indexed by orientation.
+ORIENTATION_STEP = ((0, 1), (-1, 0), (0, -1), (1, 0))
+
+FREE = 0
+WALL = 1
+
+# A belief is "certain" when its max reaches this (DESIGN, Metrics).
+CERTAIN_THRESHOLD = 1.0 - 1e-6

@@ -1,0 +1,1 @@
+"""Batched environments: B environments in one object, stepped by one kernel launch."""

@@ -1,0 +1,224 @@
+"""Maze designs: seeded generators, start poses, and the original release's file format.
+
+A design is a uint8 (m, m) array, 1 = wall, 0 = free, m odd. Maze cells sit at
+odd (row, col); the even rows and columns between them are walls or passages.
+A maze file is a float array (K, m*m + 3): the flattened design row-major, then
+the start row, col and orientation.
+"""
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS, WALL
+from anl_ti.errors import AnlError
+from anl_ti.fileio import atomic_write
+
+GENERATORS = ("kruskal", "eller")
+
+# Eller's row-by-row algorithm as the released test mazes were made (DESIGN).
+ELLER_JOIN_RIGHT = 2.0 / 3.0
+ELLER_OPEN_DOWN = 1.0 / 3.0
+
+POSE_COLUMNS = 3  # row, col, orientation after the flattened design
+
+
+@dataclass(frozen=True)
+class MazeSet:
+    """K (design, start pose) pairs of one size."""
+
+    designs: np.ndarray  # (K, m, m) uint8
+    starts: np.ndarray  # (K, 3) int64: row, col, orientation
+
+    @property
+    def size(self) -> int:
+        return self.designs.shape[1]
+
+    def __len__(self) -> int:
+        return self.designs.shape[0]
+
+    def subset(self, count: int) -> "MazeSet":
+        return MazeSet(self.designs[:count], self.starts[:count])
+
+
+def _check_size(m: int) -> None:
+    if m < 5 or m % 2 == 0:
+        raise AnlError(f"maze size must be odd and at least 5, got {m}")
+
+
+def _empty_design(m: int) -> np.ndarray:
+    design = np.full((m, m), WALL, dtype=np.uint8)
+    design[1::2, 1::2] = FREE
+    return design
+
+
+def _open_between(design: np.ndarray, cell_a: tuple, cell_b: tuple) -> None:
+    """Open the wall between two neighbouring cells given in cell coordinates."""
+    row = cell_a[0] + cell_b[0] + 1
+    col = cell_a[1] + cell_b[1] + 1
+    design[row, col] = FREE
+
+
+def kruskal_design(m: int, rng: np.random.Generator) -> np.ndarray:
+    """Randomised Kruskal: remove walls in random order where they join two trees."""
+    _check_size(m)
+    n = (m - 1) // 2
+    design = _empty_design(m)
+    parent = list(range(n * n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    edges = [((r, c), (r, c + 1)) for r in range(n) for c in range(n - 1)]
+    edges += [((r, c), (r + 1, c)) for r in range(n - 1) for c in range(n)]
+    for index in rng.permutation(len(edges)):
+        a, b = edges[index]
+        root_a, root_b = find(a[0] * n + a[1]), find(b[0] * n + b[1])
+        if root_a != root_b:
+            parent[root_a] = root_b
+            _open_between(design, a, b)
+    return design
+
+
+def eller_design(m: int, rng: np.random.Generator) -> np.ndarray:
+    """Eller's algorithm, row by row, with DESIGN's probabilities."""
+    _check_size(m)
+    n = (m - 1) // 2
+    design = _empty_design(m)
+    sets = list(range(n))
+    next_set = n
+    for r in range(n):
+        last_row = r == n - 1
+        for c in range(n - 1):
+            if sets[c] != sets[c + 1] and (last_row or rng.random() < ELLER_JOIN_RIGHT):
+                _open_between(design, (r, c), (r, c + 1))
+                merged = sets[c + 1]
+                sets = [sets[c] if s == merged else s for s in sets]
+        if last_row:
+            break
+        below = [-1] * n
+        for set_id in dict.fromkeys(sets):
+            members = [c for c in range(n) if sets[c] == set_id]
+            went_down = False
+            for i, c in enumerate(members):
+                no_way_down_otherwise = i == len(members) - 1 and not went_down
+                if no_way_down_otherwise or rng.random() < ELLER_OPEN_DOWN:
+                    _open_between(design, (r, c), (r + 1, c))
+                    below[c] = set_id
+                    went_down = True
+        for c in range(n):
+            if below[c] < 0:
+                below[c] = next_set
+                next_set += 1
+        sets = below
+    return design
+
+
+def is_rotation_symmetric(design: np.ndarray) -> bool:
+    """True if the design equals its own 90 or 180 degree rotation."""
+    return bool(np.array_equal(design, np.rot90(design, 1)) or np.array_equal(design, np.rot90(design, 2)))
+
+
+def random_design(m: int, generator: str, rng: np.random.Generator) -> np.ndarray:
+    """A design from the named generator, redrawn while it is rotation symmetric."""
+    if generator not in GENERATORS:
+        raise AnlError(f"unknown maze generator '{generator}' (choose from {', '.join(GENERATORS)})")
+    make = eller_design if generator == "eller" else kruskal_design
+    while True:
+        design = make(m, rng)
+        if not is_rotation_symmetric(design):
+            return design
+
+
+def random_start(design: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random free cell and orientation: (row, col, orientation)."""
+    free_rows, free_cols = np.nonzero(design == FREE)
+    index = rng.integers(len(free_rows))
+    orientation = rng.integers(NUM_ORIENTATIONS)
+    return np.array([free_rows[index], free_cols[index], orientation], dtype=np.int64)
+
+
+def generate_maze_set(m: int, count: int, generator: str, seed: int) -> MazeSet:
+    """`count` seeded (design, start pose) pairs."""
+    if count < 1:
+        raise AnlError(f"the number of mazes must be positive, got {count}")
+    rng = np.random.default_rng(seed)
+    designs = np.empty((count, m, m), dtype=np.uint8)
+    starts = np.empty((count, POSE_COLUMNS), dtype=np.int64)
+    for k in range(count):
+        designs[k] = random_design(m, generator, rng)
+        starts[k] = random_start(designs[k], rng)
+    return MazeSet(designs, starts)
+
+
+def maze_set_to_array(mazes: MazeSet) -> np.ndarray:
+    """The original release's layout: (K, m*m + 3) float."""
+    count, m, _ = mazes.designs.shape
+    return np.concatenate([mazes.designs.reshape(count, m * m), mazes.starts], axis=1).astype(np.float64)
+
+
+def save_maze_set(mazes: MazeSet, path: str | Path) -> None:
+    array = maze_set_to_array(mazes)
+    atomic_write(path, lambda f: np.save(f, array, allow_pickle=False))
+
+
+def _validate_row(path: str, k: int, design: np.ndarray, pose: np.ndarray) -> None:
+    where = f"{path}: row {k}"
+    m = design.shape[0]
+    border = np.concatenate([design[0], design[-1], design[:, 0], design[:, -1]])
+    if np.any(border != WALL):
+        raise AnlError(f"{where}: the border of the map is open")
+    if np.any(pose != np.round(pose)):
+        raise AnlError(f"{where}: start pose {pose.tolist()} is not integer")
+    row, col, orientation = (int(v) for v in pose)
+    if not (0 <= row < m and 0 <= col < m):
+        raise AnlError(f"{where}: start cell ({row}, {col}) is outside the {m}x{m} map")
+    if not 0 <= orientation < NUM_ORIENTATIONS:
+        raise AnlError(f"{where}: start orientation {orientation} is outside 0..{NUM_ORIENTATIONS - 1}")
+    if design[row, col] != FREE:
+        raise AnlError(f"{where}: start cell ({row}, {col}) is on a wall")
+
+
+def maze_set_from_array(array: np.ndarray, source: str = "<array>") -> MazeSet:
+    """Validate an array of the original layout; errors name the source and row."""
+    if array.ndim != 2 or array.shape[0] < 1:
+        raise AnlError(f"{source}: expected a 2-D array (K, m*m + 3), got shape {array.shape}")
+    cells = array.shape[1] - POSE_COLUMNS
+    m = int(round(np.sqrt(max(cells, 0))))
+    if cells <= 0 or m * m != cells:
+        raise AnlError(f"{source}: {array.shape[1]} columns is not m*m + 3 for any m")
+    if m < 5 or m % 2 == 0:
+        raise AnlError(f"{source}: map size {m} must be odd and at least 5")
+    if not np.all(np.isfinite(array)):
+        bad_row = int(np.nonzero(~np.all(np.isfinite(array), axis=1))[0][0])
+        raise AnlError(f"{source}: row {bad_row}: values are not finite")
+    flat = array[:, :cells]
+    bad = ~np.isin(flat, (FREE, WALL))
+    if np.any(bad):
+        bad_row = int(np.nonzero(bad.any(axis=1))[0][0])
+        raise AnlError(f"{source}: row {bad_row}: map values must be 0 (free) or 1 (wall)")
+    designs = flat.reshape(-1, m, m).astype(np.uint8)
+    poses = array[:, cells:]
+    for k in range(len(designs)):
+        _validate_row(source, k, designs[k], poses[k])
+    return MazeSet(designs, poses.astype(np.int64))
+
+
+def load_maze_set(path: str | Path, expected_size: int | None = None) -> MazeSet:
+    """Read and validate a maze file; every problem is one AnlError line."""
+    source = str(path)
+    if not Path(path).is_file():
+        raise AnlError(f"{source}: no such maze file")
+    try:
+        array = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise AnlError(f"{source}: not a readable .npy file ({exc})") from None
+    if not np.issubdtype(array.dtype, np.number):
+        raise AnlError(f"{source}: expected a numeric array, got {array.dtype}")
+    mazes = maze_set_from_array(np.asarray(array, dtype=np.float64), source)
+    if expected_size is not None and mazes.size != expected_size:
+        raise AnlError(f"{source}: mazes are {mazes.size}x{mazes.size}, but -m {expected_size} was given")
+    return mazes
