@@ -4,6 +4,7 @@ Every command calls one function of `anl_ti` that does the work. Results go to
 stdout as one line (or one JSON object with --json); errors go to stderr as one
 line with exit code 2.
 """
+import contextlib
 import functools
 import json
 import sys
@@ -33,8 +34,14 @@ def _print_result(result: dict, as_json: bool, line: str) -> None:
     click.echo(json.dumps(result) if as_json else line)
 
 
-def _show_progress(as_json: bool) -> bool:
-    return not as_json and sys.stderr.isatty()
+@contextlib.contextmanager
+def _progress_bar(length: int, label: str, as_json: bool):
+    """Yield a callback that advances a bar on stderr (only on a terminal, never with --json)."""
+    if as_json or not sys.stderr.isatty():
+        yield None
+        return
+    with click.progressbar(length=length, label=label, file=sys.stderr) as bar:
+        yield bar.update
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -57,6 +64,35 @@ def mazes(env, size, count, generator, seed, output):
     maze_set = generate_maze_set(size, count, generator, seed)
     save_maze_set(maze_set, output)
     click.echo(f"{env} m={size} n={count} generator={generator} seed={seed} -> {output}")
+
+
+def _format_eval_line(result: dict) -> str:
+    return (
+        f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "
+        f"episodes={result['episodes']} acc={result['acc']:.3f} acc_argmax={result['acc_argmax']:.3f} "
+        f"steps={result['mean_steps']:.2f} time={result['seconds']:.2f}s"
+    )
+
+
+@main.command(name="eval")
+@click.argument("env", type=click.Choice(["maze2d"]))
+@click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
+@click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
+@click.option("--method", default="markov", show_default=True, help="markov")
+@click.option("--mazes", "mazes_file", type=str, default=None, help="maze file (default: the shipped test set)")
+@click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
+@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def evaluate(env, size, episode_length, method, mazes_file, checkpoint, episodes, seed, as_json):
+    """Evaluate a localization method on a maze set."""
+    from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
+
+    request = Maze2DEvalRequest(size, episode_length, method, mazes_file, episodes, seed, checkpoint)
+    with _progress_bar(episodes * episode_length, "eval", as_json) as advance:
+        result = run_maze2d_eval(request, advance)
+    _print_result(result, as_json, _format_eval_line(result))
 
 
 if __name__ == "__main__":

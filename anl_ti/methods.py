@@ -1,0 +1,32 @@
+"""Localization methods by name, as `anl eval --method NAME` picks them."""
+from dataclasses import dataclass
+
+from anl_ti.baselines import MarkovLocalization
+from anl_ti.errors import AnlError
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """What a method needs to be built: its name and the setting it runs in."""
+
+    name: str
+    size: int
+    episode_length: int
+    checkpoint: str | None = None
+
+
+def _markov(spec: MethodSpec):
+    return MarkovLocalization()
+
+
+BUILDERS = {"markov": _markov}
+
+
+def method_names() -> list[str]:
+    return list(BUILDERS)
+
+
+def build_method(spec: MethodSpec):
+    if spec.name not in BUILDERS:
+        raise AnlError(f"unknown method '{spec.name}' (choose from {', '.join(BUILDERS)})")
+    return BUILDERS[spec.name](spec)

@@ -1,0 +1,234 @@
+"""Maze3D worlds: a maze design drawn as thin walls and wide corridors on a 70x70 grid.
+
+A grid cell is about 40 cm. The design (uint8 (m, m), 1 = wall, maze cells at odd
+(row, col)) is scaled by drawing every even design row or column as a wall line
+`wall_cells` thick and every odd one as a corridor `corridor_cells` wide; the
+drawn maze sits in the middle of the grid and the margin around it is solid.
+
+Default choice (documented in README): a 19x19 design (9x9 maze cells), corridors
+6 cells (2.4 m), walls 1 cell (40 cm); 10 * 1 + 9 * 6 = 64 cells plus a solid
+margin of 3 on each side = 70. Why: with one shared wall texture a 9x9 maze has
+many junctions and corridor stretches that look alike (ambiguous), while a
+6-cell corridor leaves room to turn and a maze cell is crossed in 7 FORWARD
+steps, so a 30-action episode reaches two or three junctions (navigable). The
+memory grid (every 4th cell) puts one or two memory rows across every corridor.
+
+Every wall face of every grid cell has a texture index into a `TextureBank`
+(faces indexed by the orientation of their outward normal: 0 east, 1 north,
+2 west, 3 south); floor and ceiling have one texture index per grid cell, so an
+office can give each room its own floor. Lighting is per world: an ambient level
+plus a list of point lights (row, col, height, intensity, radius), so "lights
+off" is a parameter of the world, not of the renderer.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS, WALL, Orientation
+from anl_ti.errors import AnlError
+from anl_ti.maze import GENERATORS, random_design
+from anl_ti.textures import TextureBank
+from kernels.raycast import LIGHT_FIELDS, Scenes
+
+LANDMARK_COUNTS = (0, 5, 10)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """How a maze design becomes a grid; the defaults are the documented choice."""
+
+    grid_size: int = 70
+    design_size: int = 19
+    corridor_cells: int = 6
+    wall_cells: int = 1
+    generator: str = "kruskal"
+
+    @property
+    def maze_cells(self) -> int:
+        """Maze cells along one side of the design."""
+        return (self.design_size - 1) // 2
+
+    @property
+    def drawn_extent(self) -> int:
+        """Grid cells the drawn maze spans along one side."""
+        return (self.maze_cells + 1) * self.wall_cells + self.maze_cells * self.corridor_cells
+
+    @property
+    def margin(self) -> int:
+        return (self.grid_size - self.drawn_extent) // 2
+
+    def validate(self) -> None:
+        if self.generator not in GENERATORS:
+            raise AnlError(f"unknown maze generator '{self.generator}' (choose from {', '.join(GENERATORS)})")
+        if self.design_size < 5 or self.design_size % 2 == 0:
+            raise AnlError(f"design size must be odd and at least 5, got {self.design_size}")
+        if self.corridor_cells < 1 or self.wall_cells < 1:
+            raise AnlError("corridor and wall widths must be at least one cell")
+        if self.drawn_extent > self.grid_size:
+            raise AnlError(
+                f"a {self.design_size}x{self.design_size} design with {self.corridor_cells}-cell corridors "
+                f"needs {self.drawn_extent} cells, more than the {self.grid_size}-cell grid"
+            )
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Ambient level plus point lights, one row per light in LIGHT_FIELDS order."""
+
+    ambient: float = 1.0
+    lights: np.ndarray = field(default_factory=lambda: np.zeros((0, len(LIGHT_FIELDS)), dtype=np.float32))
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """One wall face of one design wall cell, seen from the free maze cell beside it."""
+
+    design_row: int
+    design_col: int
+    face: Orientation  # outward normal of the face, towards the maze cell that sees it
+    texture: int  # index into the texture bank
+
+
+@dataclass(frozen=True)
+class World:
+    design: np.ndarray  # (m, m) uint8, 1 = wall
+    occupancy: np.ndarray  # (G, G) uint8, 1 = wall
+    face_texture: np.ndarray  # (G, G, 4) int32, by face normal orientation
+    floor_texture: np.ndarray  # (G, G) int32
+    ceiling_texture: np.ndarray  # (G, G) int32
+    landmarks: tuple[Landmark, ...]
+    lighting: Lighting
+
+    def free_cells(self) -> np.ndarray:
+        """(F, 2) int64 (row, col) of every free grid cell."""
+        return np.argwhere(self.occupancy == FREE)
+
+
+def design_spans(config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Grid start and length of every design row (or column) index: (m,), (m,)."""
+    index = np.arange(config.design_size)
+    lengths = np.where(index % 2 == 0, config.wall_cells, config.corridor_cells)
+    starts = config.margin + np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    return starts, lengths
+
+
+def design_to_occupancy(design: np.ndarray, config: WorldConfig) -> np.ndarray:
+    """(G, G) uint8 occupancy: the design scaled to thin walls and wide corridors."""
+    if design.shape != (config.design_size, config.design_size):
+        raise AnlError(f"expected a {config.design_size}x{config.design_size} design, got {design.shape}")
+    starts, lengths = design_spans(config)
+    to_grid = np.repeat(np.arange(config.design_size), lengths)  # design index of each drawn grid line
+    occupancy = np.full((config.grid_size, config.grid_size), WALL, dtype=np.uint8)
+    drawn = slice(config.margin, config.margin + config.drawn_extent)
+    occupancy[drawn, drawn] = design[np.ix_(to_grid, to_grid)]
+    return occupancy
+
+
+def landmark_candidates(design: np.ndarray) -> list[tuple[int, int, Orientation]]:
+    """Every (design wall row, col, face) where a wall segment faces a free maze cell."""
+    m = design.shape[0]
+    candidates = []
+    for row in range(m):
+        for col in range(m):
+            is_segment = (row % 2 == 0) != (col % 2 == 0)  # pillars (even, even) are no faces of a cell
+            if not is_segment or design[row, col] != WALL:
+                continue
+            for face in Orientation:
+                d_row, d_col = _face_normal(face)
+                seen_row, seen_col = row + d_row, col + d_col
+                if 0 <= seen_row < m and 0 <= seen_col < m and design[seen_row, seen_col] == FREE:
+                    candidates.append((row, col, face))
+    return candidates
+
+
+def _face_normal(face: Orientation) -> tuple[int, int]:
+    """(d_row, d_col) of a face's outward normal."""
+    return {Orientation.EAST: (0, 1), Orientation.NORTH: (-1, 0), Orientation.WEST: (0, -1), Orientation.SOUTH: (1, 0)}[
+        face
+    ]
+
+
+def landmark_grid_cells(landmark: Landmark, config: WorldConfig) -> tuple[slice, slice]:
+    """Rows and columns of the grid cells whose `landmark.face` shows the landmark."""
+    starts, lengths = design_spans(config)
+    rows = slice(starts[landmark.design_row], starts[landmark.design_row] + lengths[landmark.design_row])
+    cols = slice(starts[landmark.design_col], starts[landmark.design_col] + lengths[landmark.design_col])
+    # Only the outermost line of a thick wall carries the face.
+    if landmark.face == Orientation.NORTH:
+        rows = slice(rows.start, rows.start + 1)
+    elif landmark.face == Orientation.SOUTH:
+        rows = slice(rows.stop - 1, rows.stop)
+    elif landmark.face == Orientation.WEST:
+        cols = slice(cols.start, cols.start + 1)
+    else:
+        cols = slice(cols.stop - 1, cols.stop)
+    return rows, cols
+
+
+def build_world(
+    design: np.ndarray,
+    config: WorldConfig,
+    bank: TextureBank,
+    landmark_count: int,
+    landmark_pool: np.ndarray,
+    rng: np.random.Generator,
+    lighting: Lighting | None = None,
+) -> World:
+    """A textured world: common wall texture, `landmark_count` landmarks drawn from `landmark_pool`."""
+    config.validate()
+    occupancy = design_to_occupancy(design, config)
+    shape = occupancy.shape
+    face_texture = np.full(shape + (NUM_ORIENTATIONS,), bank.wall, dtype=np.int32)
+    candidates = landmark_candidates(design)
+    if not 0 <= landmark_count <= min(len(candidates), len(landmark_pool)):
+        raise AnlError(
+            f"cannot place {landmark_count} landmarks: the design has {len(candidates)} wall faces "
+            f"and the texture pool {len(landmark_pool)} textures"
+        )
+    chosen = rng.choice(len(candidates), size=landmark_count, replace=False)
+    textures = rng.choice(landmark_pool, size=landmark_count, replace=False)
+    landmarks = []
+    for index, texture in zip(chosen, textures):
+        row, col, face = candidates[index]
+        landmark = Landmark(int(row), int(col), Orientation(face), int(texture))
+        rows, cols = landmark_grid_cells(landmark, config)
+        face_texture[rows, cols, landmark.face] = landmark.texture
+        landmarks.append(landmark)
+    return World(
+        design=design.astype(np.uint8),
+        occupancy=occupancy,
+        face_texture=face_texture,
+        floor_texture=np.full(shape, bank.floor, dtype=np.int32),
+        ceiling_texture=np.full(shape, bank.ceiling, dtype=np.int32),
+        landmarks=tuple(landmarks),
+        lighting=lighting if lighting is not None else Lighting(),
+    )
+
+
+def random_world(
+    config: WorldConfig,
+    bank: TextureBank,
+    landmark_count: int,
+    texture_split: str,
+    rng: np.random.Generator,
+) -> World:
+    """A world on a fresh random design, landmarks textured from the named split."""
+    design = random_design(config.design_size, config.generator, rng)
+    return build_world(design, config, bank, landmark_count, bank.split(texture_split), rng)
+
+
+def stack_worlds(worlds: list[World]) -> Scenes:
+    """The renderer's arrays for a list of worlds of one grid shape."""
+    light_capacity = max(1, max(len(w.lighting.lights) for w in worlds))
+    lights = np.zeros((len(worlds), light_capacity, len(LIGHT_FIELDS)), dtype=np.float32)
+    for index, world in enumerate(worlds):
+        lights[index, : len(world.lighting.lights)] = world.lighting.lights
+    return Scenes(
+        occupancy=np.stack([w.occupancy for w in worlds]),
+        face_texture=np.stack([w.face_texture for w in worlds]),
+        floor_texture=np.stack([w.floor_texture for w in worlds]),
+        ceiling_texture=np.stack([w.ceiling_texture for w in worlds]),
+        ambient=np.array([w.lighting.ambient for w in worlds], dtype=np.float32),
+        lights=lights,
+        light_count=np.array([len(w.lighting.lights) for w in worlds], dtype=np.int32),
+    )

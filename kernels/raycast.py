@@ -1,0 +1,274 @@
+"""First-person ray casting on occupancy grids: one launch renders N frames from N poses.
+
+Geometry, in grid-cell units (a cell is about 40 cm): cell (r, c) covers rows
+[r, r+1) and columns [c, c+1); a pose is (row, col, angle) with the angle in
+radians, 0 facing east (+col) and pi/2 facing north (-row). Walls fill whole
+cells, are `wall_height` tall and meet a flat ceiling at that height; the eye
+is `eye_height` above the floor. Column x looks along dir + u * right with
+u = (x + 0.5 - W/2) / (W/2) * tan(fov/2), so the depth of a hit is its
+distance along the view direction (no fisheye).
+
+Textures repeat every `texture_tile` cells, anchored to the world, so they do
+not swim when the agent moves; a wall column's depth is constant, so its
+texture row is affine in the screen row (exactly perspective correct), and
+floor and ceiling points come from a per-row depth table. Brightness is
+texel * distance shade * face shade * lighting, where lighting is the world's
+ambient level plus its point lights (none in Maze3D): lights on and off are a
+property of the scene arrays, not of this kernel.
+
+Per world (index w), the scene arrays are
+  occupancy        (Bw, R, C)    uint8, nonzero = wall
+  face_texture     (Bw, R, C, 4) int32, texture of each face by its outward
+                                 normal: 0 east, 1 north, 2 west, 3 south
+  floor_texture    (Bw, R, C)    int32
+  ceiling_texture  (Bw, R, C)    int32
+  ambient          (Bw,)         float32
+  lights           (Bw, L, 5)    float32, rows of LIGHT_FIELDS
+  light_count      (Bw,)         int32, lights in use
+"""
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import taichi as ti
+
+LIGHT_FIELDS = ("row", "col", "height", "intensity", "radius")
+CHANNELS = 3
+
+# Face index by DDA outcome: a ray that crossed a column line moving +col hits
+# the west face of the next cell, and so on (orientation indices).
+FACE_EAST, FACE_NORTH, FACE_WEST, FACE_SOUTH = 0, 1, 2, 3
+# A ray component this close to zero never crosses a grid line in range.
+NEVER = 1e30
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Frame size and the fixed geometry of every scene, in grid cells."""
+
+    height: int = 60
+    width: int = 108
+    horizontal_fov_degrees: float = 90.0
+    eye_height: float = 3.0  # 1.2 m
+    wall_height: float = 6.0  # 2.4 m, also the ceiling
+    texture_tile: float = 2.0  # one texture repeat per 80 cm
+    shade_half_distance: float = 24.0  # brightness halves at this depth
+    side_shade: float = 0.8  # north and south faces, so that corners read
+
+    @property
+    def tan_half_fov(self) -> float:
+        return math.tan(math.radians(self.horizontal_fov_degrees) / 2)
+
+    @property
+    def focal_length(self) -> float:
+        """Pixels per unit of height at unit depth."""
+        return (self.width / 2) / self.tan_half_fov
+
+
+class Scenes(NamedTuple):
+    """The renderer's per-world arrays (see the module docstring); NumPy or torch."""
+
+    occupancy: object
+    face_texture: object
+    floor_texture: object
+    ceiling_texture: object
+    ambient: object
+    lights: object
+    light_count: object
+
+
+def pack_textures(textures: np.ndarray) -> np.ndarray:
+    """(N, T, T, 3) uint8 -> (N, T, T) uint32 with R in the low byte: one load per texel."""
+    rgb = textures.astype(np.uint32)
+    return rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)
+
+
+@ti.data_oriented
+class RayCaster:
+    """Owns the texture bank on the Taichi side and the per-row and per-column tables."""
+
+    def __init__(self, textures: np.ndarray, camera: CameraConfig = CameraConfig()):
+        count, size, size_x, channels = textures.shape
+        if size != size_x or channels != CHANNELS or size & (size - 1):
+            raise ValueError(f"textures must be (N, T, T, 3) with T a power of two, got {textures.shape}")
+        self.camera = camera
+        self.texture_size = size
+        self.texture_count = count
+        self.textures = ti.field(ti.u32, shape=(count, size, size))
+        self.textures.from_numpy(pack_textures(textures))
+        rows = np.arange(self.camera.height, dtype=np.float64) + 0.5 - self.camera.height / 2
+        # Depth of the floor (below the horizon) or ceiling (above) seen at each row.
+        above_eye = np.where(rows > 0, self.camera.eye_height, self.camera.wall_height - self.camera.eye_height)
+        row_depth = self.camera.focal_length * above_eye / np.abs(rows)
+        self.row_offset = ti.field(ti.f32, shape=self.camera.height)  # screen rows below the horizon
+        self.row_depth = ti.field(ti.f32, shape=self.camera.height)
+        self.row_offset.from_numpy(rows.astype(np.float32))
+        self.row_depth.from_numpy(row_depth.astype(np.float32))
+        columns = (np.arange(self.camera.width, dtype=np.float64) + 0.5 - self.camera.width / 2) / (self.camera.width / 2)
+        self.column_plane = ti.field(ti.f32, shape=self.camera.width)  # right-vector factor per column
+        self.column_plane.from_numpy((columns * self.camera.tan_half_fov).astype(np.float32))
+
+    def render(self, poses, scenes: Scenes, world_index=None, out=None):
+        """Frames (N, H, W, 3) uint8 for poses (N, 3) float32 (row, col, angle).
+
+        `world_index` (N,) int32 says which world each frame is in (default: frame
+        n in world n). `out`, a NumPy array or torch tensor, is written in place.
+        """
+        poses = _as_array(poses, np.float32)
+        count = poses.shape[0]
+        if world_index is None:
+            world_index = np.arange(count, dtype=np.int32)
+        world_index = _as_array(world_index, np.int32)
+        if out is None:
+            out = np.empty((count, self.camera.height, self.camera.width, CHANNELS), dtype=np.uint8)
+        if tuple(out.shape) != (count, self.camera.height, self.camera.width, CHANNELS):
+            raise ValueError(f"out has shape {tuple(out.shape)}, expected {(count, self.camera.height, self.camera.width, 3)}")
+        if count == 0:
+            return out
+        self._render(
+            poses,
+            world_index,
+            _as_array(scenes.occupancy, np.uint8),
+            _as_array(scenes.face_texture, np.int32),
+            _as_array(scenes.floor_texture, np.int32),
+            _as_array(scenes.ceiling_texture, np.int32),
+            _as_array(scenes.ambient, np.float32),
+            _as_array(scenes.lights, np.float32),
+            _as_array(scenes.light_count, np.int32),
+            out,
+        )
+        return out
+
+    @ti.func
+    def _texel_colour(self, frames: ti.template(), n, y, x, texel, brightness):
+        for channel in ti.static(range(CHANNELS)):
+            value = ti.cast((texel >> (8 * channel)) & 0xFF, ti.f32) * brightness + 0.5
+            frames[n, y, x, channel] = ti.cast(ti.min(value, 255.0), ti.u8)
+
+    @ti.func
+    def _lighting(self, w, point_row, point_col, point_height, ambient: ti.template(), lights: ti.template(), light_count: ti.template()):
+        factor = ambient[w]
+        for light in range(light_count[w]):
+            d_row = point_row - lights[w, light, 0]
+            d_col = point_col - lights[w, light, 1]
+            d_height = point_height - lights[w, light, 2]
+            radius = lights[w, light, 4]
+            factor += lights[w, light, 3] / (1.0 + (d_row * d_row + d_col * d_col + d_height * d_height) / (radius * radius))
+        return factor
+
+    @ti.kernel
+    def _render(
+        self,
+        poses: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (N, 3)
+        world_index: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (N,)
+        occupancy: ti.types.ndarray(dtype=ti.u8, ndim=3),  # (Bw, R, C)
+        face_texture: ti.types.ndarray(dtype=ti.i32, ndim=4),  # (Bw, R, C, 4)
+        floor_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
+        ceiling_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
+        ambient: ti.types.ndarray(dtype=ti.f32, ndim=1),  # (Bw,)
+        lights: ti.types.ndarray(dtype=ti.f32, ndim=3),  # (Bw, L, 5)
+        light_count: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
+        frames: ti.types.ndarray(dtype=ti.u8, ndim=4),  # (N, H, W, 3)
+    ):
+        texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
+        texel_mask = ti.static(self.texture_size - 1)
+        grid_rows = occupancy.shape[1]
+        grid_cols = occupancy.shape[2]
+        max_steps = grid_rows + grid_cols  # a ray leaves the grid after at most this many crossings
+        for n, x in ti.ndrange(frames.shape[0], self.camera.width):
+            w = world_index[n]
+            pos_row = poses[n, 0]
+            pos_col = poses[n, 1]
+            dir_col = ti.cos(poses[n, 2])
+            dir_row = -ti.sin(poses[n, 2])
+            plane = self.column_plane[x]
+            # right = dir turned clockwise on screen: east -> south, north -> east.
+            ray_col = dir_col - dir_row * plane
+            ray_row = dir_row + dir_col * plane
+
+            # DDA over the grid until the first wall cell.
+            cell_row = ti.cast(ti.floor(pos_row), ti.i32)
+            cell_col = ti.cast(ti.floor(pos_col), ti.i32)
+            delta_col = NEVER
+            delta_row = NEVER
+            if ray_col != 0.0:
+                delta_col = ti.abs(1.0 / ray_col)
+            if ray_row != 0.0:
+                delta_row = ti.abs(1.0 / ray_row)
+            step_col = 1 if ray_col > 0 else -1
+            step_row = 1 if ray_row > 0 else -1
+            side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
+            side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
+            crossed_col_line = True
+            for _ in range(max_steps):
+                crossed_col_line = side_col < side_row
+                if crossed_col_line:
+                    side_col += delta_col
+                    cell_col += step_col
+                else:
+                    side_row += delta_row
+                    cell_row += step_row
+                outside = cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols
+                if outside:
+                    break
+                if occupancy[w, cell_row, cell_col] != 0:
+                    break
+            depth = side_col - delta_col if crossed_col_line else side_row - delta_row
+            hit_row = pos_row + depth * ray_row
+            hit_col = pos_col + depth * ray_col
+            # Texture coordinate along the face, increasing to the viewer's right.
+            face = FACE_WEST if step_col > 0 else FACE_EAST
+            along = hit_row if step_col > 0 else grid_rows - hit_row
+            face_brightness = 1.0
+            if not crossed_col_line:
+                face = FACE_NORTH if step_row > 0 else FACE_SOUTH
+                along = grid_cols - hit_col if step_row > 0 else hit_col
+                face_brightness = self.camera.side_shade
+            cell_row = ti.min(ti.max(cell_row, 0), grid_rows - 1)
+            cell_col = ti.min(ti.max(cell_col, 0), grid_cols - 1)
+            wall_texture = face_texture[w, cell_row, cell_col, face]
+            texel_col = ti.cast(along * texels_per_cell, ti.i32) & texel_mask
+            wall_brightness = face_brightness / (1.0 + depth / self.camera.shade_half_distance)
+            has_lights = light_count[w] > 0
+            wall_light = ambient[w]
+            height_per_row = depth / self.camera.focal_length  # world height spanned by one screen row
+
+            for y in range(self.camera.height):
+                offset = self.row_offset[y]
+                height = self.camera.eye_height - offset * height_per_row
+                if height >= 0.0 and height < self.camera.wall_height:
+                    texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
+                    texel = self.textures[wall_texture, texel_row, texel_col]
+                    if has_lights:
+                        wall_light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
+                    self._texel_colour(frames, n, y, x, texel, wall_brightness * wall_light)
+                else:
+                    row_depth = self.row_depth[y]
+                    point_row = pos_row + row_depth * ray_row
+                    point_col = pos_col + row_depth * ray_col
+                    point_cell_row = ti.min(ti.cast(point_row, ti.i32), grid_rows - 1)
+                    point_cell_col = ti.min(ti.cast(point_col, ti.i32), grid_cols - 1)
+                    surface_texture = 0
+                    point_height = 0.0
+                    if offset > 0:
+                        surface_texture = floor_texture[w, point_cell_row, point_cell_col]
+                    else:
+                        surface_texture = ceiling_texture[w, point_cell_row, point_cell_col]
+                        point_height = self.camera.wall_height
+                    texel = self.textures[
+                        surface_texture,
+                        ti.cast(point_row * texels_per_cell, ti.i32) & texel_mask,
+                        ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask,
+                    ]
+                    light = ambient[w]
+                    if has_lights:
+                        light = self._lighting(w, point_row, point_col, point_height, ambient, lights, light_count)
+                    self._texel_colour(frames, n, y, x, texel, light / (1.0 + row_depth / self.camera.shade_half_distance))
+
+
+def _as_array(value, dtype):
+    """NumPy arrays are made contiguous of `dtype` (no copy when they already are); torch passes as is."""
+    if isinstance(value, np.ndarray):
+        return np.ascontiguousarray(value, dtype=dtype)
+    return value.contiguous()
