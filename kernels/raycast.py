@@ -41,6 +41,8 @@ CHANNELS = 3
 FACE_EAST, FACE_NORTH, FACE_WEST, FACE_SOUTH = 0, 1, 2, 3
 # A ray component this close to zero never crosses a grid line in range.
 NEVER = 1e30
+# Brightness is applied in fixed point: this integer stands for 1.0.
+BRIGHTNESS_ONE = 256
 
 
 @dataclass(frozen=True)
@@ -97,38 +99,38 @@ class RayCaster:
         self.texture_count = count
         self.textures = ti.field(ti.u32, shape=(count, size, size))
         self.textures.from_numpy(pack_textures(textures))
-        rows = np.arange(self.camera.height, dtype=np.float64) + 0.5 - self.camera.height / 2
-        # Depth of the floor (below the horizon) or ceiling (above) seen at each row.
-        above_eye = np.where(rows > 0, self.camera.eye_height, self.camera.wall_height - self.camera.eye_height)
-        row_depth = self.camera.focal_length * above_eye / np.abs(rows)
-        self.row_offset = ti.field(ti.f32, shape=self.camera.height)  # screen rows below the horizon
-        self.row_depth = ti.field(ti.f32, shape=self.camera.height)
-        self.row_offset.from_numpy(rows.astype(np.float32))
-        self.row_depth.from_numpy(row_depth.astype(np.float32))
-        columns = (np.arange(self.camera.width, dtype=np.float64) + 0.5 - self.camera.width / 2) / (self.camera.width / 2)
-        self.column_plane = ti.field(ti.f32, shape=self.camera.width)  # right-vector factor per column
-        self.column_plane.from_numpy((columns * self.camera.tan_half_fov).astype(np.float32))
+        self.row_offset = ti.field(ti.f32, shape=camera.height)  # screen rows below the horizon
+        self.row_depth = ti.field(ti.f32, shape=camera.height)  # depth of the floor or ceiling seen there
+        self.row_shade = ti.field(ti.f32, shape=camera.height)  # distance shade at that depth
+        rows = row_offsets(camera)
+        depth = row_depths(camera)
+        self.row_offset.from_numpy(rows)
+        self.row_depth.from_numpy(depth)
+        self.row_shade.from_numpy(distance_shade(depth, camera))
+        self.column_plane = ti.field(ti.f32, shape=camera.width)  # right-vector factor per column
+        self.column_plane.from_numpy(column_planes(camera))
 
     def render(self, poses, scenes: Scenes, world_index=None, out=None):
-        """Frames (N, H, W, 3) uint8 for poses (N, 3) float32 (row, col, angle).
+        """Frames (N, H, W, 3) uint8 for poses (N, 3) (row, col, angle in radians).
 
-        `world_index` (N,) int32 says which world each frame is in (default: frame
-        n in world n). `out`, a NumPy array or torch tensor, is written in place.
+        `world_index` (N,) says which world each frame is in (default: frame n in
+        world n). `out`, a C-contiguous NumPy array or torch tensor, is written in
+        place and returned; without it a NumPy array is allocated.
         """
-        poses = _as_array(poses, np.float32)
-        count = poses.shape[0]
+        views = pose_views(poses)  # (N, 4)
+        count = views.shape[0]
+        expected = (count, self.camera.height, self.camera.width, CHANNELS)
         if world_index is None:
             world_index = np.arange(count, dtype=np.int32)
-        world_index = _as_array(world_index, np.int32)
         if out is None:
-            out = np.empty((count, self.camera.height, self.camera.width, CHANNELS), dtype=np.uint8)
-        if tuple(out.shape) != (count, self.camera.height, self.camera.width, CHANNELS):
-            raise ValueError(f"out has shape {tuple(out.shape)}, expected {(count, self.camera.height, self.camera.width, 3)}")
+            out = np.empty(expected, dtype=np.uint8)
+        if tuple(out.shape) != expected:
+            raise ValueError(f"out has shape {tuple(out.shape)}, expected {expected}")
         if count == 0:
             return out
         self._render(
-            poses,
-            world_index,
+            views,
+            _as_array(world_index, np.int32),
             _as_array(scenes.occupancy, np.uint8),
             _as_array(scenes.face_texture, np.int32),
             _as_array(scenes.floor_texture, np.int32),
@@ -136,31 +138,34 @@ class RayCaster:
             _as_array(scenes.ambient, np.float32),
             _as_array(scenes.lights, np.float32),
             _as_array(scenes.light_count, np.int32),
-            out,
+            _flat_view(out),
         )
         return out
 
     @ti.func
-    def _texel_colour(self, frames: ti.template(), n, y, x, texel, brightness):
+    def _write_pixel(self, frames: ti.template(), pixel, texel, scale):
+        """Texel times a fixed-point brightness (BRIGHTNESS_ONE = 1), rounded, clamped, stored."""
         for channel in ti.static(range(CHANNELS)):
-            value = ti.cast((texel >> (8 * channel)) & 0xFF, ti.f32) * brightness + 0.5
-            frames[n, y, x, channel] = ti.cast(ti.min(value, 255.0), ti.u8)
+            value = (((texel >> (8 * channel)) & 0xFF) * scale + BRIGHTNESS_ONE // 2) // BRIGHTNESS_ONE
+            frames[pixel + channel] = ti.cast(ti.min(value, 255), ti.u8)
 
     @ti.func
     def _lighting(self, w, point_row, point_col, point_height, ambient: ti.template(), lights: ti.template(), light_count: ti.template()):
+        """Ambient plus the point lights of world w at a point (no shadows)."""
         factor = ambient[w]
         for light in range(light_count[w]):
             d_row = point_row - lights[w, light, 0]
             d_col = point_col - lights[w, light, 1]
             d_height = point_height - lights[w, light, 2]
             radius = lights[w, light, 4]
-            factor += lights[w, light, 3] / (1.0 + (d_row * d_row + d_col * d_col + d_height * d_height) / (radius * radius))
+            squared = d_row * d_row + d_col * d_col + d_height * d_height
+            factor += lights[w, light, 3] / (1.0 + squared / (radius * radius))
         return factor
 
     @ti.kernel
     def _render(
         self,
-        poses: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (N, 3)
+        views: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (N, 4) row, col, dir_row, dir_col
         world_index: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (N,)
         occupancy: ti.types.ndarray(dtype=ti.u8, ndim=3),  # (Bw, R, C)
         face_texture: ti.types.ndarray(dtype=ti.i32, ndim=4),  # (Bw, R, C, 4)
@@ -169,37 +174,37 @@ class RayCaster:
         ambient: ti.types.ndarray(dtype=ti.f32, ndim=1),  # (Bw,)
         lights: ti.types.ndarray(dtype=ti.f32, ndim=3),  # (Bw, L, 5)
         light_count: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
-        frames: ti.types.ndarray(dtype=ti.u8, ndim=4),  # (N, H, W, 3)
+        frames: ti.types.ndarray(dtype=ti.u8, ndim=1),  # (N * H * W * 3,) a flat view: one index per pixel
     ):
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
         texel_mask = ti.static(self.texture_size - 1)
         grid_rows = occupancy.shape[1]
         grid_cols = occupancy.shape[2]
         max_steps = grid_rows + grid_cols  # a ray leaves the grid after at most this many crossings
-        for n, x in ti.ndrange(frames.shape[0], self.camera.width):
+        for n, x in ti.ndrange(views.shape[0], self.camera.width):
             w = world_index[n]
-            pos_row = poses[n, 0]
-            pos_col = poses[n, 1]
-            dir_col = ti.cos(poses[n, 2])
-            dir_row = -ti.sin(poses[n, 2])
+            pos_row = views[n, 0]
+            pos_col = views[n, 1]
+            dir_row = views[n, 2]
+            dir_col = views[n, 3]
             plane = self.column_plane[x]
             # right = dir turned clockwise on screen: east -> south, north -> east.
-            ray_col = dir_col - dir_row * plane
             ray_row = dir_row + dir_col * plane
+            ray_col = dir_col - dir_row * plane
 
-            # DDA over the grid until the first wall cell.
+            # DDA over the grid until the first wall cell (or the grid's edge).
             cell_row = ti.cast(ti.floor(pos_row), ti.i32)
             cell_col = ti.cast(ti.floor(pos_col), ti.i32)
-            delta_col = NEVER
             delta_row = NEVER
-            if ray_col != 0.0:
-                delta_col = ti.abs(1.0 / ray_col)
+            delta_col = NEVER
             if ray_row != 0.0:
                 delta_row = ti.abs(1.0 / ray_row)
-            step_col = 1 if ray_col > 0 else -1
+            if ray_col != 0.0:
+                delta_col = ti.abs(1.0 / ray_col)
             step_row = 1 if ray_row > 0 else -1
-            side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
+            step_col = 1 if ray_col > 0 else -1
             side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
+            side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
             crossed_col_line = True
             for _ in range(max_steps):
                 crossed_col_line = side_col < side_row
@@ -209,30 +214,32 @@ class RayCaster:
                 else:
                     side_row += delta_row
                     cell_row += step_row
-                outside = cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols
-                if outside:
+                if cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols:
                     break
                 if occupancy[w, cell_row, cell_col] != 0:
                     break
             depth = side_col - delta_col if crossed_col_line else side_row - delta_row
             hit_row = pos_row + depth * ray_row
             hit_col = pos_col + depth * ray_col
-            # Texture coordinate along the face, increasing to the viewer's right.
+            # The face hit and the texture coordinate along it, increasing to the
+            # viewer's right (offset by the grid size to stay non-negative).
             face = FACE_WEST if step_col > 0 else FACE_EAST
             along = hit_row if step_col > 0 else grid_rows - hit_row
-            face_brightness = 1.0
+            face_shade = 1.0
             if not crossed_col_line:
                 face = FACE_NORTH if step_row > 0 else FACE_SOUTH
                 along = grid_cols - hit_col if step_row > 0 else hit_col
-                face_brightness = self.camera.side_shade
+                face_shade = self.camera.side_shade
             cell_row = ti.min(ti.max(cell_row, 0), grid_rows - 1)
             cell_col = ti.min(ti.max(cell_col, 0), grid_cols - 1)
             wall_texture = face_texture[w, cell_row, cell_col, face]
             texel_col = ti.cast(along * texels_per_cell, ti.i32) & texel_mask
-            wall_brightness = face_brightness / (1.0 + depth / self.camera.shade_half_distance)
+            wall_shade = face_shade / (1.0 + depth / self.camera.shade_half_distance)
             has_lights = light_count[w] > 0
-            wall_light = ambient[w]
+            world_ambient = ambient[w]
+            wall_scale = ti.cast(wall_shade * world_ambient * BRIGHTNESS_ONE + 0.5, ti.u32)
             height_per_row = depth / self.camera.focal_length  # world height spanned by one screen row
+            pixel = (n * self.camera.height * self.camera.width + x) * CHANNELS
 
             for y in range(self.camera.height):
                 offset = self.row_offset[y]
@@ -240,9 +247,11 @@ class RayCaster:
                 if height >= 0.0 and height < self.camera.wall_height:
                     texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
                     texel = self.textures[wall_texture, texel_row, texel_col]
+                    scale = wall_scale
                     if has_lights:
-                        wall_light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
-                    self._texel_colour(frames, n, y, x, texel, wall_brightness * wall_light)
+                        light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
+                        scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
+                    self._write_pixel(frames, pixel, texel, scale)
                 else:
                     row_depth = self.row_depth[y]
                     point_row = pos_row + row_depth * ray_row
@@ -261,10 +270,53 @@ class RayCaster:
                         ti.cast(point_row * texels_per_cell, ti.i32) & texel_mask,
                         ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask,
                     ]
-                    light = ambient[w]
+                    light = world_ambient
                     if has_lights:
                         light = self._lighting(w, point_row, point_col, point_height, ambient, lights, light_count)
-                    self._texel_colour(frames, n, y, x, texel, light / (1.0 + row_depth / self.camera.shade_half_distance))
+                    scale = ti.cast(self.row_shade[y] * light * BRIGHTNESS_ONE + 0.5, ti.u32)
+                    self._write_pixel(frames, pixel, texel, scale)
+                pixel += self.camera.width * CHANNELS
+
+
+def row_offsets(camera: CameraConfig) -> np.ndarray:
+    """(H,) float32 screen rows below the horizon at each row's centre."""
+    return (np.arange(camera.height, dtype=np.float64) + 0.5 - camera.height / 2).astype(np.float32)
+
+
+def row_depths(camera: CameraConfig) -> np.ndarray:
+    """(H,) float32 depth of the floor (rows below the horizon) or the ceiling (above) seen at each row."""
+    rows = np.arange(camera.height, dtype=np.float64) + 0.5 - camera.height / 2
+    above_or_below_eye = np.where(rows > 0, camera.eye_height, camera.wall_height - camera.eye_height)
+    return (camera.focal_length * above_or_below_eye / np.abs(rows)).astype(np.float32)
+
+
+def column_planes(camera: CameraConfig) -> np.ndarray:
+    """(W,) float32 factor of the right vector in each column's ray."""
+    columns = (np.arange(camera.width, dtype=np.float64) + 0.5 - camera.width / 2) / (camera.width / 2)
+    return (columns * camera.tan_half_fov).astype(np.float32)
+
+
+def distance_shade(depth, camera: CameraConfig):
+    """Brightness factor at a depth: 1 at the eye, 1/2 at `shade_half_distance`."""
+    return (1.0 / (1.0 + depth / np.float32(camera.shade_half_distance))).astype(np.float32)
+
+
+def pose_views(poses) -> np.ndarray:
+    """(N, 3) row, col, angle -> (N, 4) float32 row, col, dir_row, dir_col (north is -row)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"poses must be (N, 3) row, col, angle, got {poses.shape}")
+    angle = poses[:, 2]
+    return np.stack([poses[:, 0], poses[:, 1], -np.sin(angle), np.cos(angle)], axis=1).astype(np.float32)
+
+
+def _flat_view(out):
+    """A 1-D view of `out` that shares its memory (never a copy)."""
+    if isinstance(out, np.ndarray):
+        if out.dtype != np.uint8 or not out.flags.c_contiguous:
+            raise ValueError("out must be a C-contiguous uint8 array")
+        return out.reshape(-1)
+    return out.view(-1)  # torch raises if the tensor is not contiguous
 
 
 def _as_array(value, dtype):
