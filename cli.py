@@ -95,5 +95,38 @@ def evaluate(env, size, episode_length, method, mazes_file, checkpoint, episodes
     _print_result(result, as_json, _format_eval_line(result))
 
 
+@main.group()
+def bench():
+    """Speed benchmarks, each against a reference run side by side."""
+
+
+def _format_filter_bench(result: dict) -> str:
+    lines = []
+    for row in result["markov"]:
+        original = f" x{row['ratio_to_original']:.0f} original" if row["ratio_to_original"] is not None else ""
+        lines.append(
+            f"markov m={row['m']} l={row['l']} steps/s={row['steps_per_second']:.0f} "
+            f"reference={row['reference_steps_per_second']:.0f} x{row['ratio_to_reference']:.1f}{original}"
+        )
+    update = result["belief_update"]
+    lines.append(
+        f"belief update B={update['batch']} {update['grid']}x{update['grid']}: {update['ns_per_cell']:.2f} ns/cell, "
+        f"torch copy {update['copy_ns_per_cell']:.2f} ns/cell, x{update['ratio_to_copy']:.1f} the floor"
+    )
+    return "\n".join(lines)
+
+
+@bench.command(name="filter")
+@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per setting")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_filter(episodes, as_json):
+    """Markov-evaluation steps/s per setting, and the belief update against a memory copy."""
+    from anl_ti.bench import FilterBenchConfig, bench_filter as run_bench
+
+    result = run_bench(FilterBenchConfig(episodes=episodes))
+    _print_result(result, as_json, _format_filter_bench(result))
+
+
 if __name__ == "__main__":
     main()

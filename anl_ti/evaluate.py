@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from anl_ti.datasets import load_test_set
-from anl_ti.envs.maze2d import Maze2D, Maze2DConfig, episode_rngs
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, load_maze_set
 from anl_ti.methods import MethodSpec, build_method
@@ -37,10 +37,10 @@ class EvalResult:
         return asdict(self)
 
 
-def _run_batch(method, env: Maze2D, mazes: MazeSet, rngs, progress):
+def _run_batch(method, env: Maze2D, mazes: MazeSet, episode_ids: np.ndarray, seed: int, progress):
     """One batch of episodes; returns the final info and each episode's first certain step (-1: never)."""
     observation, belief, info = env.reset(mazes=mazes)
-    method.begin(env, rngs)
+    method.begin(env, episode_ids, seed)
     certain_at = torch.where(info["certain"], 0, -1)  # (B,)
     for _ in range(env.config.episode_length):
         actions = method.act(env, observation, belief, info)
@@ -59,25 +59,25 @@ def evaluate_maze2d(
 ) -> EvalResult:
     """Run `method` on the first `config.episodes` (design, start) pairs of `mazes`.
 
-    Episodes are batched; episode k's randomness comes from its own generator,
+    Episodes are batched; episode k's randomness depends only on (seed, k),
     so results do not depend on the batch size. `progress` receives the number
     of environment steps done since its last call.
     """
     if not 1 <= config.episodes <= len(mazes):
         raise AnlError(f"episodes must be between 1 and {len(mazes)} (the maze set's size), got {config.episodes}")
     length = config.episode_length
-    rngs = episode_rngs(config.seed, config.episodes)
     accurate = np.zeros(config.episodes, dtype=bool)
     argmax_correct = np.zeros(config.episodes, dtype=bool)
     first_certain = np.full(config.episodes, -1)
     env_config = Maze2DConfig(size=mazes.size, episode_length=length)
     # Compile (or load) the kernels on one episode so that the timing is of the work.
-    _run_batch(method, Maze2D(env_config, 1), mazes.subset(1), episode_rngs(config.seed, 1), None)
+    _run_batch(method, Maze2D(env_config, 1), mazes.subset(1), np.zeros(1, dtype=np.int64), config.seed, None)
     start = time.perf_counter()
     for begin in range(0, config.episodes, config.batch_size):
         end = min(begin + config.batch_size, config.episodes)
         batch = MazeSet(mazes.designs[begin:end], mazes.starts[begin:end])
-        info, certain_at = _run_batch(method, Maze2D(env_config, end - begin), batch, rngs[begin:end], progress)
+        episode_ids = np.arange(begin, end)
+        info, certain_at = _run_batch(method, Maze2D(env_config, end - begin), batch, episode_ids, config.seed, progress)
         accurate[begin:end] = info["accurate"].numpy()
         argmax_correct[begin:end] = info["argmax_correct"].numpy()
         first_certain[begin:end] = certain_at.numpy()

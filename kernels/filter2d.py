@@ -14,7 +14,8 @@ planes are then read serially, which keeps its data in cache and lets one
 launch normalise its own belief.
 
 `filter_step` fuses a whole Maze2D step (move, observe, transition,
-likelihood, correction, max/argmax) into one launch. It needs the wall border:
+likelihood, correction, max/argmax) into one launch, visiting only the states
+that can explain the observation (`depth_index`). It needs the wall border:
 the cell behind a free cell is then always inside the map.
 """
 import taichi as ti
@@ -31,6 +32,8 @@ POSE_ROW, POSE_COL, POSE_ORIENTATION = 0, 1, 2
 POSE_SIZE = 3
 # Depth 1 means the next cell ahead is blocked: FORWARD leaves the state in place.
 BLOCKED_AHEAD_DEPTH = 1
+# A belief buffer whose non-zero states are not known to be of one depth.
+UNKNOWN_SUPPORT = -1
 
 
 @ti.func
@@ -110,29 +113,6 @@ def max_and_argmax(belief: ti.template(), base, count):
             best = belief[base + i]
             best_index = i
     return best, best_index
-
-
-@ti.func
-def fall_back(designs: ti.template(), depths: ti.template(), belief: ti.template(), b, seen, height, width):
-    """DESIGN's fall-back for Z == 0: the normalised likelihood, else the uniform
-    prior over free states. Returns the new (unnormalised) total."""
-    plane = height * width
-    base = b * NUM_ORIENTATIONS * plane
-    total = 0.0
-    for i in range(NUM_ORIENTATIONS * plane):
-        value = 0.0
-        if ti.i32(depths[base + i]) == seen:
-            value = 1.0
-        belief[base + i] = value
-        total += value
-    if total <= 0.0:
-        for i in range(NUM_ORIENTATIONS * plane):
-            value = 0.0
-            if designs[b * plane + i % plane] != WALL:
-                value = 1.0
-            belief[base + i] = value
-            total += value
-    return total
 
 
 @ti.kernel
@@ -217,10 +197,46 @@ def correction(
         belief_max[b] = best
 
 
+def depth_index_slots(height: int, width: int) -> int:
+    """Entries per environment of the (depth, orientation) index's offsets."""
+    return (max(height, width) + 1) * NUM_ORIENTATIONS + 1
+
+
+@ti.kernel
+def depth_index(depths: FLAT_U8, order: FLAT_I32, offsets: FLAT_I32, states: ti.i32, slots: ti.i32):
+    """Counting-sort each environment's states by (depth, orientation).
+
+    The states of depth d and orientation o are order[offsets[k] : offsets[k+1]]
+    (per environment) with k = d * 4 + o; `filter_step` then visits only the
+    states whose likelihood is not zero.
+    """
+    for b in range(depths.shape[0] // states):
+        base = b * states
+        slot_base = b * slots
+        for k in range(slots):
+            offsets[slot_base + k] = 0
+        plane = states // NUM_ORIENTATIONS
+        for i in range(states):
+            key = ti.i32(depths[base + i]) * NUM_ORIENTATIONS + i // plane
+            offsets[slot_base + key + 1] += 1
+        for k in range(1, slots):
+            offsets[slot_base + k] += offsets[slot_base + k - 1]
+        for i in range(states):
+            key = ti.i32(depths[base + i]) * NUM_ORIENTATIONS + i // plane
+            # offsets[key] is used as a cursor here and restored below.
+            order[base + offsets[slot_base + key]] = i
+            offsets[slot_base + key] += 1
+        for j in range(slots - 1):
+            k = slots - 1 - j
+            offsets[slot_base + k] = offsets[slot_base + k - 1]
+        offsets[slot_base] = 0
+
+
 @ti.kernel
 def filter_step(
     designs: FLAT_U8,
-    depths: FLAT_U8,
+    order: FLAT_I32,
+    offsets: FLAT_I32,
     belief: FLAT_F32,
     actions: FLAT_I32,
     poses: FLAT_I32,
@@ -228,6 +244,7 @@ def filter_step(
     observed: FLAT_I32,
     belief_max: FLAT_F32,
     belief_argmax: FLAT_I32,
+    stale_depth: FLAT_I32,
     height: ti.i32,
     width: ti.i32,
     move: ti.template(),
@@ -236,10 +253,15 @@ def filter_step(
     depth, update the belief (transition if `move`, then the one-hot depth
     likelihood and the correction), and report its max and flat argmax.
 
+    The likelihood is zero off the observed depth, so only the states of that
+    depth (from `depth_index`) are computed. `stale_depth[b]` says which states
+    of `new_belief` may be non-zero from its last use (those of one depth, or
+    all where it is UNKNOWN_SUPPORT); only they are cleared, and it is updated.
     With move=False this is an episode's first update, of the prior in `belief`.
     """
     plane = height * width
     states = NUM_ORIENTATIONS * plane
+    slots = (ti.max(height, width) + 1) * NUM_ORIENTATIONS + 1
     for b in observed:
         action = actions[b]
         row = poses[b * POSE_SIZE + POSE_ROW]
@@ -256,40 +278,65 @@ def filter_step(
             poses[b * POSE_SIZE + POSE_COL] = col
             poses[b * POSE_SIZE + POSE_ORIENTATION] = orientation
         base = b * states
-        seen = ti.i32(depths[base + (orientation * height + row) * width + col])
+        seen = depth_ahead(designs, b, row, col, orientation, height, width)
         observed[b] = seen
+        stale = stale_depth[b]
+        if stale == UNKNOWN_SUPPORT:
+            for i in range(states):
+                new_belief[base + i] = 0.0
+        else:
+            for k in range(offsets[b * slots + stale * NUM_ORIENTATIONS], offsets[b * slots + (stale + 1) * NUM_ORIENTATIONS]):
+                new_belief[base + order[base + k]] = 0.0
+        stale_depth[b] = seen
+        first = offsets[b * slots + seen * NUM_ORIENTATIONS]
+        last = offsets[b * slots + (seen + 1) * NUM_ORIENTATIONS]
         total = 0.0
         best = 0.0
         best_index = 0
         for o in range(NUM_ORIENTATIONS):
-            # Where each destination state's mass comes from: the same cell of
-            # another plane (turns), or the cell behind (FORWARD).
-            source_base = base + o * plane
+            # Where each state's mass comes from: the same cell of another
+            # plane (turns), or the cell behind (FORWARD).
+            source_shift = 0
             stays = False
             if ti.static(move):
                 if action == TURN_LEFT or action == TURN_RIGHT:
-                    source_base = base + source_orientation(o, action) * plane
+                    source_shift = (source_orientation(o, action) - o) * plane
                 else:
                     d_row, d_col = step_of(o)
-                    source_base -= d_row * width + d_col
-                    # Matching states all observe `seen`; depth 1 = blocked ahead.
+                    source_shift = -(d_row * width + d_col)
+                    # All these states observe `seen`; depth 1 = blocked ahead.
                     stays = seen == BLOCKED_AHEAD_DEPTH
-            destination_base = base + o * plane
-            for cell in range(plane):
-                value = 0.0
-                # The one-hot likelihood is 0 off the observed depth: skip those states.
-                if ti.i32(depths[destination_base + cell]) == seen:
-                    value = belief[source_base + cell]
-                    if stays:
-                        value += belief[destination_base + cell]
-                new_belief[destination_base + cell] = value
+            key = b * slots + seen * NUM_ORIENTATIONS + o
+            for k in range(offsets[key], offsets[key + 1]):
+                state = order[base + k]
+                value = belief[base + state + source_shift]
+                if stays:
+                    value += belief[base + state]
+                new_belief[base + state] = value
                 total += value
                 if value > best:
                     best = value
-                    best_index = o * plane + cell
+                    best_index = state
         if total <= 0.0:
-            total = fall_back(designs, depths, new_belief, b, seen, height, width)
+            # The belief ruled this observation out: the normalised likelihood.
+            for k in range(first, last):
+                new_belief[base + order[base + k]] = 1.0
+            total = ti.f32(last - first)
+            best = 1.0
+            if last > first:
+                best_index = order[base + first]  # the index is sorted: the first is the smallest
+        if total <= 0.0:
+            # Not even the map explains it: the uniform prior over free states.
+            for i in range(states):
+                if designs[b * plane + i % plane] != WALL:
+                    new_belief[base + i] = 1.0
+                    total += 1.0
             best, best_index = max_and_argmax(new_belief, base, states)
-        normalise(new_belief, base, states, total)
+            normalise(new_belief, base, states, total)
+            stale_depth[b] = UNKNOWN_SUPPORT
+        else:
+            scale = 1.0 / total
+            for k in range(first, last):
+                new_belief[base + order[base + k]] *= scale
         belief_max[b] = best / total
         belief_argmax[b] = best_index

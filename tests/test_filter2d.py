@@ -98,6 +98,25 @@ def test_correction_matches_reference_including_fallbacks():
     assert not np.isnan(out).any()
 
 
+def test_depth_index_sorts_states_by_depth_and_orientation():
+    rng = np.random.default_rng(8)
+    designs = random_designs(4, 9, rng, 0.6)
+    depths = kernel_depth_maps(designs)
+    states = depths[0].size
+    slots = filter2d.depth_index_slots(9, 9)
+    order = torch.zeros(depths.size, dtype=torch.int32)
+    offsets = torch.zeros(4 * slots, dtype=torch.int32)
+    filter2d.depth_index(flat(depths, torch.uint8), order, offsets, states, slots)
+    plane = states // NUM_ORIENTATIONS
+    for b in range(4):
+        flat_depths = depths[b].reshape(-1)
+        keys = flat_depths.astype(np.int64) * NUM_ORIENTATIONS + np.arange(states) // plane
+        expected = np.argsort(keys, kind="stable")
+        np.testing.assert_array_equal(order.reshape(4, -1)[b].numpy(), expected)
+        counts = np.bincount(keys, minlength=slots - 1)
+        np.testing.assert_array_equal(offsets.reshape(4, -1)[b].numpy(), np.concatenate([[0], np.cumsum(counts)]))
+
+
 @pytest.mark.parametrize("size,open_share", CASES)
 def test_fused_step_equals_reference_composition(size, open_share):
     rng = np.random.default_rng(30 + size)
@@ -108,13 +127,18 @@ def test_fused_step_equals_reference_composition(size, open_share):
     belief = random_beliefs(designs, rng, sparsity=0.2)
     actions = rng.integers(NUM_ACTIONS, size=count).astype(np.int32)
     kernel_poses = flat(poses.copy(), torch.int32)
-    new_belief = torch.zeros(belief.size)
+    new_belief = torch.rand(belief.size)  # garbage: an unknown support is cleared
+    stale = torch.full((count,), filter2d.UNKNOWN_SUPPORT, dtype=torch.int32)
     observed = torch.zeros(count, dtype=torch.int32)
     belief_max = torch.zeros(count)
     belief_argmax = torch.zeros(count, dtype=torch.int32)
+    order = torch.zeros(depths.size, dtype=torch.int32)
+    slots = filter2d.depth_index_slots(size, size)
+    offsets = torch.zeros(count * slots, dtype=torch.int32)
+    filter2d.depth_index(flat(depths, torch.uint8), order, offsets, depths[0].size, slots)
     filter2d.filter_step(
-        flat(designs, torch.uint8), flat(depths, torch.uint8), flat(belief, torch.float32), flat(actions, torch.int32),
-        kernel_poses, new_belief, observed, belief_max, belief_argmax, size, size, True,
+        flat(designs, torch.uint8), order, offsets, flat(belief, torch.float32), flat(actions, torch.int32),
+        kernel_poses, new_belief, observed, belief_max, belief_argmax, stale, size, size, True,
     )
     new_belief = new_belief.reshape(belief.shape).numpy()
     for b in range(count):
@@ -127,3 +151,4 @@ def test_fused_step_equals_reference_composition(size, open_share):
         np.testing.assert_allclose(new_belief[b], expected, rtol=1e-5, atol=1e-7)
         assert belief_max[b] == pytest.approx(expected.max(), rel=1e-5)
         assert expected.reshape(-1)[belief_argmax[b]] == pytest.approx(expected.max(), rel=1e-5)
+        assert stale[b] == seen

@@ -16,6 +16,9 @@ from anl_ti.maze import GENERATORS, POSE_COLUMNS, MazeSet, random_design, random
 from kernels import filter2d
 
 
+MIN_GRID = 3  # a wall border around at least one free cell
+
+
 @dataclass(frozen=True)
 class Maze2DConfig:
     size: int = 7  # m: the map and the belief are m x m
@@ -23,8 +26,9 @@ class Maze2DConfig:
     generator: str = "eller"  # for mazes drawn at reset when none are given
 
     def __post_init__(self):
-        if self.size < 5 or self.size % 2 == 0:
-            raise AnlError(f"maze size must be odd and at least 5, got {self.size}")
+        # Any grid with a wall border works; only drawn mazes need an odd size.
+        if self.size < MIN_GRID:
+            raise AnlError(f"grid size must be at least {MIN_GRID}, got {self.size}")
         if self.episode_length < 1:
             raise AnlError(f"episode length must be positive, got {self.episode_length}")
         if self.generator not in GENERATORS:
@@ -71,14 +75,19 @@ class Maze2D:
         m = config.size
         self.designs = torch.zeros(batch_size, m, m, dtype=torch.uint8)  # (B, H, W)
         self.depths = torch.zeros(batch_size, NUM_ORIENTATIONS, m, m, dtype=torch.uint8)  # (B, O, H, W)
+        # Each environment's states sorted by (depth, orientation), for the fused step.
+        self._depth_order = torch.zeros(batch_size, NUM_ORIENTATIONS * m * m, dtype=torch.int32)
+        self._depth_offsets = torch.zeros(batch_size, filter2d.depth_index_slots(m, m), dtype=torch.int32)
         self.poses = torch.zeros(batch_size, POSE_COLUMNS, dtype=torch.int32)  # (B, 3) row, col, orientation
         self._beliefs = [torch.zeros(batch_size, NUM_ORIENTATIONS, m, m) for _ in range(2)]  # 2 x (B, O, H, W)
         self._current = 0
+        # Per buffer: the depth whose states alone may be non-zero in it (see filter_step).
+        self._stale_depths = [torch.full((batch_size,), filter2d.UNKNOWN_SUPPORT, dtype=torch.int32) for _ in range(2)]
         self.observation = torch.zeros(batch_size, dtype=torch.int32)  # (B,) depth
         self.belief_max = torch.zeros(batch_size)  # (B,)
         self.belief_argmax = torch.zeros(batch_size, dtype=torch.int32)  # (B,) flat state index
         self.step_count = 0
-        self._rngs = episode_rngs(None, batch_size)
+        self._rngs: list[np.random.Generator] | None = None  # made on the first draw of mazes
 
     @property
     def belief(self) -> torch.Tensor:
@@ -87,7 +96,7 @@ class Maze2D:
     def reset(self, seed: int | None = None, mazes: MazeSet | None = None):
         """Start B episodes: on the given (design, start) pairs, or on fresh mazes
         drawn from each environment's own generator. Returns (observation, belief, info)."""
-        if seed is not None:
+        if seed is not None or (mazes is None and self._rngs is None):
             self._rngs = episode_rngs(seed, self.batch_size)
         if mazes is None:
             mazes = self._draw_mazes()
@@ -100,9 +109,11 @@ class Maze2D:
             raise AnlError("every maze needs a solid wall border")
         self.designs.copy_(torch.from_numpy(mazes.designs))
         self.poses.copy_(torch.from_numpy(mazes.starts.astype(np.int32)))
-        filter2d.depth_maps(self.designs.view(-1), self.depths.view(-1), self.batch_size, m, m)
+        self.index_depths()
         prior = self._beliefs[1 - self._current]
         prior.copy_(uniform_prior(self.designs))
+        for stale in self._stale_depths:
+            stale.fill_(filter2d.UNKNOWN_SUPPORT)
         no_action = torch.zeros(self.batch_size, dtype=torch.int32)
         self._filter_step(prior, no_action, move=False)
         self.step_count = 0
@@ -125,11 +136,21 @@ class Maze2D:
         dones = torch.full((self.batch_size,), done, dtype=torch.bool)
         return self.observation, self.belief, reward, dones, info
 
+    def index_depths(self) -> None:
+        """Depth maps and the (depth, orientation) index of the current designs."""
+        m = self.config.size
+        filter2d.depth_maps(self.designs.view(-1), self.depths.view(-1), self.batch_size, m, m)
+        filter2d.depth_index(
+            self.depths.view(-1), self._depth_order.view(-1), self._depth_offsets.view(-1),
+            self._depth_order.shape[1], self._depth_offsets.shape[1],
+        )
+
     def _filter_step(self, previous: torch.Tensor, actions: torch.Tensor, move: bool) -> None:
         m = self.config.size
         filter2d.filter_step(
-            self.designs.view(-1), self.depths.view(-1), previous.view(-1), actions, self.poses.view(-1),
-            self.belief.view(-1), self.observation, self.belief_max, self.belief_argmax, m, m, move,
+            self.designs.view(-1), self._depth_order.view(-1), self._depth_offsets.view(-1),
+            previous.view(-1), actions, self.poses.view(-1), self.belief.view(-1), self.observation,
+            self.belief_max, self.belief_argmax, self._stale_depths[self._current], m, m, move,
         )
 
     def _info(self) -> dict:

@@ -1,0 +1,91 @@
+"""Benchmarks: the batched filter against a reference run side by side."""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from anl_ti.baselines import MarkovLocalization
+from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, WALL
+from anl_ti.datasets import load_test_set
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.maze import eller_design
+from anl_ti.reference_filter import ReferenceFilter
+from anl_ti.runtime import init_taichi
+
+MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
+# Steps per CPU-second of the original release's Python filter on this machine
+# class (issue #2), for the record beside our own side-by-side reference.
+ORIGINAL_STEPS_PER_SECOND = {7: 15_000, 21: 8_000}
+
+
+@dataclass(frozen=True)
+class FilterBenchConfig:
+    episodes: int = 1000
+    reference_episodes: int = 20
+    belief_batch: int = 256
+    belief_grid: int = 70
+    repeats: int = 20
+    seed: int = 0
+
+
+def _reference_steps_per_second(size: int, length: int, episodes: int, seed: int) -> float:
+    mazes = load_test_set(size).subset(episodes)
+    rng = np.random.default_rng(seed)
+    start = time.perf_counter()
+    for design, pose in zip(mazes.designs, mazes.starts):
+        episode = ReferenceFilter(design, pose)
+        for action in rng.integers(NUM_ACTIONS, size=length):
+            episode.step(int(action))
+    return episodes * length / (time.perf_counter() - start)
+
+
+def _belief_update_timing(config: FilterBenchConfig) -> dict:
+    """Seconds per belief cell of one fused step at B x 70 x 70, and of a torch copy of the same bytes."""
+    grid, batch = config.belief_grid, config.belief_batch
+    rng = np.random.default_rng(config.seed)
+    designs = np.full((batch, grid, grid), WALL, dtype=np.uint8)
+    maze = grid - 1 if grid % 2 == 0 else grid  # the largest odd maze that fits
+    for b in range(batch):
+        designs[b, :maze, :maze] = eller_design(maze, rng)
+    env = Maze2D(Maze2DConfig(size=grid, episode_length=config.repeats + 1), batch)
+    env.designs.copy_(torch.from_numpy(designs))
+    env.index_depths()
+    env.belief.copy_(torch.rand(env.belief.shape) * (env.designs == 0).unsqueeze(1))
+    actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=(config.repeats, batch)).astype(np.int32))
+    env.poses.copy_(torch.tensor([1, 1, 0], dtype=torch.int32))
+    cells = batch * NUM_ORIENTATIONS * grid * grid
+    env.step(actions[0])  # compile
+    start = time.perf_counter()
+    for k in range(1, config.repeats):
+        env.step(actions[k])
+    kernel = (time.perf_counter() - start) / (config.repeats - 1)
+    source, target = env.belief, env.belief.clone()
+    target.copy_(source)
+    start = time.perf_counter()
+    for _ in range(config.repeats):
+        target.copy_(source)
+    floor = (time.perf_counter() - start) / config.repeats
+    return {
+        "batch": batch, "grid": grid,
+        "ns_per_cell": kernel / cells * 1e9, "copy_ns_per_cell": floor / cells * 1e9,
+        "ratio_to_copy": kernel / floor,
+    }
+
+
+def bench_filter(config: FilterBenchConfig) -> dict:
+    init_taichi()
+    settings = []
+    for size, length in MAZE2D_SETTINGS:
+        mazes = load_test_set(size)
+        result = evaluate_maze2d(MarkovLocalization(), mazes, EvalConfig(length, config.episodes, config.seed))
+        reference = _reference_steps_per_second(size, length, config.reference_episodes, config.seed)
+        settings.append({
+            "m": size, "l": length, "steps_per_second": result.steps_per_second,
+            "reference_steps_per_second": reference, "ratio_to_reference": result.steps_per_second / reference,
+            "ratio_to_original": (
+                result.steps_per_second / ORIGINAL_STEPS_PER_SECOND[size] if size in ORIGINAL_STEPS_PER_SECOND else None
+            ),
+        })
+    return {"markov": settings, "belief_update": _belief_update_timing(config)}
