@@ -116,10 +116,13 @@ def run_maze2d_eval(request: Maze2DEvalRequest, progress: Callable[[int], None] 
     method = build_method(MethodSpec(request.method, request.size, request.episode_length, request.checkpoint))
     config = EvalConfig(episode_length=request.episode_length, episodes=request.episodes, seed=request.seed)
     result = evaluate_maze2d(method, mazes, config, progress)
+    # A method may add figures of its own (e.g. the planner's ceiling).
+    extra = method.summary() if hasattr(method, "summary") else {}
     return {
         "env": "maze2d",
         "m": request.size,
         "l": request.episode_length,
         "method": request.method,
         **result.as_dict(),
+        **extra,
     }
