@@ -8,7 +8,7 @@ checked against it.
 """
 import numpy as np
 
-from kernels.raycast import BRIGHTNESS_ONE, CameraConfig, Scenes
+from kernels.raycast import BRIGHTNESS_ONE, CameraConfig, Scenes, mip_chain
 
 F32 = np.float32
 
@@ -61,6 +61,22 @@ def _lighting(scenes: Scenes, world, point_row, point_col, point_height):
     return factor
 
 
+def _mip_level(depth, camera: CameraConfig, texture_size: int, levels: int):
+    """The finest mip level whose texel is at least one pixel: floor(log2(texels per pixel))."""
+    texels_per_pixel = depth * np.float64(texture_size / camera.texture_tile) / camera.focal_length
+    return np.clip(np.floor(np.log2(np.maximum(texels_per_pixel, 1.0))), 0, levels - 1).astype(np.int64)
+
+
+def _sample(levels, texture, level, texel_row, texel_col):
+    """Texels (..., 3) at full-resolution coordinates, each read at its own mip level."""
+    texel_row, texel_col, texture, level = np.broadcast_arrays(texel_row, texel_col, texture, level)
+    rgb = np.zeros(texture.shape + (3,), dtype=np.uint8)
+    for k, mip in enumerate(levels):
+        at = level == k
+        rgb[at] = mip[texture[at], texel_row[at] >> k, texel_col[at] >> k]
+    return rgb
+
+
 def _shade(texel_rgb, brightness):
     """(..., 3) uint8 texels times brightness, in the kernel's fixed point."""
     scale = (brightness * F32(BRIGHTNESS_ONE) + F32(0.5)).astype(np.int64)
@@ -78,6 +94,7 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
     focal = F32(camera.focal_length)
     texels_per_cell = F32(textures.shape[1] / camera.texture_tile)
     mask = textures.shape[1] - 1
+    levels = mip_chain(textures)
 
     # One ray per (frame, column): dir + u * right, right = dir turned clockwise on screen.
     pos_row = np.repeat(poses[:, 0].astype(F32), width)  # (N*W,)
@@ -108,7 +125,8 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
     pixel_height = F32(camera.eye_height) - offset[None, :] * (depth / focal)[:, None]  # (N*W, H)
     on_wall = (pixel_height >= 0) & (pixel_height < wall_height)
     texel_row = ((wall_height - pixel_height) * texels_per_cell).astype(np.int64) & mask
-    wall_rgb = textures[wall_texture[:, None], texel_row, texel_col[:, None]]  # (N*W, H, 3)
+    wall_level = _mip_level(depth, camera, textures.shape[1], len(levels))
+    wall_rgb = _sample(levels, wall_texture[:, None], wall_level[:, None], texel_row, texel_col[:, None])  # (N*W, H, 3)
     wall_light = _lighting(scenes, ray_world[:, None], hit_row[:, None], hit_col[:, None], pixel_height)
     wall_pixels = _shade(wall_rgb, wall_shade[:, None] * wall_light)
 
@@ -123,8 +141,9 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
     point_cell_col = np.clip(point_col.astype(np.int64), 0, grid_cols - 1)
     surface = np.where(on_floor[None, :], np.asarray(scenes.floor_texture)[ray_world[:, None], point_cell_row, point_cell_col],
                        np.asarray(scenes.ceiling_texture)[ray_world[:, None], point_cell_row, point_cell_col])
-    surface_rgb = textures[surface, (point_row * texels_per_cell).astype(np.int64) & mask,
-                           (point_col * texels_per_cell).astype(np.int64) & mask]
+    row_level = _mip_level(row_depth, camera, textures.shape[1], len(levels))
+    surface_rgb = _sample(levels, surface, row_level[None, :], (point_row * texels_per_cell).astype(np.int64) & mask,
+                          (point_col * texels_per_cell).astype(np.int64) & mask)
     point_height = np.where(on_floor, F32(0), wall_height)[None, :]
     surface_light = _lighting(scenes, ray_world[:, None], point_row, point_col, point_height)
     row_shade = (F32(1) / (F32(1) + row_depth / F32(camera.shade_half_distance))).astype(F32)

@@ -11,7 +11,10 @@ distance along the view direction (no fisheye).
 Textures repeat every `texture_tile` cells, anchored to the world, so they do
 not swim when the agent moves; a wall column's depth is constant, so its
 texture row is affine in the screen row (exactly perspective correct), and
-floor and ceiling points come from a per-row depth table. Brightness is
+floor and ceiling points come from a per-row depth table. Textures are
+mip-mapped (2x2 box filter per level) so that distant walls and floors do not
+sparkle: a wall column, or a floor or ceiling row, reads the level whose texel
+is no smaller than the world size of one pixel at its depth (depth / focal). Brightness is
 texel * distance shade * face shade * lighting, where lighting is the world's
 ambient level plus its point lights (none in Maze3D): lights on and off are a
 property of the scene arrays, not of this kernel.
@@ -80,10 +83,31 @@ class Scenes(NamedTuple):
     light_count: object
 
 
+def mip_chain(textures: np.ndarray) -> list[np.ndarray]:
+    """(N, T, T, 3) uint8 -> levels (N, T >> k, T >> k, 3), each the rounded 2x2 mean of the one before."""
+    levels = [textures]
+    while levels[-1].shape[1] > 1:
+        previous = levels[-1].astype(np.uint32)
+        count, size = previous.shape[:2]
+        blocks = previous.reshape(count, size // 2, 2, size // 2, 2, CHANNELS).sum(axis=(2, 4))
+        levels.append(((blocks + 2) // 4).astype(np.uint8))
+    return levels
+
+
+def level_depths(camera: CameraConfig, texture_size: int, levels: int) -> np.ndarray:
+    """(levels,) float32: depth from which each mip level is used (2^k texels per pixel)."""
+    texels_per_cell = texture_size / camera.texture_tile
+    return (2.0 ** np.arange(levels) * camera.focal_length / texels_per_cell).astype(np.float32)
+
+
 def pack_textures(textures: np.ndarray) -> np.ndarray:
-    """(N, T, T, 3) uint8 -> (N, T, T) uint32 with R in the low byte: one load per texel."""
-    rgb = textures.astype(np.uint32)
-    return rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)
+    """(N, T, T, 3) uint8 -> (N, S) uint32: every mip level flattened after the one before,
+    R in the low byte, so that a texel is one load."""
+    flat = []
+    for level in mip_chain(textures):
+        rgb = level.astype(np.uint32).reshape(len(textures), -1, CHANNELS)
+        flat.append(rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16))
+    return np.concatenate(flat, axis=1)
 
 
 @ti.data_oriented
@@ -97,16 +121,26 @@ class RayCaster:
         self.camera = camera
         self.texture_size = size
         self.texture_count = count
-        self.textures = ti.field(ti.u32, shape=(count, size, size))
-        self.textures.from_numpy(pack_textures(textures))
+        self.size_bits = size.bit_length() - 1
+        self.levels = self.size_bits + 1
+        packed = pack_textures(textures)
+        self.textures = ti.field(ti.u32, shape=packed.shape)  # (N, all levels' texels)
+        self.textures.from_numpy(packed)
+        level_sizes = size >> np.arange(self.levels)
+        self.level_offset = ti.field(ti.i32, shape=self.levels)  # first texel of each level
+        self.level_offset.from_numpy(np.concatenate([[0], np.cumsum(level_sizes**2)[:-1]]).astype(np.int32))
+        self.level_depth = ti.field(ti.f32, shape=self.levels)
+        self.level_depth.from_numpy(level_depths(camera, size, self.levels))
         self.row_offset = ti.field(ti.f32, shape=camera.height)  # screen rows below the horizon
         self.row_depth = ti.field(ti.f32, shape=camera.height)  # depth of the floor or ceiling seen there
         self.row_shade = ti.field(ti.f32, shape=camera.height)  # distance shade at that depth
+        self.row_level = ti.field(ti.i32, shape=camera.height)  # mip level at that depth
         rows = row_offsets(camera)
         depth = row_depths(camera)
         self.row_offset.from_numpy(rows)
         self.row_depth.from_numpy(depth)
         self.row_shade.from_numpy(distance_shade(depth, camera))
+        self.row_level.from_numpy(mip_level(depth, level_depths(camera, size, self.levels)))
         self.column_plane = ti.field(ti.f32, shape=camera.width)  # right-vector factor per column
         self.column_plane.from_numpy(column_planes(camera))
 
@@ -148,6 +182,19 @@ class RayCaster:
         for channel in ti.static(range(CHANNELS)):
             value = (((texel >> (8 * channel)) & 0xFF) * scale + BRIGHTNESS_ONE // 2) // BRIGHTNESS_ONE
             frames[pixel + channel] = ti.cast(ti.min(value, 255), ti.u8)
+
+    @ti.func
+    def _mip_level(self, depth):
+        level = 0
+        for k in ti.static(range(1, self.levels)):
+            level += ti.cast(depth >= self.level_depth[k], ti.i32)
+        return level
+
+    @ti.func
+    def _texel(self, texture, level, texel_row, texel_col):
+        """Full-resolution texel coordinates, read at a mip level."""
+        level_bits = self.size_bits - level
+        return self.textures[texture, self.level_offset[level] + ((texel_row >> level) << level_bits) + (texel_col >> level)]
 
     @ti.func
     def _lighting(self, w, point_row, point_col, point_height, ambient: ti.template(), lights: ti.template(), light_count: ti.template()):
@@ -233,6 +280,7 @@ class RayCaster:
             cell_row = ti.min(ti.max(cell_row, 0), grid_rows - 1)
             cell_col = ti.min(ti.max(cell_col, 0), grid_cols - 1)
             wall_texture = face_texture[w, cell_row, cell_col, face]
+            wall_level = self._mip_level(depth)
             texel_col = ti.cast(along * texels_per_cell, ti.i32) & texel_mask
             wall_shade = face_shade / (1.0 + depth / self.camera.shade_half_distance)
             has_lights = light_count[w] > 0
@@ -240,42 +288,58 @@ class RayCaster:
             wall_scale = ti.cast(wall_shade * world_ambient * BRIGHTNESS_ONE + 0.5, ti.u32)
             height_per_row = depth / self.camera.focal_length  # world height spanned by one screen row
             pixel = (n * self.camera.height * self.camera.width + x) * CHANNELS
+            row_stride = ti.static(self.camera.width * CHANNELS)
 
-            for y in range(self.camera.height):
-                offset = self.row_offset[y]
-                height = self.camera.eye_height - offset * height_per_row
-                if height >= 0.0 and height < self.camera.wall_height:
-                    texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
-                    texel = self.textures[wall_texture, texel_row, texel_col]
-                    scale = wall_scale
-                    if has_lights:
-                        light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
-                        scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
-                    self._write_pixel(frames, pixel, texel, scale)
-                else:
-                    row_depth = self.row_depth[y]
-                    point_row = pos_row + row_depth * ray_row
-                    point_col = pos_col + row_depth * ray_col
-                    point_cell_row = ti.min(ti.cast(point_row, ti.i32), grid_rows - 1)
-                    point_cell_col = ti.min(ti.cast(point_col, ti.i32), grid_cols - 1)
-                    surface_texture = 0
-                    point_height = 0.0
-                    if offset > 0:
-                        surface_texture = floor_texture[w, point_cell_row, point_cell_col]
-                    else:
-                        surface_texture = ceiling_texture[w, point_cell_row, point_cell_col]
-                        point_height = self.camera.wall_height
-                    texel = self.textures[
-                        surface_texture,
-                        ti.cast(point_row * texels_per_cell, ti.i32) & texel_mask,
-                        ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask,
-                    ]
-                    light = world_ambient
-                    if has_lights:
-                        light = self._lighting(w, point_row, point_col, point_height, ambient, lights, light_count)
-                    scale = ti.cast(self.row_shade[y] * light * BRIGHTNESS_ONE + 0.5, ti.u32)
-                    self._write_pixel(frames, pixel, texel, scale)
-                pixel += self.camera.width * CHANNELS
+            # Heights fall monotonically down the column: ceiling rows, wall rows, floor rows.
+            y = 0
+            while y < self.camera.height and self.camera.eye_height - self.row_offset[y] * height_per_row >= self.camera.wall_height:
+                self._surface_pixel(frames, pixel, y, w, pos_row, pos_col, ray_row, ray_col, ceiling_texture,
+                                    self.camera.wall_height, world_ambient, has_lights, ambient, lights, light_count)
+                pixel += row_stride
+                y += 1
+            while y < self.camera.height:
+                height = self.camera.eye_height - self.row_offset[y] * height_per_row
+                if height < 0.0:
+                    break
+                texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
+                texel = self._texel(wall_texture, wall_level, texel_row, texel_col)
+                scale = wall_scale
+                if has_lights:
+                    light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
+                    scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
+                self._write_pixel(frames, pixel, texel, scale)
+                pixel += row_stride
+                y += 1
+            while y < self.camera.height:
+                self._surface_pixel(frames, pixel, y, w, pos_row, pos_col, ray_row, ray_col, floor_texture,
+                                    0.0, world_ambient, has_lights, ambient, lights, light_count)
+                pixel += row_stride
+                y += 1
+
+    @ti.func
+    def _surface_pixel(
+        self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col, surface_texture: ti.template(),
+        surface_height, world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+    ):
+        """One floor or ceiling pixel: the point the row's ray meets the plane, its cell's texture."""
+        texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
+        texel_mask = ti.static(self.texture_size - 1)
+        row_depth = self.row_depth[y]
+        point_row = pos_row + row_depth * ray_row
+        point_col = pos_col + row_depth * ray_col
+        # The point is nearer than the column's wall, so inside the grid; min() guards rounding.
+        cell_row = ti.min(ti.cast(point_row, ti.i32), surface_texture.shape[1] - 1)
+        cell_col = ti.min(ti.cast(point_col, ti.i32), surface_texture.shape[2] - 1)
+        texel = self._texel(
+            surface_texture[w, cell_row, cell_col],
+            self.row_level[y],
+            ti.cast(point_row * texels_per_cell, ti.i32) & texel_mask,
+            ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask,
+        )
+        light = world_ambient
+        if has_lights:
+            light = self._lighting(w, point_row, point_col, surface_height, ambient, lights, light_count)
+        self._write_pixel(frames, pixel, texel, ti.cast(self.row_shade[y] * light * BRIGHTNESS_ONE + 0.5, ti.u32))
 
 
 def row_offsets(camera: CameraConfig) -> np.ndarray:
@@ -299,6 +363,12 @@ def column_planes(camera: CameraConfig) -> np.ndarray:
 def distance_shade(depth, camera: CameraConfig):
     """Brightness factor at a depth: 1 at the eye, 1/2 at `shade_half_distance`."""
     return (1.0 / (1.0 + depth / np.float32(camera.shade_half_distance))).astype(np.float32)
+
+
+def mip_level(depth, level_depth: np.ndarray):
+    """Mip level at each depth: how many level thresholds after the first it has passed."""
+    depth = np.asarray(depth, dtype=np.float32)
+    return (depth[..., None] >= level_depth[1:]).sum(axis=-1).astype(np.int32)
 
 
 def pose_views(poses) -> np.ndarray:

@@ -1,0 +1,229 @@
+"""Maze3D: B textured mazes seen in first person, continuous poses, one render launch per step.
+
+Poses are continuous: (row, col) in grid cells (a cell is about 40 cm; cell
+(r, c) covers [r, r+1) x [c, c+1)) and an orientation index (0 east, 1 north,
+2 west, 3 south); turns are exact 90 degree turns. FORWARD moves one cell
+along the orientation plus Gaussian noise of `step_noise` of the step in each
+of the two directions (along and across), and stops where the agent, a disc of
+`agent_radius`, first touches a wall. The belief cell of a pose is its grid
+cell and orientation.
+
+Memory images are first-person frames at the centre of every free cell whose
+row and column are multiples of `memory_stride`, in all 4 orientations, all
+environments in one render launch (about 1/16 of the states for a stride of 4).
+"""
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
+from anl_ti.envs.maze2d import episode_rngs
+from anl_ti.errors import AnlError
+from anl_ti.textures import SPLITS, TextureBank, make_texture_bank
+from anl_ti.maze import random_design
+from anl_ti.world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
+from kernels.raycast import CameraConfig, RayCaster
+
+QUARTER_TURN = math.pi / 2
+# Sweeping a move in sub-steps this small (in cells) cannot skip a wall cell or
+# a corner; bisection then finds the contact point to CONTACT_TOLERANCE.
+SUB_STEP = 0.05
+CONTACT_TOLERANCE = 1e-4
+
+
+@dataclass(frozen=True)
+class Maze3DConfig:
+    world: WorldConfig = field(default_factory=WorldConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    landmarks: int = 10  # K landmark faces per maze
+    textures: str = "seen"  # the split landmark textures are drawn from
+    texture_seed: int = 0  # the texture bank
+    episode_length: int = 30
+    step_length: float = 1.0  # cells per FORWARD
+    step_noise: float = 0.05  # standard deviation of each displacement component, as a share of the step
+    agent_radius: float = 0.25  # cells (10 cm)
+    memory_stride: int = 4  # memory images at every 4th cell in row and column
+
+    def __post_init__(self):
+        self.world.validate()
+        if self.landmarks not in LANDMARK_COUNTS:
+            raise AnlError(f"landmarks must be one of {LANDMARK_COUNTS}, got {self.landmarks}")
+        if self.textures not in SPLITS:
+            raise AnlError(f"unknown texture split '{self.textures}' (choose from {', '.join(SPLITS)})")
+        if not 0 < self.agent_radius < 0.5:
+            raise AnlError(f"agent radius must be in (0, 0.5) cells, got {self.agent_radius}")
+        if self.episode_length < 1 or self.memory_stride < 1:
+            raise AnlError("episode length and memory stride must be positive")
+
+
+@dataclass(frozen=True)
+class MemoryImages:
+    images: torch.Tensor  # (M, H, W, 3) uint8
+    poses: torch.Tensor  # (M, 3) float32 row, col, orientation
+    cells: torch.Tensor  # (M, 3) int64 belief cell: row, col, orientation
+    env: torch.Tensor  # (M,) int64 environment each image belongs to
+    stride: int
+
+
+@functools.lru_cache(maxsize=4)
+def shared_ray_caster(texture_seed: int, camera: CameraConfig) -> RayCaster:
+    """One renderer per texture bank and camera in a process, so its kernel compiles once."""
+    return RayCaster(make_texture_bank(texture_seed).images, camera)
+
+
+def disc_hits_wall(occupancy: np.ndarray, env: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """(K,) bool: the disc at centre (K, 2) row, col overlaps a wall cell (or leaves the grid) of its env."""
+    rows, cols = occupancy.shape[1:]
+    base = np.floor(centre).astype(np.int64)  # (K, 2)
+    hits = np.zeros(len(centre), dtype=bool)
+    for d_row in (-1, 0, 1):  # radius < 0.5: only the 3x3 neighbourhood can touch
+        for d_col in (-1, 0, 1):
+            cell_row, cell_col = base[:, 0] + d_row, base[:, 1] + d_col
+            inside = (cell_row >= 0) & (cell_row < rows) & (cell_col >= 0) & (cell_col < cols)
+            wall = ~inside
+            wall[inside] = occupancy[env[inside], cell_row[inside], cell_col[inside]] != 0
+            # Distance from the centre to the nearest point of that cell.
+            gap_row = np.maximum(np.maximum(cell_row - centre[:, 0], centre[:, 0] - (cell_row + 1)), 0)
+            gap_col = np.maximum(np.maximum(cell_col - centre[:, 1], centre[:, 1] - (cell_col + 1)), 0)
+            hits |= wall & (gap_row**2 + gap_col**2 < radius**2)
+    return hits
+
+
+def sweep(occupancy: np.ndarray, start: np.ndarray, displacement: np.ndarray, radius: float) -> np.ndarray:
+    """(B, 2) positions after moving each disc along its displacement until it first touches a wall."""
+    env = np.arange(len(start))
+    samples = max(1, int(np.ceil(np.abs(displacement).max(initial=0.0) / SUB_STEP)))
+    free_share = np.zeros(len(start))  # share of the move known to be free
+    blocked_share = np.full(len(start), np.inf)
+    for k in range(1, samples + 1):
+        share = k / samples
+        moving = np.isinf(blocked_share)
+        if not moving.any():
+            break
+        hit = disc_hits_wall(occupancy, env[moving], start[moving] + share * displacement[moving], radius)
+        index = np.nonzero(moving)[0]
+        blocked_share[index[hit]] = share
+        free_share[index[~hit]] = share
+    # Bisect between the last free and the first blocked sample to stop at contact.
+    blocked = np.nonzero(np.isfinite(blocked_share))[0]
+    low, high = free_share[blocked], blocked_share[blocked]
+    while len(blocked) and np.max(high - low) * np.abs(displacement[blocked]).max() > CONTACT_TOLERANCE:
+        middle = (low + high) / 2
+        hit = disc_hits_wall(occupancy, blocked, start[blocked] + middle[:, None] * displacement[blocked], radius)
+        high = np.where(hit, middle, high)
+        low = np.where(hit, low, middle)
+    free_share[blocked] = low
+    return start + free_share[:, None] * displacement
+
+
+def random_start(world: World, radius: float, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """A uniformly random position where a disc of `radius` is free, and an orientation."""
+    free = world.free_cells()
+    occupancy = world.occupancy[None]
+    while True:
+        position = free[rng.integers(len(free))] + rng.random(2)
+        if not disc_hits_wall(occupancy, np.zeros(1, dtype=np.int64), position[None], radius)[0]:
+            return position, int(rng.integers(NUM_ORIENTATIONS))
+
+
+class Maze3D:
+    """B Maze3D environments stepped together; frames are fresh (B, H, W, 3) uint8 tensors."""
+
+    def __init__(self, config: Maze3DConfig, batch_size: int):
+        if batch_size < 1:
+            raise AnlError(f"batch size must be positive, got {batch_size}")
+        self.config = config
+        self.batch_size = batch_size
+        self.bank: TextureBank = make_texture_bank(config.texture_seed)
+        self.renderer = shared_ray_caster(config.texture_seed, config.camera)
+        self.worlds: list[World] = []
+        self.scenes = None
+        self.positions = np.zeros((batch_size, 2))  # (B, 2) float64 row, col
+        self.orientations = np.zeros(batch_size, dtype=np.int64)  # (B,)
+        self.step_count = 0
+        self._rngs = episode_rngs(None, batch_size)
+
+    def reset(self, seed: int | None = None, designs: np.ndarray | None = None):
+        """Start B episodes on the given (B, m, m) designs or on fresh ones; new landmarks
+        and landmark textures every episode. Returns (frames, info)."""
+        if seed is not None:
+            self._rngs = episode_rngs(seed, self.batch_size)
+        world_config = self.config.world
+        if designs is not None and len(designs) != self.batch_size:
+            raise AnlError(f"expected {self.batch_size} designs, got {len(designs)}")
+        pool = self.bank.split(self.config.textures)
+        self.worlds = []
+        for b, rng in enumerate(self._rngs):
+            design = designs[b] if designs is not None else random_design(world_config.design_size, world_config.generator, rng)
+            self.worlds.append(build_world(np.asarray(design), world_config, self.bank, self.config.landmarks, pool, rng))
+        self.scenes = stack_worlds(self.worlds)
+        for b, rng in enumerate(self._rngs):
+            self.positions[b], self.orientations[b] = random_start(self.worlds[b], self.config.agent_radius, rng)
+        self.step_count = 0
+        return self.render(), self._info()
+
+    def step(self, actions):
+        """Apply (B,) actions. Returns (frames, done, info)."""
+        if self.scenes is None:
+            raise AnlError("call reset() before step()")
+        if self.step_count >= self.config.episode_length:
+            raise AnlError("the episode is over: call reset() first")
+        actions = np.asarray(actions, dtype=np.int64).reshape(-1)
+        if actions.shape != (self.batch_size,) or np.any((actions < 0) | (actions >= len(Action))):
+            raise AnlError(f"expected {self.batch_size} actions in 0..{len(Action) - 1}")
+        self.orientations = np.where(actions == Action.TURN_LEFT, (self.orientations + 1) % NUM_ORIENTATIONS, self.orientations)
+        self.orientations = np.where(actions == Action.TURN_RIGHT, (self.orientations - 1) % NUM_ORIENTATIONS, self.orientations)
+        forward = np.nonzero(actions == Action.FORWARD)[0]
+        if len(forward):
+            step = np.array(ORIENTATION_STEP, dtype=np.float64)[self.orientations[forward]]  # (F, 2) d_row, d_col
+            noise = np.stack([self._rngs[b].normal(0.0, self.config.step_noise, 2) for b in forward])
+            displacement = self.config.step_length * (step + noise)
+            occupancy = self.scenes.occupancy[forward]
+            self.positions[forward] = sweep(occupancy, self.positions[forward], displacement, self.config.agent_radius)
+        self.step_count += 1
+        done = torch.full((self.batch_size,), self.step_count == self.config.episode_length, dtype=torch.bool)
+        return self.render(), done, self._info()
+
+    def render(self) -> torch.Tensor:
+        """(B, H, W, 3) uint8 frames at the current poses."""
+        frames = torch.empty(self.batch_size, self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
+        return self.renderer.render(self._render_poses(self.positions, self.orientations), self.scenes, out=frames)
+
+    def memory_images(self) -> MemoryImages:
+        """Frames at every `memory_stride`-th free cell centre, 4 orientations, all environments."""
+        stride = self.config.memory_stride
+        cells, envs = [], []
+        for b, world in enumerate(self.worlds):
+            free = world.free_cells()  # (F, 2)
+            on_grid = free[(free[:, 0] % stride == 0) & (free[:, 1] % stride == 0)]
+            cells.append(np.repeat(on_grid, NUM_ORIENTATIONS, axis=0))
+            envs.append(np.full(len(on_grid) * NUM_ORIENTATIONS, b))
+        cells = np.concatenate(cells)
+        envs = np.concatenate(envs)
+        orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
+        positions = cells + 0.5
+        images = torch.empty(len(cells), self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
+        self.renderer.render(self._render_poses(positions, orientations), self.scenes, world_index=envs, out=images)
+        return MemoryImages(
+            images=images,
+            poses=torch.from_numpy(np.column_stack([positions, orientations]).astype(np.float32)),
+            cells=torch.from_numpy(np.column_stack([cells, orientations]).astype(np.int64)),
+            env=torch.from_numpy(envs.astype(np.int64)),
+            stride=stride,
+        )
+
+    def belief_cells(self) -> np.ndarray:
+        """(B, 3) int64 belief cell of every environment: row, col, orientation."""
+        return np.column_stack([np.floor(self.positions).astype(np.int64), self.orientations])
+
+    @staticmethod
+    def _render_poses(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        """(K, 3) row, col, angle for the renderer."""
+        return np.column_stack([positions, orientations * QUARTER_TURN])
+
+    def _info(self) -> dict:
+        pose = np.column_stack([self.positions, self.orientations]).astype(np.float32)
+        return {"pose": torch.from_numpy(pose), "cell": torch.from_numpy(self.belief_cells())}
