@@ -95,6 +95,22 @@ def evaluate(env, size, episode_length, method, mazes_file, checkpoint, episodes
     _print_result(result, as_json, _format_eval_line(result))
 
 
+@main.command()
+@click.argument("env", type=click.Choice(["maze3d"]))
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--landmarks", type=int, default=10, show_default=True, help="0, 5 or 10")
+@click.option("--unseen-textures", is_flag=True, help="landmark textures from the unseen split")
+@click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
+@_fails_cleanly
+def render(env, seed, landmarks, unseen_textures, output):
+    """Write a sheet: the top-down map and first-person frames at a few poses."""
+    from anl_ti.render_sheet import SheetConfig, write_sheet
+
+    textures = "unseen" if unseen_textures else "seen"
+    write_sheet(SheetConfig(seed=seed, landmarks=landmarks, textures=textures), output)
+    click.echo(f"{env} seed={seed} landmarks={landmarks} textures={textures} -> {output}")
+
+
 @main.group()
 def bench():
     """Speed benchmarks, each against a reference run side by side."""
@@ -126,6 +142,27 @@ def bench_filter(episodes, as_json):
 
     result = run_bench(FilterBenchConfig(episodes=episodes))
     _print_result(result, as_json, _format_filter_bench(result))
+
+
+def _format_render_bench(result: dict) -> str:
+    return "\n".join(
+        f"render B={row['batch']}: taichi {row['taichi_frames_per_second']:.0f} frames/s, "
+        f"numpy reference {row['reference_frames_per_second']:.0f} frames/s, x{row['ratio']:.0f} "
+        f"({result['threads']} threads)"
+        for row in result["render"]
+    )
+
+
+@bench.command(name="render")
+@click.option("--batch", "batches", type=int, multiple=True, help="frames per launch (repeatable; default 1, 64, 1024)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_render(batches, as_json):
+    """Frames/s of the Taichi ray caster and of the NumPy reference, side by side."""
+    from anl_ti.render_bench import DEFAULT_BATCHES, RenderBenchConfig, bench_render as run_bench
+
+    result = run_bench(RenderBenchConfig(batches=tuple(batches) or DEFAULT_BATCHES))
+    _print_result(result, as_json, _format_render_bench(result))
 
 
 if __name__ == "__main__":
