@@ -1,0 +1,164 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS, Action
+from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, disc_hits_wall, sweep
+from anl_ti.errors import AnlError
+from cli import main
+
+CONFIG = Maze3DConfig()
+RADIUS = CONFIG.agent_radius
+
+
+@pytest.fixture(scope="module")
+def env():
+    return Maze3D(CONFIG, batch_size=4)
+
+
+def test_reset_gives_frames_and_the_true_pose(env):
+    frames, info = env.reset(seed=0)
+    assert frames.dtype == torch.uint8 and frames.shape == (4, 60, 108, 3)
+    pose, cell = info["pose"], info["cell"]
+    assert torch.equal(cell[:, :2], pose[:, :2].floor().long()) and torch.equal(cell[:, 2], pose[:, 2].long())
+    for b, world in enumerate(env.worlds):
+        assert world.occupancy[cell[b, 0], cell[b, 1]] == FREE
+
+
+def test_turning_four_times_returns_the_same_frame(env):
+    start, _ = env.reset(seed=1)
+    for turn in (Action.TURN_LEFT, Action.TURN_RIGHT):
+        frames = [env.step(np.full(4, turn))[0] for _ in range(NUM_ORIENTATIONS)]
+        assert torch.equal(frames[-1], start)
+        assert not torch.equal(frames[0], start)
+
+
+def test_collisions_never_put_the_agent_inside_a_wall():
+    env = Maze3D(Maze3DConfig(episode_length=400), batch_size=8)
+    env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    moved = 0.0
+    for _ in range(400):
+        before = env.positions.copy()
+        # Mostly forward, so that the agents keep running into walls and corners.
+        actions = rng.choice(len(Action), size=8, p=[0.15, 0.15, 0.7])
+        _, _, info = env.step(actions)
+        after = env.positions
+        moved += np.abs(after - before).sum()
+        envs = np.arange(8)
+        # Slightly smaller disc: contact is allowed, overlap is not; and the whole path is free.
+        for share in np.linspace(0, 1, 21):
+            assert not disc_hits_wall(env.scenes.occupancy, envs, before + share * (after - before), RADIUS - 1e-3).any()
+        cell = info["cell"].numpy()
+        assert np.all(env.scenes.occupancy[envs, cell[:, 0], cell[:, 1]] == FREE)
+    assert moved > 8 * 400 * 0.2  # they did move
+
+
+def test_forward_moves_one_cell_with_five_percent_noise():
+    env = Maze3D(CONFIG, batch_size=64)
+    env.reset(seed=3)
+    env.positions[:] = 0  # place every agent where it has room ahead (east) and beside
+    for b, world in enumerate(env.worlds):
+        free = np.argwhere(world.occupancy == FREE)
+        for row, col in free[np.random.default_rng(b).permutation(len(free))]:
+            if np.all(world.occupancy[row - 1 : row + 2, col : col + 4] == FREE):  # room ahead and beside
+                env.positions[b] = (row + 0.5, col + 0.5)
+                break
+    assert np.all(env.positions > 0)
+    env.orientations[:] = 0
+    before = env.positions.copy()
+    env.step(np.full(64, Action.FORWARD))
+    step = env.positions - before  # (B, 2) d_row, d_col; east is +col
+    assert abs(step[:, 1].mean() - 1.0) < 0.03 and abs(step[:, 0].mean()) < 0.03
+    assert 0.03 < step[:, 1].std() < 0.07 and 0.03 < step[:, 0].std() < 0.07
+
+
+def test_sweep_stops_at_contact_and_never_cuts_a_corner():
+    occupancy = np.zeros((1, 10, 10), dtype=np.uint8)
+    occupancy[0, :, 6] = 1
+    stopped = sweep(occupancy, np.array([[5.5, 3.5]]), np.array([[0.0, 4.0]]), RADIUS)
+    assert stopped[0, 1] == pytest.approx(6 - RADIUS, abs=1e-3)
+    # Two cells touching at a corner: a diagonal move between them is blocked.
+    corner = np.zeros((1, 10, 10), dtype=np.uint8)
+    corner[0, 4, 5] = corner[0, 5, 4] = 1
+    stopped = sweep(corner, np.array([[5.6, 5.6]]), np.array([[-1.2, -1.2]]), RADIUS)
+    assert stopped[0, 0] > 5 and stopped[0, 1] > 5
+
+
+def test_same_seed_same_episode():
+    episodes = []
+    for _ in range(2):
+        env = Maze3D(CONFIG, batch_size=3)
+        frames = [env.reset(seed=7)[0]]
+        actions = np.random.default_rng(0).integers(len(Action), size=(10, 3))
+        frames += [env.step(a)[0] for a in actions]
+        episodes.append((torch.stack(frames), env.positions.copy()))
+    assert torch.equal(episodes[0][0], episodes[1][0]) and np.array_equal(episodes[0][1], episodes[1][1])
+    other = Maze3D(CONFIG, batch_size=3)
+    assert not torch.equal(other.reset(seed=8)[0], episodes[0][0][0])
+
+
+def test_landmark_textures_are_drawn_again_every_episode():
+    env = Maze3D(Maze3DConfig(landmarks=10, textures="unseen"), batch_size=2)
+    env.reset(seed=0)
+    designs = np.stack([world.design for world in env.worlds])
+    first = [[lm.texture for lm in w.landmarks] for w in env.worlds]
+    env.reset(designs=designs)
+    second = [[lm.texture for lm in w.landmarks] for w in env.worlds]
+    assert first != second
+    assert set(np.ravel(first + second)) <= set(env.bank.unseen.tolist())
+
+
+def test_memory_images_are_about_six_percent_of_the_states_and_match_their_poses(env):
+    env.reset(seed=4)
+    memory = env.memory_images()
+    states = sum(int((w.occupancy == FREE).sum()) for w in env.worlds) * NUM_ORIENTATIONS
+    assert 0.05 < len(memory.images) / states < 0.08
+    cells = memory.cells.numpy()
+    assert np.all(cells[:, :2] % CONFIG.memory_stride == 0)
+    assert np.array_equal(memory.poses[:, :2].numpy(), cells[:, :2] + 0.5)
+    assert np.all(np.bincount(cells[:, 2]) == len(cells) // NUM_ORIENTATIONS)
+    pick = np.random.default_rng(0).choice(len(cells), size=6, replace=False)
+    poses = memory.poses.numpy()[pick].astype(np.float64)
+    poses[:, 2] *= QUARTER_TURN
+    alone = env.renderer.render(poses, env.scenes, world_index=memory.env.numpy()[pick].astype(np.int32))
+    assert np.array_equal(alone, memory.images.numpy()[pick])
+
+
+def test_bad_actions_are_clear_errors(env):
+    env.reset(seed=0)
+    with pytest.raises(AnlError):
+        env.step(np.full(4, 3))
+    with pytest.raises(AnlError):
+        env.step(np.zeros(3, dtype=int))
+    with pytest.raises(AnlError, match="landmarks"):
+        Maze3DConfig(landmarks=7)
+
+
+def test_cli_render_writes_a_sheet(tmp_path):
+    output = tmp_path / "sheet.png"
+    result = CliRunner().invoke(main, ["render", "maze3d", "--seed", "1", "--landmarks", "5", "--unseen-textures",
+                                       "-o", str(output)])
+    assert result.exit_code == 0, result.output
+    sheet = cv2.imread(str(output))
+    assert sheet is not None and sheet.shape[0] > 300 and sheet.shape[1] > 600
+    assert list(tmp_path.iterdir()) == [output]  # written atomically: no temporary left behind
+
+
+@pytest.mark.parametrize("arguments", [["--landmarks", "3"], ["-o", "/no/such/dir/x.png"], ["-o", "sheet.jpg"]])
+def test_cli_render_bad_input_is_one_line_and_exit_2(arguments):
+    arguments = arguments if "-o" in arguments else arguments + ["-o", "x.png"]
+    result = CliRunner().invoke(main, ["render", "maze3d", *arguments])
+    assert result.exit_code == 2
+    assert result.output.count("\n") == 1 and "Traceback" not in result.output
+
+
+def test_cli_bench_render_reports_both_renderers():
+    result = CliRunner().invoke(main, ["bench", "render", "--batch", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    row = json.loads(result.output)["render"][0]
+    assert row["batch"] == 2 and row["taichi_frames_per_second"] > 0 and row["reference_frames_per_second"] > 0

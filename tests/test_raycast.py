@@ -1,0 +1,123 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from anl_ti.envs.maze3d import random_start, shared_ray_caster
+from anl_ti.render_reference import render_reference
+from anl_ti.textures import make_texture_bank
+from anl_ti.world import Lighting, WorldConfig, random_world, stack_worlds
+from kernels.raycast import CameraConfig, RayCaster, Scenes, mip_chain
+
+CAMERA = CameraConfig()
+# Kernel and reference may differ by more than one grey level on this share of
+# pixels at most (float rounding at a texel or wall edge); measured: 0.
+MAX_DISAGREEING_SHARE = 1e-3
+RED, GREEN, BLUE = 0, 1, 2
+
+
+def _random_frames(count, seed):
+    """Poses at any angle in several worlds, one of them lit by two point lights."""
+    rng = np.random.default_rng(seed)
+    bank = make_texture_bank(0)
+    worlds = [random_world(WorldConfig(), bank, 10, "seen", rng) for _ in range(4)]
+    lights = np.array([[20, 20, 5, 2.0, 6.0], [40, 50, 1, 1.5, 10.0]], dtype=np.float32)
+    worlds.append(dataclasses.replace(worlds[0], lighting=Lighting(0.3, lights)))
+    world_index = np.arange(count, dtype=np.int32) % len(worlds)
+    poses = np.array([(*random_start(worlds[w], 0.25, rng)[0], rng.uniform(0, 2 * np.pi)) for w in world_index])
+    return bank, stack_worlds(worlds), poses, world_index
+
+
+def test_taichi_frames_equal_the_numpy_reference():
+    bank, scenes, poses, world_index = _random_frames(40, seed=11)
+    frames = shared_ray_caster(0, CAMERA).render(poses, scenes, world_index)
+    expected = render_reference(bank.images, CAMERA, poses, scenes, world_index)
+    difference = np.abs(frames.astype(np.int16) - expected.astype(np.int16)).max(axis=-1)
+    assert (difference > 1).mean() <= MAX_DISAGREEING_SHARE
+    assert frames.std() > 10  # not a blank picture that would agree trivially
+
+
+def _solid_bank():
+    """Wall red, floor green, ceiling blue, so every pixel says what it shows."""
+    textures = np.zeros((3, 64, 64, 3), dtype=np.uint8)
+    for index, channel in enumerate((RED, GREEN, BLUE)):
+        textures[index, ..., channel] = 200
+    return textures
+
+
+def _room_scene(wall_col, rows=100, cols=70):
+    """A room wide enough that every column of a pose facing east sees the wall at `wall_col`."""
+    occupancy = np.zeros((1, rows, cols), dtype=np.uint8)
+    occupancy[:, [0, -1]] = 1
+    occupancy[:, :, [0, -1]] = 1
+    occupancy[:, :, wall_col:] = 1
+    return Scenes(
+        occupancy=occupancy,
+        face_texture=np.zeros((1, rows, cols, 4), dtype=np.int32),
+        floor_texture=np.ones((1, rows, cols), dtype=np.int32),
+        ceiling_texture=np.full((1, rows, cols), 2, dtype=np.int32),
+        ambient=np.ones(1, dtype=np.float32),
+        lights=np.zeros((1, 1, 5), dtype=np.float32),
+        light_count=np.zeros(1, dtype=np.int32),
+    )
+
+
+@pytest.fixture(scope="module")
+def solid_caster():
+    return RayCaster(_solid_bank(), CAMERA)
+
+
+@pytest.mark.parametrize("distance", [3.0, 6.0, 10.0, 20.0, 41.5])
+def test_wall_facing_the_agent_has_the_expected_height(solid_caster, distance):
+    wall_col = 60
+    frame = solid_caster.render([(50.5, wall_col - distance, 0.0)], _room_scene(wall_col))[0]
+    shows = frame.argmax(axis=-1)  # (H, W) channel: red wall, green floor, blue ceiling
+    expected = min(CAMERA.height, CAMERA.focal_length * CAMERA.wall_height / distance)
+    for column in range(CAMERA.width):  # a wall square to the view has one depth in every column
+        wall_rows = np.nonzero(shows[:, column] == RED)[0]
+        assert abs(len(wall_rows) - expected) <= 1
+        assert np.all(np.diff(wall_rows) == 1)  # one unbroken run
+        assert np.all(shows[: wall_rows[0], column] == BLUE) and np.all(shows[wall_rows[-1] + 1 :, column] == GREEN)
+
+
+def test_walls_darken_with_distance(solid_caster):
+    near = solid_caster.render([(50.5, 55.0, 0.0)], _room_scene(60))[0]
+    far = solid_caster.render([(50.5, 20.0, 0.0)], _room_scene(60))[0]
+    centre = CAMERA.height // 2, CAMERA.width // 2
+    assert near[centre][RED] > far[centre][RED] > 0
+
+
+def test_frames_are_written_into_the_given_tensor_without_a_copy():
+    bank, scenes, poses, world_index = _random_frames(6, seed=2)
+    caster = shared_ray_caster(0, CAMERA)
+    out = torch.zeros(6, CAMERA.height, CAMERA.width, 3, dtype=torch.uint8)
+    pointer = out.data_ptr()
+    result = caster.render(poses, scenes, world_index, out=out)
+    assert result is out and out.data_ptr() == pointer
+    assert np.array_equal(out.numpy(), caster.render(poses, scenes, world_index))
+    with pytest.raises(ValueError):
+        caster.render(poses, scenes, world_index, out=np.zeros((6, CAMERA.width, CAMERA.height, 3), np.uint8).transpose(0, 2, 1, 3))
+
+
+def test_lights_are_a_property_of_the_world():
+    bank, scenes, poses, world_index = _random_frames(5, seed=4)
+    caster = shared_ray_caster(0, CAMERA)
+    dark = scenes._replace(ambient=np.full(5, 0.3, np.float32), light_count=np.zeros(5, np.int32))
+    lit_lights = np.zeros((5, 1, 5), np.float32)
+    lit_lights[:, 0] = np.column_stack([poses[:, 0], poses[:, 1], np.full(5, 3.0), np.ones(5), np.full(5, 8.0)])
+    lit = dark._replace(lights=lit_lights, light_count=np.ones(5, np.int32))
+    frames_dark = caster.render(poses, dark, world_index).astype(float)
+    frames_lit = caster.render(poses, lit, world_index).astype(float)
+    frames_full = caster.render(poses, scenes, world_index).astype(float)
+    assert frames_dark.mean() < frames_lit.mean() and frames_dark.mean() < frames_full.mean()
+    assert np.array_equal(caster.render(poses, lit._replace(light_count=np.zeros(5, np.int32)), world_index), frames_dark)
+
+
+def test_mip_levels_are_2x2_means():
+    textures = make_texture_bank(0).images[:5]
+    levels = mip_chain(textures)
+    assert [level.shape[1] for level in levels] == [64, 32, 16, 8, 4, 2, 1]
+    for finer, coarser in zip(levels, levels[1:]):
+        blocks = finer.astype(np.int32).reshape(5, coarser.shape[1], 2, coarser.shape[1], 2, 3).mean(axis=(2, 4))
+        assert np.abs(blocks - coarser).max() <= 0.5
