@@ -131,9 +131,9 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
         tiles.append(np.full_like(tiles[0], 255))
     rows = [np.concatenate(tiles[k : k + FRAME_COLUMNS], axis=1) for k in range(0, len(tiles), FRAME_COLUMNS)]
     frame_block = np.concatenate(rows, axis=0)
-    title = (f"maze3d seed {config.seed}, {config.landmarks} landmarks, {config.textures} textures, "
-             f"{env.config.world.design_size}x{env.config.world.design_size} design on a "
-             f"{env.worlds[0].occupancy.shape[0]}-cell grid")
+    grid = env.worlds[0].occupancy.shape[0]
+    design = env.config.world.design_size
+    title = f"maze3d seed {config.seed}, {config.landmarks} landmarks ({config.textures}), {design}x{design} design, {grid}x{grid} grid"
     map_block = _label(_draw_map(env, poses), title)
     height = max(map_block.shape[0], frame_block.shape[0])
     sheet = np.concatenate(
