@@ -111,6 +111,68 @@ def render(env, seed, landmarks, unseen_textures, output):
     click.echo(f"{env} seed={seed} landmarks={landmarks} textures={textures} -> {output}")
 
 
+def _format_progress(figures: dict) -> str:
+    return (
+        f"steps={figures['steps']} steps/s={figures['steps_per_second']:.0f} "
+        f"train_acc={figures['train_acc']:.3f} best_val={figures['best_validation_acc']:.3f} "
+        f"elapsed={figures['seconds'] / 60:.1f}min"
+    )
+
+
+def _training_reporter():
+    """Progress on one rewritten stderr line (on a terminal); a line per validation."""
+    on_terminal = sys.stderr.isatty()
+
+    def report(kind: str, figures: dict) -> None:
+        if kind == "progress" and on_terminal:
+            click.echo("\r" + _format_progress(figures), err=True, nl=False)
+        elif kind == "validation":
+            click.echo(
+                ("\n" if on_terminal else "")
+                + f"validation acc={figures['validation_acc']:.3f} best={figures['best_validation_acc']:.3f} "
+                f"steps={figures['steps']} steps/s={figures['steps_per_second']:.0f} elapsed={figures['seconds'] / 60:.1f}min",
+                err=True,
+            )
+
+    return report
+
+
+@main.command()
+@click.argument("env", type=click.Choice(["maze2d"]))
+@click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
+@click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
+@click.option("-j", "workers", type=int, default=2, show_default=True, help="worker processes")
+@click.option("--envs", "envs_per_worker", type=int, default=32, show_default=True, help="environments per worker")
+@click.option("--minutes", type=float, default=None, help="wall-clock budget")
+@click.option("--steps", type=int, default=None, help="environment-step budget")
+@click.option("--lr", "learning_rate", type=float, default=1e-3, show_default=True, help="Adam learning rate")
+@click.option("--eval-every", "eval_every_seconds", type=float, default=60.0, show_default=True, help="seconds between validations")
+@click.option("--validation", "validation_episodes", type=int, default=500, show_default=True, help="validation episodes")
+@click.option("-o", "output", type=click.Path(dir_okay=False), default=None, help="checkpoint (default: checkpoints/maze2d-mM-lL.pt)")
+@click.option("--resume", is_flag=True, help="continue the run saved in -o")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
+@_fails_cleanly
+def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, eval_every_seconds,
+          validation_episodes, output, resume, seed, as_json):
+    """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
+    from anl_ti.a3c import TrainConfig, train as run_training
+    from anl_ti.checkpoint import default_checkpoint_path
+
+    config = TrainConfig(
+        size=size, episode_length=episode_length, output=output or str(default_checkpoint_path(size, episode_length)),
+        workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
+        eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
+    )
+    result = run_training(config, None if as_json else _training_reporter())
+    figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
+    line = (
+        f"{env} m={size} l={episode_length} steps={result.steps} steps/s={result.steps_per_second:.0f} "
+        f"best_val_acc={result.best_validation_acc:.3f} time={result.seconds / 60:.1f}min -> {result.output}"
+    )
+    _print_result(figures, as_json, line)
+
+
 @main.group()
 def bench():
     """Speed benchmarks, each against a reference run side by side."""

@@ -1,7 +1,9 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
 from dataclasses import dataclass
 
+from anl_ti.agent import PolicyAgent
 from anl_ti.baselines import MarkovLocalization
+from anl_ti.checkpoint import default_checkpoint_path, load_policy
 from anl_ti.errors import AnlError
 
 
@@ -19,7 +21,15 @@ def _markov(spec: MethodSpec):
     return MarkovLocalization()
 
 
-BUILDERS = {"markov": _markov}
+def _anl(spec: MethodSpec):
+    path = spec.checkpoint or default_checkpoint_path(spec.size, spec.episode_length)
+    if spec.checkpoint is None and not path.exists():
+        raise AnlError(f"no shipped checkpoint for m={spec.size} l={spec.episode_length}; pass --checkpoint FILE")
+    policy, _ = load_policy(path, spec.size, spec.episode_length)
+    return PolicyAgent(policy)
+
+
+BUILDERS = {"anl": _anl, "markov": _markov}
 
 
 def method_names() -> list[str]:

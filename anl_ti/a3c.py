@@ -1,0 +1,382 @@
+"""A3C for the 2D policy: worker processes share the model and the optimizer.
+
+Each worker (spawn context, one torch thread, its own Taichi runtime) steps a
+batch of Maze2D environments with the batched kernels, and every
+`rollout_steps` steps computes GAE losses on its local copy, clips the
+gradient norm and hands the gradients to the shared model for one step of the
+shared Adam (whose state tensors live in shared memory, step counts included).
+The main process watches the workers, prints progress, evaluates the shared
+model on held-out validation mazes, and writes the checkpoint (atomically) on
+every improvement, on Ctrl-C and at the end, plus a CSV log beside it.
+"""
+import copy
+import csv
+import math
+import queue
+import signal
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.multiprocessing as mp
+import torch.nn.functional as F
+
+from anl_ti.agent import PolicyAgent
+from anl_ti.checkpoint import policy_from_state, read_checkpoint, save_checkpoint
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.errors import AnlError
+from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.models import Policy2D, push_history, start_history
+from anl_ti.runtime import init_taichi
+from anl_ti.training_mazes import TrainingMazes, held_out_sets, validation_set
+
+SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
+STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
+STATS_FIELDS = 3
+WATCH_INTERVAL_S = 0.5
+JOIN_TIMEOUT_S = 10.0
+CSV_FIELDS = (
+    "seconds", "steps", "steps_per_second", "train_acc", "validation_acc", "validation_acc_argmax", "best_validation_acc",
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    size: int
+    episode_length: int
+    output: str
+    workers: int = 2
+    envs_per_worker: int = 32
+    rollout_steps: int = 20
+    learning_rate: float = 1e-3
+    adam_betas: tuple = (0.9, 0.999)
+    adam_eps: float = 1e-8
+    gamma: float = 0.99
+    gae_lambda: float = 1.0
+    entropy_weight: float = 0.01
+    value_weight: float = 0.5
+    max_grad_norm: float = 40.0
+    minutes: float | None = None
+    steps: int | None = None
+    seed: int = 0
+    resume: bool = False
+    eval_every_seconds: float = 60.0
+    validation_episodes: int = 500
+    pool_size: int = 4000
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    steps: int
+    seconds: float
+    steps_per_second: float
+    best_validation_acc: float
+    output: str
+
+
+# ----------------------------------------------------------------- shared Adam
+
+
+def new_adam_state(model: Policy2D) -> list[dict]:
+    """Adam's per-parameter state, allocated up front in shared memory."""
+    state = []
+    for parameter in model.parameters():
+        state.append({
+            "step": torch.zeros((), dtype=torch.float32).share_memory_(),
+            "exp_avg": torch.zeros_like(parameter).share_memory_(),
+            "exp_avg_sq": torch.zeros_like(parameter).share_memory_(),
+        })
+    return state
+
+
+def shared_adam(model: Policy2D, state: list[dict], config: TrainConfig) -> torch.optim.Adam:
+    """An Adam over `model` whose state is the shared tensors in `state`."""
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=config.learning_rate, betas=config.adam_betas, eps=config.adam_eps, foreach=False
+    )
+    for parameter, parameter_state in zip(model.parameters(), state):
+        optimizer.state[parameter] = parameter_state
+    return optimizer
+
+
+def adam_state_to_save(state: list[dict]) -> list[dict]:
+    return [{key: tensor.clone() for key, tensor in entry.items()} for entry in state]
+
+
+def load_adam_state(state: list[dict], saved: list[dict]) -> None:
+    if len(saved) != len(state):
+        raise AnlError("the checkpoint's optimizer state does not match the policy")
+    for entry, saved_entry in zip(state, saved):
+        for key, tensor in entry.items():
+            tensor.copy_(saved_entry[key])
+
+
+# --------------------------------------------------------------------- workers
+
+
+def actor_critic_loss(
+    log_probs: torch.Tensor,  # (T, B) of the actions taken
+    entropies: torch.Tensor,  # (T, B)
+    values: torch.Tensor,  # (T, B)
+    rewards: torch.Tensor,  # (T, B)
+    bootstrap: torch.Tensor,  # (B,) value after the last step (0 at the episode's end)
+    config: TrainConfig,
+) -> torch.Tensor:
+    """A3C's loss with generalised advantage estimation, summed over time, mean over B."""
+    steps = rewards.shape[0]
+    returns = bootstrap
+    advantage = torch.zeros_like(bootstrap)
+    next_value = bootstrap
+    policy_loss = torch.zeros(())
+    value_loss = torch.zeros(())
+    for t in reversed(range(steps)):
+        returns = rewards[t] + config.gamma * returns
+        value_loss = value_loss + 0.5 * (returns - values[t]).pow(2).mean()
+        delta = rewards[t] + config.gamma * next_value - values[t].detach()
+        advantage = advantage * config.gamma * config.gae_lambda + delta
+        next_value = values[t].detach()
+        policy_loss = policy_loss - (log_probs[t] * advantage).mean() - config.entropy_weight * entropies[t].mean()
+    return policy_loss + config.value_weight * value_loss
+
+
+def _hand_gradients(local: Policy2D, shared: Policy2D) -> None:
+    """Give the local gradients to the shared parameters (their .grad is per process)."""
+    for local_parameter, shared_parameter in zip(local.parameters(), shared.parameters()):
+        shared_parameter.grad = local_parameter.grad
+
+
+def run_episode(
+    env: Maze2D, mazes, local: Policy2D, shared: Policy2D, optimizer: torch.optim.Optimizer,
+    config: TrainConfig, stats: torch.Tensor, rank: int,
+) -> None:
+    """One batch of episodes, with an update every `rollout_steps` steps."""
+    observation, belief, info = env.reset(mazes=mazes)
+    history = start_history(env.batch_size)  # (B, 5)
+    length = config.episode_length
+    while env.step_count < length:
+        local.load_state_dict(shared.state_dict())
+        log_probs, entropies, values, rewards = [], [], [], []
+        for _ in range(min(config.rollout_steps, length - env.step_count)):
+            time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
+            logits, value = local(belief, env.designs, history, observation.long(), time_step)
+            log_prob_all = F.log_softmax(logits, dim=1)  # (B, 3)
+            actions = torch.multinomial(log_prob_all.exp(), 1).squeeze(1)  # (B,)
+            log_probs.append(log_prob_all.gather(1, actions.unsqueeze(1)).squeeze(1))
+            entropies.append(-(log_prob_all * log_prob_all.exp()).sum(dim=1))
+            values.append(value.squeeze(1))
+            history = push_history(history, actions)
+            observation, belief, reward, _, info = env.step(actions.to(torch.int32))
+            rewards.append(reward)
+        if env.step_count < length:
+            with torch.no_grad():
+                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
+                bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1)
+        else:
+            bootstrap = torch.zeros(env.batch_size)
+        loss = actor_critic_loss(
+            torch.stack(log_probs), torch.stack(entropies), torch.stack(values), torch.stack(rewards), bootstrap, config
+        )
+        optimizer.zero_grad()
+        local.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
+        _hand_gradients(local, shared)
+        optimizer.step()
+        stats[rank, STATS_STEPS] += len(rewards) * env.batch_size
+    stats[rank, STATS_EPISODES] += env.batch_size
+    stats[rank, STATS_ACCURATE] += int(info["accurate"].sum())
+
+
+def worker_main(rank, config, shared, adam_state, stats, stop, errors) -> None:
+    """One A3C worker: runs until `stop` is set; reports a failure on `errors`."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
+    try:
+        torch.set_num_threads(1)
+        init_taichi(num_threads=1)
+        seed = config.seed + rank * SEED_STRIDE
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        training = TrainingMazes(config.size, config.pool_size, held_out_sets(config.size, config.validation_episodes), rng)
+        env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
+        local = Policy2D(config.size, config.episode_length)
+        optimizer = shared_adam(shared, adam_state, config)
+        while not stop.is_set():
+            run_episode(env, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats, rank)
+    except Exception:  # reported to the main process, which stops the run
+        errors.put((rank, traceback.format_exc(limit=4)))
+        raise SystemExit(1)
+
+
+# ----------------------------------------------------------------- main process
+
+
+class _Run:
+    """The state of one training run in the main process."""
+
+    def __init__(self, config: TrainConfig):
+        self.config = config
+        self.shared = Policy2D(config.size, config.episode_length)
+        self.adam_state = new_adam_state(self.shared)
+        self.best_model = None
+        self.best_acc = -1.0
+        self.steps_before = 0
+        self.seconds_before = 0.0
+        if config.resume:
+            self._resume()
+        self.shared.share_memory()
+
+    def _resume(self) -> None:
+        path = self.config.output
+        content = read_checkpoint(path)
+        if (content.get("size"), content.get("episode_length")) != (self.config.size, self.config.episode_length):
+            raise AnlError(f"{path}: trained for m={content.get('size')} l={content.get('episode_length')}; cannot resume another setting")
+        latest = content.get("latest")
+        if not isinstance(latest, dict):
+            raise AnlError(f"{path}: has no training state to resume from")
+        self.shared.load_state_dict(policy_from_state(latest["model"], self.config.size, self.config.episode_length, path).state_dict())
+        load_adam_state(self.adam_state, latest["optimizer"])
+        self.best_model = content["model"]
+        self.best_acc = float(content.get("training", {}).get("best_validation_acc", -1.0))
+        self.steps_before = int(latest["steps"])
+        self.seconds_before = float(latest["seconds"])
+
+    def save(self, steps: int, seconds: float) -> None:
+        model = self.best_model if self.best_model is not None else self.shared.state_dict()
+        save_checkpoint(self.config.output, {
+            "size": self.config.size,
+            "episode_length": self.config.episode_length,
+            "model": {k: v.clone() for k, v in model.items()},
+            "training": {
+                "steps": steps, "seconds": seconds, "best_validation_acc": self.best_acc,
+                "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.config).items()},
+            },
+            "latest": {
+                "model": {k: v.clone() for k, v in self.shared.state_dict().items()},
+                "optimizer": adam_state_to_save(self.adam_state),
+                "steps": steps,
+                "seconds": seconds,
+            },
+        })
+
+
+def _validate(shared: Policy2D, validation, config: TrainConfig) -> tuple[float, float]:
+    snapshot = copy.deepcopy(shared)
+    snapshot.eval()
+    result = evaluate_maze2d(PolicyAgent(snapshot), validation, EvalConfig(config.episode_length, len(validation), config.seed))
+    return result.acc, result.acc_argmax
+
+
+def _check_workers(processes, errors) -> None:
+    for rank, process in enumerate(processes):
+        if process.exitcode is not None:
+            try:
+                failed_rank, trace = errors.get_nowait()
+                last_line = trace.strip().splitlines()[-1]
+                raise AnlError(f"worker {failed_rank} died: {last_line}")
+            except queue.Empty:
+                raise AnlError(f"worker {rank} died with exit code {process.exitcode}") from None
+
+
+def _budget_done(config: TrainConfig, steps: int, seconds: float) -> bool:
+    if config.steps is not None and steps >= config.steps:
+        return True
+    return config.minutes is not None and seconds >= config.minutes * 60.0
+
+
+def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
+    """Train until the step or time budget is spent (or Ctrl-C); returns the figures.
+
+    `report(kind, figures)` is called with kind "progress" every half second and
+    "validation" after each evaluation of the shared model.
+    """
+    if config.steps is None and config.minutes is None:
+        raise AnlError("give a budget: --minutes T or --steps N")
+    if config.workers < 1 or config.envs_per_worker < 1:
+        raise AnlError("workers and environments per worker must be positive")
+    output = Path(config.output)
+    if not output.parent.is_dir():
+        raise AnlError(f"{output}: directory {output.parent} does not exist")
+    if output.exists() and not config.resume:
+        raise AnlError(f"{output} exists: pass --resume to continue it, or choose another -o")
+    init_taichi()
+    torch.set_num_threads(1)
+    run = _Run(config)
+    validation = validation_set(config.size, config.validation_episodes)
+    log_path = output.with_suffix(".csv")
+    new_log = not (config.resume and log_path.exists())
+    context = mp.get_context("spawn")
+    stats = torch.zeros(config.workers, STATS_FIELDS, dtype=torch.float64).share_memory_()
+    stop = context.Event()
+    errors = context.Queue()
+    processes = [
+        context.Process(target=worker_main, args=(rank, config, run.shared, run.adam_state, stats, stop, errors), daemon=True)
+        for rank in range(config.workers)
+    ]
+    start = time.perf_counter()
+    steps, seconds, rate = run.steps_before, run.seconds_before, 0.0
+    with open(log_path, "w" if new_log else "a", newline="") as log_file:
+        log = csv.DictWriter(log_file, fieldnames=CSV_FIELDS)
+        if new_log:
+            log.writeheader()
+        for process in processes:
+            process.start()
+        last_eval = time.perf_counter()
+        last_counts = stats.sum(dim=0).clone()
+        # Throughput counts from the workers' first step, not their start-up.
+        first_step_time = None
+        try:
+            while True:
+                time.sleep(WATCH_INTERVAL_S)
+                _check_workers(processes, errors)
+                elapsed = time.perf_counter() - start
+                totals = stats.sum(dim=0)
+                steps = run.steps_before + int(totals[STATS_STEPS])
+                seconds = run.seconds_before + elapsed
+                if first_step_time is None and steps > run.steps_before:
+                    first_step_time, first_steps = time.perf_counter(), steps
+                rate = (steps - first_steps) / (time.perf_counter() - first_step_time) if first_step_time else 0.0
+                done = _budget_done(config, steps, seconds)
+                episodes = totals[STATS_EPISODES] - last_counts[STATS_EPISODES]
+                accurate = totals[STATS_ACCURATE] - last_counts[STATS_ACCURATE]
+                train_acc = float(accurate / episodes) if episodes > 0 else math.nan
+                if report is not None:
+                    report("progress", {
+                        "steps": steps, "steps_per_second": rate,
+                        "train_acc": train_acc, "seconds": seconds, "best_validation_acc": run.best_acc,
+                    })
+                if done or time.perf_counter() - last_eval >= config.eval_every_seconds:
+                    last_counts = totals.clone()
+                    acc, acc_argmax = _validate(run.shared, validation, config)
+                    if acc > run.best_acc:
+                        run.best_acc = acc
+                        run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
+                    run.save(steps, seconds)
+                    row = {
+                        "seconds": round(seconds, 1), "steps": steps,
+                        "steps_per_second": round(rate, 1),
+                        "train_acc": round(train_acc, 4), "validation_acc": acc,
+                        "validation_acc_argmax": acc_argmax, "best_validation_acc": run.best_acc,
+                    }
+                    log.writerow(row)
+                    log_file.flush()
+                    last_eval = time.perf_counter()
+                    if report is not None:
+                        report("validation", row)
+                if done:
+                    break
+        except KeyboardInterrupt:
+            run.save(steps, seconds)
+        finally:
+            stop.set()
+            for process in processes:
+                process.join(JOIN_TIMEOUT_S)
+                if process.is_alive():
+                    process.terminate()
+    return TrainResult(
+        steps=steps, seconds=seconds, steps_per_second=rate,
+        best_validation_acc=run.best_acc, output=str(output),
+    )

@@ -1,0 +1,79 @@
+"""Policy checkpoints: this project's format and the original release's bare state dicts.
+
+This project's file is a dict (read with `torch.load(weights_only=True)`):
+  format "anl-ti/policy2d", version, size, episode_length,
+  model       the best policy's state dict (by validation accuracy),
+  training    {steps, seconds, best_validation_acc, ...} figures,
+  latest      {model, optimizer, steps, seconds}: where training stopped, for --resume.
+"""
+from pathlib import Path
+
+import torch
+
+from anl_ti.errors import AnlError
+from anl_ti.fileio import atomic_write
+from anl_ti.models import Policy2D
+
+FORMAT = "anl-ti/policy2d"
+VERSION = 1
+CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
+POLICY_KEYS = (
+    "policy_conv1.weight", "policy_conv1.bias", "policy_conv2.weight", "policy_conv2.bias",
+    "proj_layer.weight", "proj_layer.bias", "action_emb_layer.weight", "depth_emb_layer.weight",
+    "time_emb_layer.weight", "critic_linear.weight", "critic_linear.bias", "actor_linear.weight", "actor_linear.bias",
+)
+
+
+def default_checkpoint_path(size: int, episode_length: int) -> Path:
+    return CHECKPOINT_DIR / f"maze2d-m{size}-l{episode_length}.pt"
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    atomic_write(path, lambda f: torch.save({"format": FORMAT, "version": VERSION, **payload}, f))
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The file as a dict; a bare original state dict is wrapped in this format."""
+    source = str(path)
+    if not Path(path).is_file():
+        raise AnlError(f"{source}: no such checkpoint")
+    try:
+        content = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch.load raises many types on a damaged file; all mean "unreadable"
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise AnlError(f"{source}: not a readable checkpoint ({reason})") from None
+    if not isinstance(content, dict):
+        raise AnlError(f"{source}: not a checkpoint (a {type(content).__name__}, expected a dict)")
+    if content.get("format") == FORMAT:
+        if content.get("version") != VERSION or not isinstance(content.get("model"), dict):
+            raise AnlError(f"{source}: unsupported checkpoint version {content.get('version')}")
+        return content
+    if all(key in content for key in POLICY_KEYS):
+        model = {key: content[key] for key in POLICY_KEYS}
+        size = model["depth_emb_layer.weight"].shape[0]
+        episode_length = model["time_emb_layer.weight"].shape[0] - 1
+        return {"format": FORMAT, "version": VERSION, "size": size, "episode_length": episode_length, "model": model}
+    raise AnlError(f"{source}: not an anl-ti checkpoint nor an original-layout state dict")
+
+
+def policy_from_state(state: dict, size: int, episode_length: int, source: str) -> Policy2D:
+    policy = Policy2D(size, episode_length)
+    try:
+        policy.load_state_dict(state)
+    except (RuntimeError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise AnlError(f"{source}: the weights do not fit a {size}x{size}, L={episode_length} policy ({first})") from None
+    return policy
+
+
+def load_policy(path: str | Path, size: int, episode_length: int) -> tuple[Policy2D, dict]:
+    """The best policy in `path`, checked against the setting it is asked to run."""
+    content = read_checkpoint(path)
+    if (content.get("size"), content.get("episode_length")) != (size, episode_length):
+        raise AnlError(
+            f"{path}: trained for m={content.get('size')} l={content.get('episode_length')}, "
+            f"but m={size} l={episode_length} was asked"
+        )
+    policy = policy_from_state(content["model"], size, episode_length, str(path))
+    policy.eval()
+    return policy, content

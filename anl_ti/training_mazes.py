@@ -1,0 +1,83 @@
+"""Training and validation mazes that never touch the shipped test sets.
+
+DESIGN: no (design, start pose) pair of a test set is used for training, and
+for m >= 15 no design of a test set is (7x7 has only a few hundred designs, so
+there designs repeat and only the pairs are held out).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from anl_ti.datasets import TEST_SET_SEEDS, load_test_set
+from anl_ti.maze import GENERATORS, MazeSet, generate_maze_set, random_design, random_start
+
+# From this size on, whole designs of the held-out sets are excluded.
+DESIGN_EXCLUSION_SIZE = 15
+VALIDATION_SEED_OFFSET = 1  # the validation set's seed: the test set's plus this
+VALIDATION_GENERATOR = "eller"
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """Designs and (design, start) pairs that training must not draw."""
+
+    designs: frozenset
+    pairs: frozenset
+
+    @staticmethod
+    def of(sets: list[MazeSet]) -> "HeldOut":
+        designs, pairs = set(), set()
+        for maze_set in sets:
+            for design, start in zip(maze_set.designs, maze_set.starts):
+                designs.add(design.tobytes())
+                pairs.add((design.tobytes(), tuple(int(v) for v in start)))
+        return HeldOut(frozenset(designs), frozenset(pairs))
+
+    def excludes_design(self, design: np.ndarray) -> bool:
+        return design.shape[0] >= DESIGN_EXCLUSION_SIZE and design.tobytes() in self.designs
+
+    def excludes_pair(self, design: np.ndarray, start: np.ndarray) -> bool:
+        return (design.tobytes(), tuple(int(v) for v in start)) in self.pairs
+
+
+def validation_set(size: int, count: int) -> MazeSet:
+    """Held-out Eller mazes for model selection, disjoint from the test set like training is."""
+    seed = TEST_SET_SEEDS.get(size, size) + VALIDATION_SEED_OFFSET
+    held_out = HeldOut.of([load_test_set(size)]) if size in TEST_SET_SEEDS else HeldOut(frozenset(), frozenset())
+    candidates = generate_maze_set(size, count * 2, VALIDATION_GENERATOR, seed)
+    keep = [
+        k for k in range(len(candidates))
+        if not held_out.excludes_design(candidates.designs[k]) and not held_out.excludes_pair(candidates.designs[k], candidates.starts[k])
+    ][:count]
+    return MazeSet(candidates.designs[keep], candidates.starts[keep])
+
+
+def held_out_sets(size: int, validation_count: int) -> HeldOut:
+    sets = [validation_set(size, validation_count)]
+    if size in TEST_SET_SEEDS:
+        sets.append(load_test_set(size))
+    return HeldOut.of(sets)
+
+
+class TrainingMazes:
+    """A pool of designs from both generators; start poses drawn per episode."""
+
+    def __init__(self, size: int, pool_size: int, held_out: HeldOut, rng: np.random.Generator):
+        self.held_out = held_out
+        self.rng = rng
+        designs = []
+        while len(designs) < pool_size:
+            design = random_design(size, GENERATORS[len(designs) % len(GENERATORS)], rng)
+            if not held_out.excludes_design(design):
+                designs.append(design)
+        self.designs = np.stack(designs)  # (P, m, m)
+
+    def draw(self, count: int) -> MazeSet:
+        picked = self.designs[self.rng.integers(len(self.designs), size=count)]
+        starts = []
+        for design in picked:
+            start = random_start(design, self.rng)
+            while self.held_out.excludes_pair(design, start):
+                start = random_start(design, self.rng)
+            starts.append(start)
+        return MazeSet(picked, np.stack(starts))

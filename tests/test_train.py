@@ -1,0 +1,78 @@
+"""A3C training through the CLI on tiny budgets: checkpoint, resume, dead workers."""
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from anl_ti.a3c import TrainConfig, train
+from anl_ti.errors import AnlError
+from cli import main
+
+TINY = ["-m", "7", "-l", "5", "-j", "1", "--envs", "8", "--validation", "20", "--eval-every", "1"]
+
+
+def test_tiny_training_writes_a_checkpoint_that_eval_loads_and_resume_continues(tmp_path):
+    runner = CliRunner()
+    path = tmp_path / "tiny.pt"
+    first = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", "300", "-o", str(path), "--json"])
+    assert first.exit_code == 0, first.output
+    steps = json.loads(first.stdout)["steps"]
+    assert steps >= 300
+    content = torch.load(path, weights_only=True)
+    assert content["latest"]["steps"] == steps and content["training"]["steps"] == steps
+    evaluated = runner.invoke(main, ["eval", "maze2d", "-m", "7", "-l", "5", "--method", "anl", "--checkpoint", str(path), "-n", "10"])
+    assert evaluated.exit_code == 0, evaluated.output
+    again = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", "300", "-o", str(path)])
+    assert again.exit_code == 2 and "--resume" in again.stderr
+    resumed = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", str(steps + 300), "-o", str(path), "--resume", "--json"])
+    assert resumed.exit_code == 0, resumed.output
+    assert json.loads(resumed.stdout)["steps"] >= steps + 300
+    assert torch.load(path, weights_only=True)["latest"]["steps"] > steps
+    log = Path(path).with_suffix(".csv").read_text().splitlines()
+    assert log[0].startswith("seconds,steps") and len(log) >= 3
+    other_setting = runner.invoke(main, ["train", "maze2d", "-m", "7", "-l", "6", "-j", "1", "--steps", "10", "-o", str(path), "--resume"])
+    assert other_setting.exit_code == 2 and "l=5" in other_setting.stderr
+
+
+def _worker_pids():
+    """PIDs of this process's spawned children (not the resource tracker)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = (entry / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == os.getpid() and b"spawn_main" in command and b"resource_tracker" not in command:
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_a_dead_worker_stops_the_run_with_a_clear_message(tmp_path):
+    def kill_a_worker():
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            pids = _worker_pids()
+            if pids:
+                time.sleep(1.0)
+                os.kill(pids[0], signal.SIGKILL)
+                return
+            time.sleep(0.2)
+
+    killer = threading.Thread(target=kill_a_worker)
+    killer.start()
+    config = TrainConfig(size=7, episode_length=5, output=str(tmp_path / "dead.pt"), workers=2, envs_per_worker=4,
+                         minutes=2.0, validation_episodes=10, eval_every_seconds=30)
+    started = time.time()
+    with pytest.raises(AnlError, match="worker .* died"):
+        train(config)
+    killer.join()
+    assert time.time() - started < 90
