@@ -24,8 +24,9 @@ def _cast_rays(occupancy, world, pos_row, pos_col, ray_row, ray_col):
     step_row = np.where(ray_row > 0, 1, -1)
     step_col = np.where(ray_col > 0, 1, -1)
     # Distance along the ray to the first row line and the first column line.
-    side_row = np.where(ray_row > 0, (cell_row.astype(F32) + F32(1) - pos_row), (pos_row - cell_row.astype(F32))) * delta_row
-    side_col = np.where(ray_col > 0, (cell_col.astype(F32) + F32(1) - pos_col), (pos_col - cell_col.astype(F32))) * delta_col
+    row_line, col_line = cell_row.astype(F32), cell_col.astype(F32)
+    side_row = np.where(ray_row > 0, row_line + F32(1) - pos_row, pos_row - row_line) * delta_row
+    side_col = np.where(ray_col > 0, col_line + F32(1) - pos_col, pos_col - col_line) * delta_col
     crossed_col = np.ones(len(pos_row), dtype=bool)
     walking = np.ones(len(pos_row), dtype=bool)
     while walking.any():
@@ -139,8 +140,9 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
     # Wall pixels get a point too (beyond their wall, maybe off the grid); it is not used.
     point_cell_row = np.clip(point_row.astype(np.int64), 0, grid_rows - 1)
     point_cell_col = np.clip(point_col.astype(np.int64), 0, grid_cols - 1)
-    surface = np.where(on_floor[None, :], np.asarray(scenes.floor_texture)[ray_world[:, None], point_cell_row, point_cell_col],
-                       np.asarray(scenes.ceiling_texture)[ray_world[:, None], point_cell_row, point_cell_col])
+    point_cell = ray_world[:, None], point_cell_row, point_cell_col
+    surface = np.where(on_floor[None, :], np.asarray(scenes.floor_texture)[point_cell],
+                       np.asarray(scenes.ceiling_texture)[point_cell])
     row_level = _mip_level(row_depth, camera, textures.shape[1], len(levels))
     surface_rgb = _sample(levels, surface, row_level[None, :], (point_row * texels_per_cell).astype(np.int64) & mask,
                           (point_col * texels_per_cell).astype(np.int64) & mask)

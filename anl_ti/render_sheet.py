@@ -133,7 +133,8 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
     frame_block = np.concatenate(rows, axis=0)
     grid = env.worlds[0].occupancy.shape[0]
     design = env.config.world.design_size
-    title = f"maze3d seed {config.seed}, {config.landmarks} landmarks ({config.textures}), {design}x{design} design, {grid}x{grid} grid"
+    title = (f"maze3d seed {config.seed}, {config.landmarks} landmarks ({config.textures}), "
+             f"{design}x{design} design, {grid}x{grid} grid")
     map_block = _label(_draw_map(env, poses), title)
     height = max(map_block.shape[0], frame_block.shape[0])
     sheet = np.concatenate(

@@ -28,6 +28,7 @@ MIN_BLOCK_DIFFERENCE = 12.0
 PERIODS = (8, 16, 32, 64)
 GLYPHS = "ABCDEFGHJKLMNPQRSTUVWXYZ2345679#@%&"
 MAX_DRAWS_PER_TEXTURE = 50
+FAMILY_COUNT = 10  # the makers in _random_texture
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,8 @@ def bricks(rng, mortar, brick, brick_width=16, brick_height=8, jitter=0.15):
     course = (rows // brick_height).astype(int)
     shifted = cols + (course % 2) * (brick_width // 2)
     in_mortar = (rows % brick_height < 1) | (shifted % brick_width < 1)
-    brick_id = course * 97 + (shifted // brick_width).astype(int) % (TEXTURE_SIZE // brick_width)
+    per_course = TEXTURE_SIZE // brick_width
+    brick_id = course * per_course + (shifted // brick_width).astype(int) % per_course
     shade = 1 + jitter * (rng.random(brick_id.max() + 1) * 2 - 1)[brick_id]
     image = brick[None, None] * shade[..., None]
     image[in_mortar] = mortar
@@ -164,8 +166,6 @@ def _random_texture(family: int, rng: np.random.Generator) -> np.ndarray:
     )
     return makers[family % len(makers)]()
 
-
-FAMILY_COUNT = 10
 
 
 def _base_textures() -> list[np.ndarray]:

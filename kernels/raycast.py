@@ -120,7 +120,6 @@ class RayCaster:
             raise ValueError(f"textures must be (N, T, T, 3) with T a power of two, got {textures.shape}")
         self.camera = camera
         self.texture_size = size
-        self.texture_count = count
         self.size_bits = size.bit_length() - 1
         self.levels = self.size_bits + 1
         packed = pack_textures(textures)
@@ -194,10 +193,14 @@ class RayCaster:
     def _texel(self, texture, level, texel_row, texel_col):
         """Full-resolution texel coordinates, read at a mip level."""
         level_bits = self.size_bits - level
-        return self.textures[texture, self.level_offset[level] + ((texel_row >> level) << level_bits) + (texel_col >> level)]
+        index = self.level_offset[level] + ((texel_row >> level) << level_bits) + (texel_col >> level)
+        return self.textures[texture, index]
 
     @ti.func
-    def _lighting(self, w, point_row, point_col, point_height, ambient: ti.template(), lights: ti.template(), light_count: ti.template()):
+    def _lighting(
+        self, w, point_row, point_col, point_height,
+        ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+    ):
         """Ambient plus the point lights of world w at a point (no shadows)."""
         factor = ambient[w]
         for light in range(light_count[w]):
@@ -292,7 +295,10 @@ class RayCaster:
 
             # Heights fall monotonically down the column: ceiling rows, wall rows, floor rows.
             y = 0
-            while y < self.camera.height and self.camera.eye_height - self.row_offset[y] * height_per_row >= self.camera.wall_height:
+            # (the same height expression as the wall rows, so both agree with the reference)
+            while y < self.camera.height and (
+                self.camera.eye_height - self.row_offset[y] * height_per_row >= self.camera.wall_height
+            ):
                 self._surface_pixel(frames, pixel, y, w, pos_row, pos_col, ray_row, ray_col, ceiling_texture,
                                     self.camera.wall_height, world_ambient, has_lights, ambient, lights, light_count)
                 pixel += row_stride
@@ -318,8 +324,9 @@ class RayCaster:
 
     @ti.func
     def _surface_pixel(
-        self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col, surface_texture: ti.template(),
-        surface_height, world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+        self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col,
+        surface_texture: ti.template(), surface_height, world_ambient, has_lights,
+        ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
     ):
         """One floor or ceiling pixel: the point the row's ray meets the plane, its cell's texture."""
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)

@@ -157,8 +157,11 @@ class Maze3D:
         pool = self.bank.split(self.config.textures)
         self.worlds = []
         for b, rng in enumerate(self._rngs):
-            design = designs[b] if designs is not None else random_design(world_config.design_size, world_config.generator, rng)
-            self.worlds.append(build_world(np.asarray(design), world_config, self.bank, self.config.landmarks, pool, rng))
+            if designs is not None:
+                design = np.asarray(designs[b])
+            else:
+                design = random_design(world_config.design_size, world_config.generator, rng)
+            self.worlds.append(build_world(design, world_config, self.bank, self.config.landmarks, pool, rng))
         self.scenes = stack_worlds(self.worlds)
         for b, rng in enumerate(self._rngs):
             self.positions[b], self.orientations[b] = random_start(self.worlds[b], self.config.agent_radius, rng)
@@ -174,8 +177,8 @@ class Maze3D:
         actions = np.asarray(actions, dtype=np.int64).reshape(-1)
         if actions.shape != (self.batch_size,) or np.any((actions < 0) | (actions >= len(Action))):
             raise AnlError(f"expected {self.batch_size} actions in 0..{len(Action) - 1}")
-        self.orientations = np.where(actions == Action.TURN_LEFT, (self.orientations + 1) % NUM_ORIENTATIONS, self.orientations)
-        self.orientations = np.where(actions == Action.TURN_RIGHT, (self.orientations - 1) % NUM_ORIENTATIONS, self.orientations)
+        turn = np.where(actions == Action.TURN_LEFT, 1, np.where(actions == Action.TURN_RIGHT, -1, 0))
+        self.orientations = (self.orientations + turn) % NUM_ORIENTATIONS
         forward = np.nonzero(actions == Action.FORWARD)[0]
         if len(forward):
             step = np.array(ORIENTATION_STEP, dtype=np.float64)[self.orientations[forward]]  # (F, 2) d_row, d_col
