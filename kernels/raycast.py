@@ -155,6 +155,11 @@ class RayCaster:
         expected = (count, self.camera.height, self.camera.width, CHANNELS)
         if world_index is None:
             world_index = np.arange(count, dtype=np.int32)
+        world_index = _as_array(world_index, np.int32)
+        worlds = scenes.occupancy.shape[0]
+        in_range = count == 0 or 0 <= int(world_index.min()) <= int(world_index.max()) < worlds
+        if tuple(world_index.shape) != (count,) or not in_range:
+            raise ValueError(f"world_index must be ({count},) with values in 0..{worlds - 1}")
         if out is None:
             out = np.empty(expected, dtype=np.uint8)
         if tuple(out.shape) != expected:
@@ -163,7 +168,7 @@ class RayCaster:
             return out
         self._render(
             views,
-            _as_array(world_index, np.int32),
+            world_index,
             _as_array(scenes.occupancy, np.uint8),
             _as_array(scenes.face_texture, np.int32),
             _as_array(scenes.floor_texture, np.int32),

@@ -121,3 +121,9 @@ def test_mip_levels_are_2x2_means():
     for finer, coarser in zip(levels, levels[1:]):
         blocks = finer.astype(np.int32).reshape(5, coarser.shape[1], 2, coarser.shape[1], 2, 3).mean(axis=(2, 4))
         assert np.abs(blocks - coarser).max() <= 0.5
+
+
+def test_world_index_out_of_range_is_refused_before_the_kernel_reads_memory():
+    bank, scenes, poses, world_index = _random_frames(5, seed=5)
+    with pytest.raises(ValueError, match="world_index"):
+        shared_ray_caster(0, CAMERA).render(poses, scenes, world_index + 1)
