@@ -64,6 +64,9 @@ class TrainConfig:
     steps: int | None = None
     seed: int = 0
     resume: bool = False
+    # bfloat16 autocast of the policy's matrix products (AMX on recent Xeons);
+    # the loss and the optimizer stay in float32.
+    bf16: bool = False
     eval_every_seconds: float = 60.0
     validation_episodes: int = 500
     pool_size: int = 4000
@@ -162,7 +165,9 @@ def run_episode(
         log_probs, entropies, values, rewards = [], [], [], []
         for _ in range(min(config.rollout_steps, length - env.step_count)):
             time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-            logits, value = local(belief, env.designs, history, observation.long(), time_step)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+                logits, value = local(belief, env.designs, history, observation.long(), time_step)
+            logits, value = logits.float(), value.float()
             log_prob_all = F.log_softmax(logits, dim=1)  # (B, 3)
             actions = torch.multinomial(log_prob_all.exp(), 1).squeeze(1)  # (B,)
             log_probs.append(log_prob_all.gather(1, actions.unsqueeze(1)).squeeze(1))
@@ -172,9 +177,9 @@ def run_episode(
             observation, belief, reward, _, info = env.step(actions.to(torch.int32))
             rewards.append(reward)
         if env.step_count < length:
-            with torch.no_grad():
-                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-                bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1)
+            time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
+            with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+                bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1).float()
         else:
             bootstrap = torch.zeros(env.batch_size)
         loss = actor_critic_loss(
