@@ -127,3 +127,21 @@ def test_world_index_out_of_range_is_refused_before_the_kernel_reads_memory():
     bank, scenes, poses, world_index = _random_frames(5, seed=5)
     with pytest.raises(ValueError, match="world_index"):
         shared_ray_caster(0, CAMERA).render(poses, scenes, world_index + 1)
+
+
+def test_wall_textures_read_left_to_right_and_top_down_from_every_side():
+    """A texture whose red rises to the right and green rises downwards must do so on screen,
+    on faces of all four orientations (a mirrored or flipped lookup would make them fall)."""
+    ramp = np.zeros((3, 64, 64, 3), dtype=np.uint8)
+    ramp[0, ..., RED] = np.arange(64)[None, :] * 4
+    ramp[0, ..., GREEN] = np.arange(64)[:, None] * 4
+    caster = RayCaster(ramp, CAMERA)
+    scenes = _room_scene(wall_col=20, rows=30, cols=30)
+    scenes.occupancy[0, :10] = scenes.occupancy[0, 20:] = scenes.occupancy[0, :, :10] = 1  # room rows, cols 10..19
+    # Three cells from each of the four walls of a 10 x 10 room, facing it.
+    poses = [(15.0, 17.0, 0.0), (13.0, 15.0, np.pi / 2), (15.0, 13.0, np.pi), (17.0, 15.0, 3 * np.pi / 2)]
+    for frame in caster.render(poses, scenes, np.zeros(4, np.int32)).astype(int):
+        middle_row = frame[CAMERA.height // 2, :, RED]
+        assert (np.diff(middle_row) > 0).sum() > 3 * (np.diff(middle_row) < 0).sum()
+        middle_column = frame[:, CAMERA.width // 2, GREEN]
+        assert (np.diff(middle_column) > 0).sum() > 3 * (np.diff(middle_column) < 0).sum()
