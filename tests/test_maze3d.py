@@ -162,3 +162,13 @@ def test_cli_bench_render_reports_both_renderers():
     assert result.exit_code == 0, result.output
     row = json.loads(result.output)["render"][0]
     assert row["batch"] == 2 and row["taichi_frames_per_second"] > 0 and row["reference_frames_per_second"] > 0
+
+
+def test_memory_images_of_some_environments_are_those_of_all(env):
+    env.reset(seed=5)
+    everything = env.memory_images()
+    some = env.memory_images(envs=[2])
+    assert torch.equal(some.images, everything.images[everything.env == 2])
+    assert torch.equal(some.cells, everything.cells[everything.env == 2])
+    with pytest.raises(AnlError):
+        env.memory_images(envs=[4])

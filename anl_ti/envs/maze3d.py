@@ -195,26 +195,30 @@ class Maze3D:
         frames = torch.empty(self.batch_size, self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
         return self.renderer.render(self._render_poses(self.positions, self.orientations), self.scenes, out=frames)
 
-    def memory_images(self) -> MemoryImages:
-        """Frames at every `memory_stride`-th free cell centre, 4 orientations, all environments."""
+    def memory_images(self, envs=None) -> MemoryImages:
+        """Frames at every `memory_stride`-th free cell centre, 4 orientations, for the given
+        environments (default all; about 900 frames, 17 MB, per environment) in one launch."""
         stride = self.config.memory_stride
-        cells, envs = [], []
-        for b, world in enumerate(self.worlds):
-            free = world.free_cells()  # (F, 2)
+        chosen = range(self.batch_size) if envs is None else [int(b) for b in envs]
+        if any(not 0 <= b < self.batch_size for b in chosen):
+            raise AnlError(f"environment indices must be in 0..{self.batch_size - 1}")
+        cells, owners = [], []
+        for b in chosen:
+            free = self.worlds[b].free_cells()  # (F, 2)
             on_grid = free[(free[:, 0] % stride == 0) & (free[:, 1] % stride == 0)]
             cells.append(np.repeat(on_grid, NUM_ORIENTATIONS, axis=0))
-            envs.append(np.full(len(on_grid) * NUM_ORIENTATIONS, b))
+            owners.append(np.full(len(on_grid) * NUM_ORIENTATIONS, b))
         cells = np.concatenate(cells)
-        envs = np.concatenate(envs)
+        owners = np.concatenate(owners)
         orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
         positions = cells + 0.5
         images = torch.empty(len(cells), self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
-        self.renderer.render(self._render_poses(positions, orientations), self.scenes, world_index=envs, out=images)
+        self.renderer.render(self._render_poses(positions, orientations), self.scenes, world_index=owners, out=images)
         return MemoryImages(
             images=images,
             poses=torch.from_numpy(np.column_stack([positions, orientations]).astype(np.float32)),
             cells=torch.from_numpy(np.column_stack([cells, orientations]).astype(np.int64)),
-            env=torch.from_numpy(envs.astype(np.int64)),
+            env=torch.from_numpy(owners.astype(np.int64)),
             stride=stride,
         )
 
