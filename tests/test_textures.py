@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from anl_ti.textures import (
     BASE_TEXTURES,
@@ -29,9 +30,11 @@ def test_every_texture_is_distinct_from_every_other():
     images = make_texture_bank(0).images
     flat = images.reshape(len(images), -1)
     assert len(np.unique(flat, axis=0)) == len(images)
-    for index in range(len(images)):
-        others = np.delete(images, index, axis=0)
-        assert block_differences(others, images[index]).min() >= MIN_BLOCK_DIFFERENCE
+    blocks = images.reshape(len(images), 8, 8, 8, 8, 3).astype(np.float32).mean(axis=(2, 4))  # (N, 8, 8, 3)
+    pairwise = np.abs(blocks[:, None] - blocks[None]).mean(axis=(2, 3, 4))  # (N, N)
+    np.fill_diagonal(pairwise, np.inf)
+    assert pairwise.min() >= MIN_BLOCK_DIFFERENCE
+    assert block_differences(images[1:], images[0]).min() == pytest.approx(pairwise[0].min())
 
 
 def test_seen_textures_differ_from_unseen_ones_in_content():
