@@ -5,6 +5,7 @@ from anl_ti.agent import PolicyAgent
 from anl_ti.baselines import MarkovLocalization
 from anl_ti.checkpoint import default_checkpoint_path, load_policy
 from anl_ti.errors import AnlError
+from anl_ti.optimal import OptimalConfig, OptimalLocalization
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,11 @@ def _anl(spec: MethodSpec):
     return PolicyAgent(policy)
 
 
-BUILDERS = {"anl": _anl, "markov": _markov}
+def _optimal(spec: MethodSpec):
+    return OptimalLocalization(OptimalConfig())
+
+
+BUILDERS = {"anl": _anl, "markov": _markov, "optimal": _optimal}
 
 
 def method_names() -> list[str]:

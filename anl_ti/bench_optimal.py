@@ -1,0 +1,124 @@
+"""`anl bench optimal`: the exact planner against a plain-Python memoised DFS, side by side.
+
+The reference is the planner's definition written directly: the value of a
+node (a sorted tuple of the hypotheses' current poses, steps left) is the best
+over the actions of the hypothesis-weighted value of its children, 1 once one
+pose remains, 0 at the end; memoised on the node, with early exit at 1. Both
+play the same episodes (the shipped test mazes, from the first observation),
+re-planning every step with memos shared across the episode, and both must
+reach the same accuracy and the same start values.
+"""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from anl_ti.conventions import ORIENTATION_STEP, Action
+from anl_ti.datasets import load_test_set
+from anl_ti.maze import MazeSet
+from anl_ti.optimal import PlannerCache, depth_map
+
+MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
+
+
+@dataclass(frozen=True)
+class OptimalBenchConfig:
+    episodes: int = 1000
+    reference_episodes: int = 1000
+
+
+def successor_table(design: np.ndarray, depths: np.ndarray) -> list[list[int]]:
+    """Per action, every flat state's successor (FORWARD stays where a wall is ahead)."""
+    states = np.arange(depths.size).reshape(depths.shape)  # (O, H, W) flat indices
+    width = design.shape[1]
+    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP]).reshape(-1, 1, 1)  # (O, 1, 1)
+    tables = {
+        Action.TURN_LEFT: np.roll(states, -1, axis=0),  # the state o + 1 sits where o was
+        Action.TURN_RIGHT: np.roll(states, 1, axis=0),
+        Action.FORWARD: np.where(depths > 1, states + ahead, states),
+    }
+    return [tables[action].reshape(-1).tolist() for action in Action]
+
+
+class ReferenceDFS:
+    """The plain memoised depth-first search on one design (the benchmark's reference)."""
+
+    def __init__(self, design: np.ndarray):
+        depths = depth_map(design)  # (O, H, W)
+        self.successors = successor_table(design, depths)
+        self.observed = depths.reshape(-1).tolist()
+        self.memo: dict[tuple, tuple[float, Action]] = {}
+
+    def value(self, hypotheses: tuple, steps: int) -> tuple[float, Action]:
+        """(probability of ending certain, best action) for a sorted tuple of the hypotheses' current poses."""
+        if len(hypotheses) == 1:
+            return 1.0, Action.TURN_LEFT
+        if steps == 0:
+            return 0.0, Action.TURN_LEFT
+        key = (hypotheses, steps)
+        if key in self.memo:
+            return self.memo[key]
+        best = (-1.0, Action.TURN_LEFT)
+        for action in Action:
+            groups: dict[int, list[int]] = {}
+            for state in hypotheses:
+                after = self.successors[action][state]
+                groups.setdefault(self.observed[after], []).append(after)
+            value = sum(
+                len(group) / len(hypotheses) * self.value(tuple(sorted(group)), steps - 1)[0]
+                for group in groups.values()
+            )
+            if value > best[0]:
+                best = (value, action)
+            if value == 1.0:
+                break
+        self.memo[key] = best
+        return best
+
+
+def _start(design: np.ndarray, pose: np.ndarray, depths: np.ndarray) -> tuple[int, np.ndarray]:
+    """(the true flat state, (K,) the flat states agreeing with the first observation)."""
+    row, col, orientation = (int(v) for v in pose)
+    height, width = design.shape
+    states = np.flatnonzero(depths.reshape(-1) == depths[orientation, row, col])
+    return (orientation * height + row) * width + col, states
+
+
+def run_reference(mazes: MazeSet, length: int) -> tuple[float, float, float]:
+    """(accuracy, mean start value, seconds) of the reference DFS, re-planning every step."""
+    localised, start_values = 0, []
+    start = time.perf_counter()
+    for design, pose in zip(mazes.designs, mazes.starts):
+        search = ReferenceDFS(design)
+        true_state, states = _start(design, pose, depth_map(design))
+        hypotheses = tuple(states.tolist())
+        for step in range(length):
+            value, action = search.value(hypotheses, length - step)
+            if step == 0:
+                start_values.append(value)
+            true_state = search.successors[action][true_state]
+            seen = search.observed[true_state]
+            moved = (search.successors[action][s] for s in hypotheses)
+            hypotheses = tuple(sorted(s for s in moved if search.observed[s] == seen))
+        localised += len(hypotheses) == 1
+    return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
+
+
+def run_planner(mazes: MazeSet, length: int, cache: PlannerCache) -> tuple[float, float, float]:
+    """(accuracy, mean start value, seconds) of the exact planner, re-planning every step."""
+    localised, start_values = 0, []
+    start = time.perf_counter()
+    for design, pose in zip(mazes.designs, mazes.starts):
+        depths = depth_map(design)  # (O, H, W)
+        planner = cache.planner(design, depths)
+        true_state, states = _start(design, pose, depths)
+        true_pose = 1 << true_state
+        support = sum(1 << state for state in states.tolist())
+        for step in range(length):
+            plan = planner.plan_support(support, length - step)
+            if step == 0:
+                start_values.append(plan.value)
+            true_pose = planner.move(true_pose, plan.action)
+            support = next(group for group in planner.split(planner.move(support, plan.action)) if group & true_pose)
+        localised += not support & (support - 1)
+    return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
