@@ -228,5 +228,30 @@ def bench_render(batches, as_json):
     _print_result(result, as_json, _format_render_bench(result))
 
 
+def _format_optimal_bench(result: dict) -> str:
+    lines = []
+    for row in result["optimal"]:
+        quoted = f" x{row['ratio_to_quoted']:.1f} quoted" if row["ratio_to_quoted"] is not None else ""
+        lines.append(
+            f"optimal m={row['m']} l={row['l']} episodes={row['episodes']} acc={row['acc']:.4f} "
+            f"ceiling={row['ceiling']:.4f} time={row['seconds']:.2f}s reference={row['reference_seconds']:.2f}s "
+            f"x{row['ratio_to_reference']:.1f}{quoted}{'' if row['agree'] else ' DISAGREE'}"
+        )
+    return "\n".join(lines)
+
+
+@bench.command(name="optimal")
+@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per setting")
+@click.option("--setting", "settings", type=(int, int), multiple=True, help="M L (repeatable; default all six)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_optimal(episodes, settings, as_json):
+    """The exact planner against a plain-Python memoised DFS on the same test episodes."""
+    from anl_ti.bench_optimal import MAZE2D_SETTINGS, OptimalBenchConfig, bench_optimal as run_bench
+
+    result = run_bench(OptimalBenchConfig(episodes=episodes, settings=tuple(settings) or MAZE2D_SETTINGS))
+    _print_result(result, as_json, _format_optimal_bench(result))
+
+
 if __name__ == "__main__":
     main()

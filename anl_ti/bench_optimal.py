@@ -15,16 +15,22 @@ import numpy as np
 
 from anl_ti.conventions import ORIENTATION_STEP, Action
 from anl_ti.datasets import load_test_set
+from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
 from anl_ti.optimal import PlannerCache, depth_map
 
 MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
+# Seconds for 1000 episodes of a plain-Python memoised DFS on this machine class, as issue #6 quotes them.
+QUOTED_REFERENCE_SECONDS = {(7, 15): 2.0, (15, 20): 23.0, (15, 40): 27.0, (21, 30): 85.0, (21, 60): 106.0}
+# Episodes run by one side before the other takes the same ones, so both see the same machine load.
+CHUNK = 50
 
 
 @dataclass(frozen=True)
 class OptimalBenchConfig:
     episodes: int = 1000
-    reference_episodes: int = 1000
+    settings: tuple = MAZE2D_SETTINGS  # (m, L) pairs
+    cache_capacity: int = 1000  # the planner's designs kept between episodes, as `--method optimal` keeps them
 
 
 def successor_table(design: np.ndarray, depths: np.ndarray) -> list[list[int]]:
@@ -122,3 +128,34 @@ def run_planner(mazes: MazeSet, length: int, cache: PlannerCache) -> tuple[float
             support = next(group for group in planner.split(planner.move(support, plan.action)) if group & true_pose)
         localised += not support & (support - 1)
     return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
+
+
+def bench_optimal(config: OptimalBenchConfig) -> dict:
+    """Per setting: both searches on the same episodes, in alternating chunks; seconds and their ratio."""
+    rows = []
+    for size, length in config.settings:
+        mazes = load_test_set(size)
+        if not 1 <= config.episodes <= len(mazes):
+            raise AnlError(f"episodes must be between 1 and {len(mazes)}, got {config.episodes}")
+        cache = PlannerCache(config.cache_capacity)
+        totals = {"planner": [0, 0.0, 0.0], "reference": [0, 0.0, 0.0]}  # localised, sum of start values, seconds
+        for begin in range(0, config.episodes, CHUNK):
+            chunk = MazeSet(mazes.designs[begin:begin + CHUNK], mazes.starts[begin:begin + CHUNK])
+            chunk = chunk.subset(min(CHUNK, config.episodes - begin))
+            for name, result in (("planner", run_planner(chunk, length, cache)), ("reference", run_reference(chunk, length))):
+                accuracy, start_value, seconds = result
+                totals[name][0] += round(accuracy * len(chunk))
+                totals[name][1] += start_value * len(chunk)
+                totals[name][2] += seconds
+        planner, reference = totals["planner"], totals["reference"]
+        quoted = QUOTED_REFERENCE_SECONDS.get((size, length))
+        per_thousand = 1000 / config.episodes
+        rows.append({
+            "m": size, "l": length, "episodes": config.episodes,
+            "acc": planner[0] / config.episodes, "ceiling": planner[1] / config.episodes,
+            "agree": planner[0] == reference[0] and abs(planner[1] - reference[1]) < 1e-9 * config.episodes,
+            "seconds": planner[2], "reference_seconds": reference[2],
+            "ratio_to_reference": reference[2] / planner[2],
+            "ratio_to_quoted": None if quoted is None else quoted / (planner[2] * per_thousand),
+        })
+    return {"optimal": rows}

@@ -238,3 +238,10 @@ def test_eval_optimal_json_reports_the_ceiling():
     assert result.exit_code == 0, result.output
     record = json.loads(result.stdout)
     assert record["method"] == "optimal" and record["ceiling"] == 1.0 and record["acc"] == 1.0
+
+
+def test_bench_optimal_runs_both_searches_on_the_same_episodes():
+    result = CliRunner().invoke(main, ["bench", "optimal", "-n", "6", "--setting", "7", "15", "--json"])
+    assert result.exit_code == 0, result.output
+    (row,) = json.loads(result.stdout)["optimal"]
+    assert row["agree"] and row["episodes"] == 6 and row["ratio_to_reference"] > 0
