@@ -13,11 +13,13 @@ not swim when the agent moves; a wall column's depth is constant, so its
 texture row is affine in the screen row (exactly perspective correct), and
 floor and ceiling points come from a per-row depth table. Textures are
 mip-mapped (2x2 box filter per level) so that distant walls and floors do not
-sparkle: a wall column, or a floor or ceiling row, reads the level whose texel
-is no smaller than the world size of one pixel at its depth (depth / focal). Brightness is
-texel * distance shade * face shade * lighting, where lighting is the world's
-ambient level plus its point lights (none in Maze3D): lights on and off are a
-property of the scene arrays, not of this kernel.
+sparkle: a wall column, or a floor or ceiling row, reads the coarsest level
+whose texels are still no larger than one pixel's footprint at its depth
+(depth / focal). Brightness is texel * distance shade * face shade * lighting,
+applied in fixed point (BRIGHTNESS_ONE); lighting is the world's ambient level
+plus its point lights, each adding intensity / (1 + distance^2 / radius^2)
+without shadows (Maze3D has none): lights on and off are a property of the
+scene arrays, not of this kernel.
 
 Per world (index w), the scene arrays are
   occupancy        (Bw, R, C)    uint8, nonzero = wall
