@@ -146,6 +146,8 @@ def _training_reporter():
 @click.option("--minutes", type=float, default=None, help="wall-clock budget")
 @click.option("--steps", type=int, default=None, help="environment-step budget")
 @click.option("--lr", "learning_rate", type=float, default=1e-3, show_default=True, help="Adam learning rate")
+@click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
+@click.option("--teacher-minutes", type=float, default=10.0, show_default=True, help="minutes of imitation before A3C")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=float, default=60.0, show_default=True, help="seconds between validations")
 @click.option("--validation", "validation_episodes", type=int, default=500, show_default=True, help="validation episodes")
@@ -154,7 +156,8 @@ def _training_reporter():
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, bf16, eval_every_seconds,
+def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, teacher, teacher_minutes,
+          bf16, eval_every_seconds,
           validation_episodes, output, resume, seed, as_json):
     """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.a3c import TrainConfig, train as run_training
@@ -163,7 +166,7 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
     config = TrainConfig(
         size=size, episode_length=episode_length, output=output or str(default_checkpoint_path(size, episode_length)),
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
-        bf16=bf16, eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
+        teacher=teacher, teacher_minutes=teacher_minutes, bf16=bf16, eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
     )
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}

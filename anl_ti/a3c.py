@@ -30,17 +30,19 @@ from anl_ti.checkpoint import policy_from_state, read_checkpoint, save_checkpoin
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.imitation import ImitationConfig, imitate
 from anl_ti.models import Policy2D, push_history, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.training_mazes import TrainingMazes, held_out_sets, validation_set
 
+TEACHERS = (None, "optimal")
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
 STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
 STATS_FIELDS = 3
 WATCH_INTERVAL_S = 0.5
 JOIN_TIMEOUT_S = 10.0
 CSV_FIELDS = (
-    "seconds", "steps", "steps_per_second", "train_acc", "validation_acc", "validation_acc_argmax", "best_validation_acc",
+    "phase", "seconds", "steps", "steps_per_second", "train_acc", "validation_acc", "validation_acc_argmax", "best_validation_acc",
 )
 
 
@@ -67,6 +69,8 @@ class TrainConfig:
     # bfloat16 autocast of the policy's matrix products (AMX on recent Xeons);
     # the loss and the optimizer stay in float32.
     bf16: bool = False
+    teacher: str | None = None  # "optimal": imitate the exact planner first (anl_ti.imitation)
+    teacher_minutes: float = 10.0
     eval_every_seconds: float = 60.0
     validation_episodes: int = 500
     pool_size: int = 4000
@@ -228,8 +232,9 @@ class _Run:
         self.adam_state = new_adam_state(self.shared)
         self.best_model = None
         self.best_acc = -1.0
-        self.steps_before = 0
-        self.seconds_before = 0.0
+        self.steps = 0
+        self.seconds = 0.0
+        self.imitated = False
         if config.resume:
             self._resume()
         self.shared.share_memory()
@@ -246,33 +251,62 @@ class _Run:
         load_adam_state(self.adam_state, latest["optimizer"])
         self.best_model = content["model"]
         self.best_acc = float(content.get("training", {}).get("best_validation_acc", -1.0))
-        self.steps_before = int(latest["steps"])
-        self.seconds_before = float(latest["seconds"])
+        self.steps = int(latest["steps"])
+        self.seconds = float(latest["seconds"])
+        self.imitated = bool(latest.get("imitated", False))
 
-    def save(self, steps: int, seconds: float) -> None:
+    def save(self) -> None:
         model = self.best_model if self.best_model is not None else self.shared.state_dict()
         save_checkpoint(self.config.output, {
             "size": self.config.size,
             "episode_length": self.config.episode_length,
             "model": {k: v.clone() for k, v in model.items()},
             "training": {
-                "steps": steps, "seconds": seconds, "best_validation_acc": self.best_acc,
+                "steps": self.steps, "seconds": self.seconds, "best_validation_acc": self.best_acc,
                 "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.config).items()},
             },
             "latest": {
                 "model": {k: v.clone() for k, v in self.shared.state_dict().items()},
                 "optimizer": adam_state_to_save(self.adam_state),
-                "steps": steps,
-                "seconds": seconds,
+                "steps": self.steps,
+                "seconds": self.seconds,
+                "imitated": self.imitated,
             },
         })
 
 
-def _validate(shared: Policy2D, validation, config: TrainConfig) -> tuple[float, float]:
-    snapshot = copy.deepcopy(shared)
-    snapshot.eval()
-    result = evaluate_maze2d(PolicyAgent(snapshot), validation, EvalConfig(config.episode_length, len(validation), config.seed))
-    return result.acc, result.acc_argmax
+class _Validator:
+    """Evaluates the shared policy on held-out mazes, keeps the best, saves, logs, reports."""
+
+    def __init__(self, run: _Run, log_file, report):
+        self.run = run
+        self.validation = validation_set(run.config.size, run.config.validation_episodes)
+        self.log_file = log_file
+        self.log = csv.DictWriter(log_file, fieldnames=CSV_FIELDS)
+        self.report = report
+
+    def write_header(self) -> None:
+        self.log.writeheader()
+
+    def __call__(self, phase: str, train_acc: float, rate: float) -> None:
+        run = self.run
+        snapshot = copy.deepcopy(run.shared)
+        snapshot.eval()
+        config = run.config
+        result = evaluate_maze2d(PolicyAgent(snapshot), self.validation, EvalConfig(config.episode_length, len(self.validation), config.seed))
+        if result.acc > run.best_acc:
+            run.best_acc = result.acc
+            run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
+        run.save()
+        row = {
+            "phase": phase, "seconds": round(run.seconds, 1), "steps": run.steps, "steps_per_second": round(rate, 1),
+            "train_acc": round(train_acc, 4), "validation_acc": result.acc,
+            "validation_acc_argmax": result.acc_argmax, "best_validation_acc": run.best_acc,
+        }
+        self.log.writerow(row)
+        self.log_file.flush()
+        if self.report is not None:
+            self.report("validation", row)
 
 
 def _check_workers(processes, errors) -> None:
@@ -292,6 +326,83 @@ def _budget_done(config: TrainConfig, steps: int, seconds: float) -> bool:
     return config.minutes is not None and seconds >= config.minutes * 60.0
 
 
+def _imitation_phase(run: _Run, validate: _Validator) -> None:
+    """DAgger on the exact planner in this process, before the A3C workers start."""
+    config = run.config
+    rng = np.random.default_rng(config.seed)
+    training = TrainingMazes(config.size, config.pool_size, held_out_sets(config.size, config.validation_episodes), rng)
+    start = time.perf_counter()
+    seconds_before, steps_before = run.seconds, run.steps
+    last_eval = start
+
+    def on_round(_round: int, steps: int) -> None:
+        nonlocal last_eval
+        elapsed = time.perf_counter() - start
+        run.steps, run.seconds = steps_before + steps, seconds_before + elapsed
+        if time.perf_counter() - last_eval >= config.eval_every_seconds:
+            validate("imitation", math.nan, steps / elapsed)
+            last_eval = time.perf_counter()
+
+    imitation = ImitationConfig(minutes=config.teacher_minutes, learning_rate=config.learning_rate)
+    imitate(run.shared, training, imitation, config.episode_length, config.gamma, config.value_weight, config.seed, on_round)
+    run.imitated = True
+    validate("imitation", math.nan, (run.steps - steps_before) / (time.perf_counter() - start))
+
+
+def _a3c_phase(run: _Run, validate: _Validator, report) -> float:
+    """Spawn the workers and watch them until the budget is spent; returns steps/s."""
+    config = run.config
+    context = mp.get_context("spawn")
+    stats = torch.zeros(config.workers, STATS_FIELDS, dtype=torch.float64).share_memory_()
+    stop = context.Event()
+    errors = context.Queue()
+    processes = [
+        context.Process(target=worker_main, args=(rank, config, run.shared, run.adam_state, stats, stop, errors), daemon=True)
+        for rank in range(config.workers)
+    ]
+    start = time.perf_counter()
+    steps_before, seconds_before = run.steps, run.seconds
+    rate = 0.0
+    for process in processes:
+        process.start()
+    last_eval = time.perf_counter()
+    last_counts = stats.sum(dim=0).clone()
+    # Throughput counts from the workers' first step, not their start-up.
+    first_step_time, first_steps = None, steps_before
+    try:
+        while True:
+            time.sleep(WATCH_INTERVAL_S)
+            _check_workers(processes, errors)
+            totals = stats.sum(dim=0)
+            run.steps = steps_before + int(totals[STATS_STEPS])
+            run.seconds = seconds_before + time.perf_counter() - start
+            if first_step_time is None and run.steps > steps_before:
+                first_step_time, first_steps = time.perf_counter(), run.steps
+            if first_step_time is not None and time.perf_counter() > first_step_time:
+                rate = (run.steps - first_steps) / (time.perf_counter() - first_step_time)
+            episodes = totals[STATS_EPISODES] - last_counts[STATS_EPISODES]
+            accurate = totals[STATS_ACCURATE] - last_counts[STATS_ACCURATE]
+            train_acc = float(accurate / episodes) if episodes > 0 else math.nan
+            done = _budget_done(config, run.steps, run.seconds)
+            if report is not None:
+                report("progress", {
+                    "steps": run.steps, "steps_per_second": rate, "train_acc": train_acc,
+                    "seconds": run.seconds, "best_validation_acc": run.best_acc,
+                })
+            if done or time.perf_counter() - last_eval >= config.eval_every_seconds:
+                validate("a3c", train_acc, rate)
+                last_counts = totals.clone()
+                last_eval = time.perf_counter()
+            if done:
+                return rate
+    finally:
+        stop.set()
+        for process in processes:
+            process.join(JOIN_TIMEOUT_S)
+            if process.is_alive():
+                process.terminate()
+
+
 def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
     """Train until the step or time budget is spent (or Ctrl-C); returns the figures.
 
@@ -302,86 +413,30 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         raise AnlError("give a budget: --minutes T or --steps N")
     if config.workers < 1 or config.envs_per_worker < 1:
         raise AnlError("workers and environments per worker must be positive")
+    if config.teacher not in TEACHERS:
+        raise AnlError(f"unknown teacher '{config.teacher}' (choose from {', '.join(t for t in TEACHERS if t)})")
     output = Path(config.output)
     if not output.parent.is_dir():
         raise AnlError(f"{output}: directory {output.parent} does not exist")
     if output.exists() and not config.resume:
         raise AnlError(f"{output} exists: pass --resume to continue it, or choose another -o")
     init_taichi()
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # workers and imitation alike: extra torch threads only spin on 2 shared cores
     run = _Run(config)
-    validation = validation_set(config.size, config.validation_episodes)
     log_path = output.with_suffix(".csv")
     new_log = not (config.resume and log_path.exists())
-    context = mp.get_context("spawn")
-    stats = torch.zeros(config.workers, STATS_FIELDS, dtype=torch.float64).share_memory_()
-    stop = context.Event()
-    errors = context.Queue()
-    processes = [
-        context.Process(target=worker_main, args=(rank, config, run.shared, run.adam_state, stats, stop, errors), daemon=True)
-        for rank in range(config.workers)
-    ]
-    start = time.perf_counter()
-    steps, seconds, rate = run.steps_before, run.seconds_before, 0.0
+    rate = 0.0
     with open(log_path, "w" if new_log else "a", newline="") as log_file:
-        log = csv.DictWriter(log_file, fieldnames=CSV_FIELDS)
+        validate = _Validator(run, log_file, report)
         if new_log:
-            log.writeheader()
-        for process in processes:
-            process.start()
-        last_eval = time.perf_counter()
-        last_counts = stats.sum(dim=0).clone()
-        # Throughput counts from the workers' first step, not their start-up.
-        first_step_time = None
+            validate.write_header()
         try:
-            while True:
-                time.sleep(WATCH_INTERVAL_S)
-                _check_workers(processes, errors)
-                elapsed = time.perf_counter() - start
-                totals = stats.sum(dim=0)
-                steps = run.steps_before + int(totals[STATS_STEPS])
-                seconds = run.seconds_before + elapsed
-                if first_step_time is None and steps > run.steps_before:
-                    first_step_time, first_steps = time.perf_counter(), steps
-                rate = (steps - first_steps) / (time.perf_counter() - first_step_time) if first_step_time else 0.0
-                done = _budget_done(config, steps, seconds)
-                episodes = totals[STATS_EPISODES] - last_counts[STATS_EPISODES]
-                accurate = totals[STATS_ACCURATE] - last_counts[STATS_ACCURATE]
-                train_acc = float(accurate / episodes) if episodes > 0 else math.nan
-                if report is not None:
-                    report("progress", {
-                        "steps": steps, "steps_per_second": rate,
-                        "train_acc": train_acc, "seconds": seconds, "best_validation_acc": run.best_acc,
-                    })
-                if done or time.perf_counter() - last_eval >= config.eval_every_seconds:
-                    last_counts = totals.clone()
-                    acc, acc_argmax = _validate(run.shared, validation, config)
-                    if acc > run.best_acc:
-                        run.best_acc = acc
-                        run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
-                    run.save(steps, seconds)
-                    row = {
-                        "seconds": round(seconds, 1), "steps": steps,
-                        "steps_per_second": round(rate, 1),
-                        "train_acc": round(train_acc, 4), "validation_acc": acc,
-                        "validation_acc_argmax": acc_argmax, "best_validation_acc": run.best_acc,
-                    }
-                    log.writerow(row)
-                    log_file.flush()
-                    last_eval = time.perf_counter()
-                    if report is not None:
-                        report("validation", row)
-                if done:
-                    break
+            if config.teacher is not None and not run.imitated:
+                _imitation_phase(run, validate)
+            if not _budget_done(config, run.steps, run.seconds):
+                rate = _a3c_phase(run, validate, report)
         except KeyboardInterrupt:
-            run.save(steps, seconds)
-        finally:
-            stop.set()
-            for process in processes:
-                process.join(JOIN_TIMEOUT_S)
-                if process.is_alive():
-                    process.terminate()
+            run.save()
     return TrainResult(
-        steps=steps, seconds=seconds, steps_per_second=rate,
-        best_validation_acc=run.best_acc, output=str(output),
+        steps=run.steps, seconds=run.seconds, steps_per_second=rate, best_validation_acc=run.best_acc, output=str(output),
     )

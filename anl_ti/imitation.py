@@ -1,0 +1,142 @@
+"""Imitation of the exact planner (DAgger), the first phase of `anl train --teacher optimal`.
+
+Each round rolls out the student on a batch of training mazes, labels every
+belief it visits with the planner's action for the steps left, adds the
+samples to a bounded dataset, and trains the policy on that growing set with
+cross-entropy. In the first rounds the teacher's own action is taken with
+probability `teacher_share` (decaying each round), so that early rollouts see
+the beliefs a good policy reaches; later rounds follow the student, whose
+mistakes the labels then correct.
+"""
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.models import HISTORY, Policy2D, push_history, start_history
+from anl_ti.optimal import PlannerCache, optimal_actions
+from anl_ti.training_mazes import TrainingMazes
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    minutes: float
+    rollout_envs: int = 128
+    dataset_capacity: int = 200_000
+    minibatch: int = 256
+    updates_per_round: int = 64
+    learning_rate: float = 1e-3
+    teacher_share: float = 0.5  # chance of the teacher's action in round 0
+    teacher_decay: float = 0.7  # the share shrinks by this factor each round
+    planner_cache: int = 2000  # designs whose planner memos are kept
+
+
+class ImitationDataset:
+    """A ring buffer of (policy inputs, teacher action) samples."""
+
+    def __init__(self, capacity: int, size: int):
+        self.capacity = capacity
+        self.beliefs = torch.zeros(capacity, NUM_ORIENTATIONS, size, size, dtype=torch.float16)  # (N, O, H, W)
+        self.designs = torch.zeros(capacity, size, size, dtype=torch.uint8)  # (N, H, W)
+        self.histories = torch.zeros(capacity, HISTORY, dtype=torch.long)  # (N, 5)
+        self.depths = torch.zeros(capacity, dtype=torch.long)  # (N,)
+        self.time_steps = torch.zeros(capacity, dtype=torch.long)  # (N,)
+        self.labels = torch.zeros(capacity, dtype=torch.long)  # (N,)
+        self.returns = torch.zeros(capacity)  # (N,) discounted return from the sample on, for the critic
+        self.count = 0
+        self._next = 0
+
+    def add(self, beliefs, designs, histories, depths, time_steps, labels, returns) -> None:
+        for start in range(0, len(labels), self.capacity):
+            chunk = slice(start, min(start + self.capacity, len(labels)))
+            count = chunk.stop - chunk.start
+            index = (self._next + torch.arange(count)) % self.capacity
+            self.beliefs[index] = beliefs[chunk].to(torch.float16)
+            self.designs[index] = designs[chunk]
+            self.histories[index] = histories[chunk]
+            self.depths[index] = depths[chunk]
+            self.time_steps[index] = time_steps[chunk]
+            self.labels[index] = labels[chunk]
+            self.returns[index] = returns[chunk]
+            self._next = (self._next + count) % self.capacity
+            self.count = min(self.count + count, self.capacity)
+
+    def sample(self, count: int, generator: torch.Generator):
+        index = torch.randint(self.count, (count,), generator=generator)
+        return (
+            self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index],
+            self.depths[index], self.time_steps[index], self.labels[index], self.returns[index],
+        )
+
+
+def _rollout(policy: Policy2D, env: Maze2D, mazes, cache: PlannerCache, teacher_share: float, gamma: float,
+             rng: np.random.Generator, dataset: ImitationDataset) -> int:
+    """One batch of episodes: label every visited belief, act with the teacher or the student."""
+    observation, belief, _ = env.reset(mazes=mazes)
+    history = start_history(env.batch_size)
+    length = env.config.episode_length
+    designs = env.designs.numpy()
+    samples, rewards = [], []
+    while env.step_count < length:
+        time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
+        labels, _ = optimal_actions(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), cache)
+        labels = torch.from_numpy(labels)
+        samples.append((belief.clone(), env.designs.clone(), history, observation.long(), time_step, labels))
+        with torch.no_grad():
+            logits, _ = policy(belief, env.designs, history, observation.long(), time_step)
+        use_teacher = torch.from_numpy(rng.random(env.batch_size) < teacher_share)
+        actions = torch.where(use_teacher, labels, logits.argmax(dim=1))
+        history = push_history(history, actions)
+        observation, belief, reward, _, _ = env.step(actions.to(torch.int32))
+        rewards.append(reward)
+    returns = torch.zeros(env.batch_size)
+    for sample, reward in zip(reversed(samples), reversed(rewards)):
+        returns = reward + gamma * returns
+        dataset.add(*sample, returns)
+    return env.batch_size * length
+
+
+def imitate(
+    policy: Policy2D,
+    training: TrainingMazes,
+    config: ImitationConfig,
+    episode_length: int,
+    gamma: float,
+    value_weight: float,
+    seed: int,
+    on_round: Callable[[int, int], None],
+) -> int:
+    """Train `policy` in place for `config.minutes`; `on_round(round, steps)` after each
+    round (the caller validates and saves). Returns the environment steps rolled out."""
+    size = policy.size
+    env = Maze2D(Maze2DConfig(size, episode_length), config.rollout_envs)
+    dataset = ImitationDataset(config.dataset_capacity, size)
+    cache = PlannerCache(config.planner_cache)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    deadline = time.perf_counter() + config.minutes * 60.0
+    steps = 0
+    round_index = 0
+    while time.perf_counter() < deadline:
+        share = config.teacher_share * config.teacher_decay**round_index
+        policy.eval()
+        steps += _rollout(policy, env, training.draw(config.rollout_envs), cache, share, gamma, rng, dataset)
+        policy.train()
+        for _ in range(config.updates_per_round):
+            belief, design, history, depth, time_step, label, returns = dataset.sample(config.minibatch, generator)
+            logits, value = policy(belief, design, history, depth, time_step)
+            # The critic learns the returns too, so that A3C starts from a sensible baseline.
+            loss = F.cross_entropy(logits, label) + value_weight * F.mse_loss(value.squeeze(1), returns)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        on_round(round_index, steps)
+        round_index += 1
+    policy.eval()
+    return steps

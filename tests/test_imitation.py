@@ -1,0 +1,63 @@
+"""DAgger on the exact planner: the dataset, the learning, and the CLI's --teacher."""
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from click.testing import CliRunner
+
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.imitation import ImitationConfig, ImitationDataset, imitate
+from anl_ti.models import Policy2D, start_history
+from anl_ti.optimal import PlannerCache, optimal_actions
+from anl_ti.training_mazes import HeldOut, TrainingMazes
+from cli import main
+
+
+def test_dataset_is_a_ring_buffer():
+    dataset = ImitationDataset(capacity=5, size=7)
+    for start in (0, 3, 6):
+        count = 3
+        labels = torch.arange(start, start + count) % 3
+        returns = torch.arange(start, start + count, dtype=torch.float32)
+        dataset.add(torch.rand(count, 4, 7, 7), torch.zeros(count, 7, 7, dtype=torch.uint8), start_history(count),
+                    torch.ones(count, dtype=torch.long), torch.ones(count, dtype=torch.long), labels, returns)
+    assert dataset.count == 5
+    assert sorted(dataset.returns.tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0]  # the oldest four were overwritten
+
+
+def _agreement(policy, mazes, length):
+    env = Maze2D(Maze2DConfig(7, length), len(mazes))
+    observation, belief, _ = env.reset(mazes=mazes)
+    labels, _ = optimal_actions(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), PlannerCache(100))
+    with torch.no_grad():
+        logits, _ = policy(belief, env.designs, start_history(len(mazes)), observation.long(), torch.ones(len(mazes), dtype=torch.long))
+    return float((logits.argmax(dim=1).numpy() == labels).mean())
+
+
+def test_imitation_learns_the_planner_s_first_action():
+    torch.manual_seed(0)
+    length = 6
+    rng = np.random.default_rng(0)
+    training = TrainingMazes(7, 100, HeldOut(frozenset(), frozenset()), rng)
+    held_out = TrainingMazes(7, 50, HeldOut(frozenset(), frozenset()), np.random.default_rng(1)).draw(200)
+    policy = Policy2D(7, length)
+    before = _agreement(policy, held_out, length)
+    config = ImitationConfig(minutes=0.15, rollout_envs=64, dataset_capacity=20_000)
+    steps = imitate(policy, training, config, length, gamma=0.99, value_weight=0.5, seed=0, on_round=lambda r, s: None)
+    assert steps > 0
+    after = _agreement(policy, held_out, length)
+    assert after > before + 0.25  # ties between equally good actions keep the agreement below 1
+
+
+def test_train_with_the_teacher_logs_both_phases(tmp_path):
+    path = tmp_path / "taught.pt"
+    args = ["train", "maze2d", "-m", "7", "-l", "5", "-j", "1", "--envs", "8", "--validation", "20", "--eval-every", "1",
+            "--teacher", "optimal", "--teacher-minutes", "0.05", "--steps", "200", "-o", str(path), "--json"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["steps"] >= 200
+    phases = {row["phase"] for row in csv.DictReader(Path(path).with_suffix(".csv").open())}
+    assert "imitation" in phases
+    assert torch.load(path, weights_only=True)["latest"]["imitated"] is True
