@@ -35,7 +35,7 @@ def test_tiny_training_writes_a_checkpoint_that_eval_loads_and_resume_continues(
     assert json.loads(resumed.stdout)["steps"] >= steps + 300
     assert torch.load(path, weights_only=True)["latest"]["steps"] > steps
     log = Path(path).with_suffix(".csv").read_text().splitlines()
-    assert log[0].startswith("seconds,steps") and len(log) >= 3
+    assert log[0].startswith("phase,seconds,steps") and len(log) >= 3
     other_setting = runner.invoke(main, ["train", "maze2d", "-m", "7", "-l", "6", "-j", "1", "--steps", "10", "-o", str(path), "--resume"])
     assert other_setting.exit_code == 2 and "l=5" in other_setting.stderr
 
