@@ -81,18 +81,58 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--method", default="markov", show_default=True, help="markov (see anl_ti/methods.py for all)")
 @click.option("--mazes", "mazes_file", type=str, default=None, help="maze file (default: the shipped test set)")
 @click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
+@click.option("--lookahead", type=int, default=None, help="AML n_l: planned sequence length (--method aml)")
+@click.option("--greedy", type=int, default=None, help="AML n_g: actions taken per plan (--method aml)")
+@click.option("--max-states", type=int, default=None, help="AML n_m: plan once at most this many states (--method aml)")
+@click.option("--ties", type=click.Choice(["lookahead", "random"]), default=None,
+              help="AML tie-break: one action further, then random (default), or random only (--method aml)")
 @click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
-def evaluate(env, size, episode_length, method, mazes_file, checkpoint, episodes, seed, as_json):
+def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahead, greedy, max_states, ties, episodes,
+             seed, as_json):
     """Evaluate a localization method on a maze set."""
     from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
 
-    request = Maze2DEvalRequest(size, episode_length, method, mazes_file, episodes, seed, checkpoint)
+    request = Maze2DEvalRequest(
+        size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
+    )
     with _progress_bar(episodes * episode_length, "eval", as_json) as advance:
         result = run_maze2d_eval(request, advance)
     _print_result(result, as_json, _format_eval_line(result))
+
+
+@main.command()
+@click.argument("env", type=click.Choice(["maze2d"]))
+@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per cell")
+@click.option("--methods", type=str, default=None, help="comma-separated rows (default: all this checkout can run)")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", "output", type=click.Path(dir_okay=False), default="maze2d-table.md", show_default=True,
+              help="Markdown file; the CSV goes beside it")
+@_fails_cleanly
+def table(env, episodes, methods, seed, output):
+    """Every method on every setting, beside the paper's Table 1 (printed, and written as Markdown and CSV)."""
+    from anl_ti.table import (
+        TableConfig, check_methods, check_output, default_methods, format_markdown, run_table, write_table,
+    )
+
+    rows = default_methods() if methods is None else tuple(name.strip() for name in methods.split(",") if name.strip())
+    check_methods(rows)
+    check_output(output)
+    config = TableConfig(methods=rows, episodes=episodes, seed=seed)
+
+    def report(cell):
+        if cell.result is None:
+            done = f"skipped: {cell.note}"
+        else:
+            done = f"acc={cell.result['acc']:.3f} time={cell.result['seconds']:.2f}s"
+        click.echo(f"{cell.method} m={cell.size} l={cell.episode_length} {done}", err=True)
+
+    cells = run_table(config, report)
+    csv_path = write_table(cells, config, output)
+    click.echo(format_markdown(cells, config), nl=False)
+    click.echo(f"-> {output}, {csv_path}", err=True)
 
 
 @main.command()

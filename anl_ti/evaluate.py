@@ -104,6 +104,11 @@ class Maze2DEvalRequest:
     episodes: int = 1000
     seed: int = 0
     checkpoint: str | None = None
+    # Generalised AML's parameters (--method aml; see MethodSpec).
+    lookahead: int | None = None
+    greedy: int | None = None
+    max_states: int | None = None
+    ties: str | None = None
 
 
 def run_maze2d_eval(request: Maze2DEvalRequest, progress: Callable[[int], None] | None = None) -> dict:
@@ -113,7 +118,10 @@ def run_maze2d_eval(request: Maze2DEvalRequest, progress: Callable[[int], None] 
         mazes = load_test_set(request.size)
     else:
         mazes = load_maze_set(request.mazes_file, expected_size=request.size)
-    method = build_method(MethodSpec(request.method, request.size, request.episode_length, request.checkpoint))
+    method = build_method(MethodSpec(
+        request.method, request.size, request.episode_length, request.checkpoint,
+        request.lookahead, request.greedy, request.max_states, request.ties,
+    ))
     config = EvalConfig(episode_length=request.episode_length, episodes=request.episodes, seed=request.seed)
     result = evaluate_maze2d(method, mazes, config, progress)
     # A method may add figures of its own (e.g. the planner's ceiling).

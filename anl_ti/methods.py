@@ -1,8 +1,8 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from anl_ti.agent import PolicyAgent
-from anl_ti.baselines import MarkovLocalization
+from anl_ti.baselines import AML_FAST, AML_SLOW, ActiveMarkovLocalization, MarkovLocalization
 from anl_ti.checkpoint import default_checkpoint_path, load_policy
 from anl_ti.errors import AnlError
 from anl_ti.optimal import OptimalConfig, OptimalLocalization
@@ -16,6 +16,15 @@ class MethodSpec:
     size: int
     episode_length: int
     checkpoint: str | None = None
+    # Generalised AML (--method aml only; unset ones take AML (Fast)'s values).
+    lookahead: int | None = None
+    greedy: int | None = None
+    max_states: int | None = None
+    ties: str | None = None
+
+    def aml_parameters(self) -> dict:
+        given = {"lookahead": self.lookahead, "greedy": self.greedy, "max_states": self.max_states, "ties": self.ties}
+        return {key: value for key, value in given.items() if value is not None}
 
 
 def _markov(spec: MethodSpec):
@@ -30,11 +39,27 @@ def _anl(spec: MethodSpec):
     return PolicyAgent(policy)
 
 
+def _aml(spec: MethodSpec):
+    return ActiveMarkovLocalization(replace(AML_FAST, **spec.aml_parameters()), spec.name)
+
+
+def _aml_fast(spec: MethodSpec):
+    return ActiveMarkovLocalization(AML_FAST, spec.name)
+
+
+def _aml_slow(spec: MethodSpec):
+    return ActiveMarkovLocalization(AML_SLOW, spec.name)
+
+
 def _optimal(spec: MethodSpec):
     return OptimalLocalization(OptimalConfig())
 
 
-BUILDERS = {"anl": _anl, "markov": _markov, "optimal": _optimal}
+BUILDERS = {
+    "anl": _anl, "markov": _markov, "aml-fast": _aml_fast, "aml-slow": _aml_slow, "aml": _aml, "optimal": _optimal,
+}
+# The one method whose parameters the command line sets; the presets fix theirs.
+FREE_AML = "aml"
 
 
 def method_names() -> list[str]:
@@ -44,4 +69,6 @@ def method_names() -> list[str]:
 def build_method(spec: MethodSpec):
     if spec.name not in BUILDERS:
         raise AnlError(f"unknown method '{spec.name}' (choose from {', '.join(BUILDERS)})")
+    if spec.aml_parameters() and spec.name != FREE_AML:
+        raise AnlError(f"--lookahead, --greedy, --max-states and --ties are for --method {FREE_AML}, not '{spec.name}'")
     return BUILDERS[spec.name](spec)

@@ -1,0 +1,179 @@
+"""`anl table maze2d`: every method on every Maze2D setting, beside the paper's Table 1."""
+import csv
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from anl_ti.checkpoint import default_checkpoint_path
+from anl_ti.errors import AnlError
+from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
+from anl_ti.fileio import atomic_write
+from anl_ti.methods import BUILDERS
+from anl_ti.paper import MAZE2D_LABELS, MAZE2D_SETTINGS, MAZE2D_TABLE
+
+# The paper's rows first, in its order, then the exact planner when it is built.
+TABLE_METHODS = ("markov", "aml-fast", "aml-slow", "anl", "optimal")
+CHECKPOINT_METHOD = "anl"  # evaluated from the shipped checkpoint of each setting
+# Rows that are not the paper's.
+OWN_LABELS = {"optimal": "Optimal (exact search over the hypotheses)"}
+CSV_COLUMNS = (
+    "method", "m", "l", "episodes", "acc", "acc_argmax", "seconds", "steps_per_second",
+    "paper_acc", "paper_seconds", "note",
+)
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    methods: tuple[str, ...] = TABLE_METHODS
+    episodes: int = 1000
+    seed: int = 0
+    settings: tuple[tuple[int, int], ...] = MAZE2D_SETTINGS
+
+
+@dataclass(frozen=True)
+class Cell:
+    method: str
+    size: int
+    episode_length: int
+    result: dict | None  # run_maze2d_eval's dict; None when skipped
+    note: str = ""  # why it was skipped
+
+    @property
+    def paper(self) -> tuple[float, float] | None:
+        return MAZE2D_TABLE.get(self.method, {}).get((self.size, self.episode_length))
+
+
+def default_methods() -> tuple[str, ...]:
+    """The table's rows that this checkout can run (the optimal planner only where it is built)."""
+    return tuple(name for name in TABLE_METHODS if name in BUILDERS or name == CHECKPOINT_METHOD)
+
+
+def check_methods(methods: tuple[str, ...]) -> None:
+    if not methods:
+        raise AnlError("no methods given")
+    unknown = [name for name in methods if name not in BUILDERS and name != CHECKPOINT_METHOD]
+    if unknown:
+        raise AnlError(f"unknown method '{unknown[0]}' (choose from {', '.join(sorted(set(BUILDERS) | {CHECKPOINT_METHOD}))})")
+
+
+def _skip_reason(method: str, size: int, length: int) -> str | None:
+    if method != CHECKPOINT_METHOD:
+        return None
+    if method not in BUILDERS:
+        return "method not built in this checkout"
+    path = default_checkpoint_path(size, length)
+    if not path.is_file():
+        return f"no checkpoint {path.parent.name}/{path.name}"
+    return None
+
+
+def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None) -> list[Cell]:
+    """Evaluate every method on every setting, in row order; `report` sees each cell when done."""
+    check_methods(config.methods)
+    cells = []
+    for method in config.methods:
+        for size, length in config.settings:
+            reason = _skip_reason(method, size, length)
+            if reason is None:
+                checkpoint = str(default_checkpoint_path(size, length)) if method == CHECKPOINT_METHOD else None
+                request = Maze2DEvalRequest(size, length, method, episodes=config.episodes, seed=config.seed,
+                                            checkpoint=checkpoint)
+                cell = Cell(method, size, length, run_maze2d_eval(request))
+            else:
+                cell = Cell(method, size, length, None, reason)
+            cells.append(cell)
+            if report is not None:
+                report(cell)
+    return cells
+
+
+def _seconds(value: float) -> str:
+    return f"{value:.3g}" if value < 100 else f"{value:.0f}"
+
+
+def _cell_text(cell: Cell) -> str:
+    ours = "skipped" if cell.result is None else f"**{cell.result['acc']:.3f}; {_seconds(cell.result['seconds'])} s**"
+    paper = cell.paper
+    return ours if paper is None else f"{ours} (paper {paper[0]:.3f}; {_seconds(paper[1])} s)"
+
+
+def _mean_text(row: list[Cell]) -> str:
+    """The row's mean, ours only where every cell ran (a partial mean would not compare)."""
+    run = [cell.result for cell in row if cell.result is not None]
+    ours = "—" if len(run) < len(row) else (
+        f"**{sum(r['acc'] for r in run) / len(run):.3f}; {_seconds(sum(r['seconds'] for r in run) / len(run))} s**"
+    )
+    papers = [cell.paper for cell in row if cell.paper is not None]
+    if len(papers) < len(row):
+        return ours
+    return f"{ours} (paper {sum(p[0] for p in papers) / len(papers):.3f}; {_seconds(sum(p[1] for p in papers) / len(papers))} s)"
+
+
+def _rows(cells: list[Cell]) -> list[list[Cell]]:
+    rows: dict[str, list[Cell]] = {}
+    for cell in cells:
+        rows.setdefault(cell.method, []).append(cell)
+    return list(rows.values())
+
+
+def format_markdown(cells: list[Cell], config: TableConfig) -> str:
+    settings = [f"{m}, {length}" for m, length in config.settings]
+    lines = [
+        "# Maze2D: this project beside the paper",
+        "",
+        f"Each cell: accuracy (final belief certain and on the true pose) and seconds for {config.episodes} episodes "
+        f"on the shipped Eller test sets (seed {config.seed}, {os.cpu_count()} CPU cores), in bold; "
+        "in brackets the paper's Table 1 (accuracy; seconds per 1000 episodes). Columns: map size, episode length.",
+        "",
+        "| method | " + " | ".join(settings) + " | mean |",
+        "| --- |" + " --- |" * (len(settings) + 1),
+    ]
+    for row in _rows(cells):
+        label = MAZE2D_LABELS.get(row[0].method) or OWN_LABELS.get(row[0].method, row[0].method)
+        lines.append(f"| {label} (`{row[0].method}`) | " + " | ".join(_cell_text(c) for c in row) + f" | {_mean_text(row)} |")
+    notes = list(dict.fromkeys(f"`{cell.method}` skipped: {cell.note}" for cell in cells if cell.result is None))
+    if notes:
+        lines += ["", *[f"- {note}" for note in notes]]
+    return "\n".join(lines) + "\n"
+
+
+def format_csv(cells: list[Cell]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for cell in cells:
+        r = cell.result or {}
+        paper = cell.paper or ("", "")
+        writer.writerow([
+            cell.method, cell.size, cell.episode_length, r.get("episodes", ""), r.get("acc", ""), r.get("acc_argmax", ""),
+            r.get("seconds", ""), r.get("steps_per_second", ""), paper[0], paper[1], cell.note,
+        ])
+    return out.getvalue()
+
+
+def csv_path_for(markdown_path: str | Path) -> Path:
+    path = Path(markdown_path)
+    if path.suffix != ".md":
+        raise AnlError(f"{path}: the table's output must end in .md (the CSV goes beside it)")
+    return path.with_suffix(".csv")
+
+
+def check_output(markdown_path: str | Path) -> None:
+    """Fail before any work when the table could not be written there."""
+    path = Path(markdown_path)
+    csv_path_for(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise AnlError(f"{path}: directory {directory} does not exist")
+
+
+def write_table(cells: list[Cell], config: TableConfig, markdown_path: str | Path) -> Path:
+    """Write the Markdown table and its CSV beside it, each atomically; returns the CSV's path."""
+    csv_path = csv_path_for(markdown_path)
+    markdown = format_markdown(cells, config).encode()
+    atomic_write(markdown_path, lambda f: f.write(markdown))
+    table = format_csv(cells).encode()
+    atomic_write(csv_path, lambda f: f.write(table))
+    return csv_path

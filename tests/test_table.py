@@ -1,0 +1,62 @@
+"""`anl table maze2d` on a tiny budget: layout, the paper's figures, skipped rows, outputs."""
+import csv
+
+from click.testing import CliRunner
+
+from anl_ti import table
+from anl_ti.paper import MAZE2D_SETTINGS, MAZE2D_TABLE
+from cli import main
+
+SETTINGS = ((7, 15), (15, 20))
+
+
+def test_every_paper_row_has_every_setting():
+    assert set(MAZE2D_TABLE) == {"markov", "aml-fast", "aml-slow", "anl"}
+    assert all(tuple(row) == MAZE2D_SETTINGS for row in MAZE2D_TABLE.values())
+    assert MAZE2D_TABLE["aml-slow"][(21, 60)] == (0.958, 13554)
+
+
+def test_table_runs_rows_skips_missing_checkpoints_and_writes_both_files(tmp_path, monkeypatch):
+    monkeypatch.setattr(table, "default_checkpoint_path", lambda m, length: tmp_path / f"maze2d-m{m}-l{length}.pt")
+    config = table.TableConfig(methods=("markov", "aml-fast", "anl"), episodes=5, settings=SETTINGS)
+    seen = []
+    cells = table.run_table(config, seen.append)
+    assert [(c.method, c.size, c.episode_length) for c in cells] == [
+        (method, m, length) for method in config.methods for m, length in SETTINGS
+    ]
+    assert seen == cells
+    ran = [c for c in cells if c.method != "anl"]
+    assert all(c.result is not None and c.result["episodes"] == 5 for c in ran)
+    assert all(c.result is None and "no checkpoint" in c.note for c in cells if c.method == "anl")
+
+    markdown_path = tmp_path / "t.md"
+    csv_path = table.write_table(cells, config, markdown_path)
+    markdown = markdown_path.read_text()
+    header = next(line for line in markdown.splitlines() if line.startswith("| method"))
+    assert header == "| method | 7, 15 | 15, 20 | mean |"
+    assert "(paper 0.436; 29 s)" in markdown and "(paper 0.905; 44 s)" in markdown
+    assert "`anl` skipped: no checkpoint " in markdown and "maze2d-m7-l15.pt" in markdown
+    rows = list(csv.DictReader(csv_path.open()))
+    assert len(rows) == len(cells) and rows[0]["method"] == "markov" and rows[0]["paper_acc"] == "0.334"
+    assert rows[-1]["acc"] == "" and rows[-1]["note"]
+
+
+def test_cli_table_prints_the_markdown_it_writes(tmp_path):
+    out = tmp_path / "table.md"
+    result = CliRunner().invoke(main, ["table", "maze2d", "-n", "3", "--methods", "markov", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert result.stdout == out.read_text()
+    assert (tmp_path / "table.csv").read_text().count("\n") == 1 + len(MAZE2D_SETTINGS)
+
+
+def test_cli_table_bad_input_fails_before_any_work(tmp_path):
+    runner = CliRunner()
+    for args in (
+        ["table", "maze2d", "--methods", "markov,nonsense", "--out", str(tmp_path / "t.md")],
+        ["table", "maze2d", "--methods", "markov", "--out", str(tmp_path / "t.txt")],
+        ["table", "maze2d", "--methods", "markov", "--out", str(tmp_path / "missing" / "t.md")],
+    ):
+        result = runner.invoke(main, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert result.stdout == "" and result.stderr.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []
