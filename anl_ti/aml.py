@@ -12,10 +12,18 @@ group and F(i) the mass of i's group on i's final state,
 
     E[H] = sum_groups P(g) H(g) = -sum_i w_i log(F(i) / G(i)).
 
+The best sequence has the least expected entropy; ties (frequent: often no
+sequence of n_l actions separates any two hypotheses) go to the sequence whose
+best one-action extension has the least expected entropy, and only then are
+broken at random. Purely random ties (`extend_ties=False`) make n_l = 1 little
+better than random actions once no single action is informative.
+
 Everything is batched: all |A|^n sequences of all candidates of all planning
 environments are one kernel launch per tree level (`kernels.aml`), and level
 d+1 is expanded from level d, so sequences that share a prefix share its
-states and observations.
+states and observations. A node compares its K candidates pairwise (K^2
+work); chunks of environments keep memory bounded, so any number of
+candidates (any n_m) stays exact, only slower.
 
 The world is pluggable: the planner reads only a `TabularWorld`, each state's
 successor under each action and the observation it brings. Maze2D builds one
@@ -45,9 +53,6 @@ class TabularWorld:
     successors: torch.Tensor  # (B, S, A) int32: the state each action leads to
     observations: torch.Tensor  # (B, S) int32: the (discrete) observation each state brings
 
-    def subset(self, rows: torch.Tensor) -> "TabularWorld":
-        return TabularWorld(self.successors[rows].contiguous(), self.observations[rows].contiguous())
-
 
 def depth_world(depths: torch.Tensor) -> TabularWorld:
     """The exact Maze2D world from its depth maps (B, O, H, W): turns roll the
@@ -69,11 +74,12 @@ def depth_world(depths: torch.Tensor) -> TabularWorld:
 
 
 def expected_entropies(
-    world: TabularWorld, states: torch.Tensor, weights: torch.Tensor, horizon: int, first_level: int | None = None
+    world: TabularWorld, env_rows: torch.Tensor, states: torch.Tensor, weights: torch.Tensor, horizon: int,
+    first_level: int | None = None,
 ) -> list[torch.Tensor]:
     """Expected entropy after every action sequence of each length first_level..horizon.
 
-    world: the P planning environments; states (P, K) candidate states; weights
+    env_rows (P,): the world's environments to plan for; states (P, K) candidate states; weights
     (P, K) their masses, summing to 1 per row (padding: any state, weight 0).
     Returns one (P, A^d) float64 tensor per length d (first_level defaults to
     horizon); sequence index sum_i a_i A^(d-1-i), so the first action is the
@@ -83,6 +89,7 @@ def expected_entropies(
     rows, count = states.shape
     num_states = world.successors.shape[1]
     weights = weights.to(torch.float64).contiguous()  # (P, K)
+    env_rows = env_rows.to(torch.int32).contiguous()  # (P,)
     current = states.to(torch.int32).reshape(rows, 1, count).contiguous()  # (P, N=1, K): the tree's root
     labels = torch.zeros_like(current)  # (P, N, K): at the root every history is the empty one
     levels = []
@@ -91,7 +98,7 @@ def expected_entropies(
         child_states = torch.empty(rows, nodes * NUM_ACTIONS, count, dtype=torch.int32)  # (P, N*A, K)
         child_labels = torch.empty_like(child_states)
         kernels.expand_level(
-            world.successors.view(-1), world.observations.view(-1), current.view(-1), labels.view(-1),
+            world.successors.view(-1), world.observations.view(-1), env_rows, current.view(-1), labels.view(-1),
             child_states.view(-1), child_labels.view(-1), rows, nodes, count, num_states,
         )
         current, labels = child_states, child_labels
@@ -146,24 +153,29 @@ class PlannerConfig:
 
 
 def best_sequences(
-    world: TabularWorld, states: torch.Tensor, weights: torch.Tensor, uniforms: torch.Tensor, config: PlannerConfig
+    world: TabularWorld, env_rows: torch.Tensor, states: torch.Tensor, weights: torch.Tensor, uniforms: torch.Tensor,
+    config: PlannerConfig,
 ) -> torch.Tensor:
     """(P,) index of the sequence of least expected entropy for each environment (see `plan`)."""
     horizon = config.horizon
-    if not config.extend_ties:
-        (entropies,) = expected_entropies(world, states, weights, horizon)
-        return pick_at_random(least(entropies, torch.ones_like(entropies, dtype=torch.bool)), uniforms)
-    entropies, extended = expected_entropies(world, states, weights, horizon + 1, first_level=horizon)
+    if config.extend_ties:
+        entropies, extended = expected_entropies(world, env_rows, states, weights, horizon + 1, first_level=horizon)
+    else:
+        (entropies,) = expected_entropies(world, env_rows, states, weights, horizon)
     best = least(entropies, torch.ones_like(entropies, dtype=torch.bool))  # (P, N)
-    continuation = extended.reshape(*entropies.shape, NUM_ACTIONS).min(dim=-1).values  # (P, N)
-    return pick_at_random(least(continuation, best), uniforms)
+    if config.extend_ties:
+        continuation = extended.reshape(*entropies.shape, NUM_ACTIONS).min(dim=-1).values  # (P, N)
+        best = least(continuation, best)
+    return pick_at_random(best, uniforms)
 
 
-def plan(world: TabularWorld, belief: torch.Tensor, uniforms: torch.Tensor, config: PlannerConfig) -> torch.Tensor:
+def plan(
+    world: TabularWorld, env_rows: torch.Tensor, belief: torch.Tensor, uniforms: torch.Tensor, config: PlannerConfig,
+) -> torch.Tensor:
     """Best action sequences for P environments.
 
-    world: the P environments; belief (P, S) flat beliefs; uniforms (P,) for the
-    ties. The best sequence has the least expected entropy after `horizon`
+    env_rows (P,): the world's environments to plan for; belief (P, S) their flat
+    beliefs; uniforms (P,) for the ties. The best sequence has the least expected entropy after `horizon`
     actions; among equals, the least expected entropy after its best one-action
     extension (with `extend_ties`); among equals still, one at random.
     Returns (P, horizon) int64 actions. Environments are planned in chunks that
@@ -175,6 +187,6 @@ def plan(world: TabularWorld, belief: torch.Tensor, uniforms: torch.Tensor, conf
     chunk = max(1, MAX_PLAN_ELEMENTS // (NUM_ACTIONS**depth * count))
     chosen = []
     for begin in range(0, rows, chunk):
-        part = torch.arange(begin, min(begin + chunk, rows))
-        chosen.append(best_sequences(world.subset(part), states[part], weights[part], uniforms[part], config))
+        part = slice(begin, begin + chunk)
+        chosen.append(best_sequences(world, env_rows[part], states[part], weights[part], uniforms[part], config))
     return sequence_actions(torch.cat(chosen), config.horizon)

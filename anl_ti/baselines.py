@@ -105,7 +105,7 @@ class ActiveMarkovLocalization:
             # An extension past the episode's end cannot change the judged belief.
             extend = self.config.ties == "lookahead" and horizon < steps_left
             planner = PlannerConfig(horizon=horizon, threshold=self.config.threshold, extend_ties=extend)
-            sequences = plan(self._world.subset(replan), flat[replan], self._tie_uniforms[replan, step], planner)
+            sequences = plan(self._world, replan, flat[replan], self._tie_uniforms[replan, step], planner)
             self._plans[replan, :horizon] = sequences
             self._next[replan] = 0
             self._left[replan] = min(self.config.greedy, horizon)

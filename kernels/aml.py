@@ -6,8 +6,9 @@ and its observation-history label (the index of the first candidate with the
 same history, so two candidates share a label exactly when their histories
 agree). Level d+1 is expanded from level d, so sequences that share a prefix
 share its work. Logical shapes (flat arrays, as in filter2d):
-  successors    (P, S, A)  int32  the state each action leads to
-  observations  (P, S)     int32  the observation each state brings
+  successors    (B, S, A)  int32  the state each action leads to
+  observations  (B, S)     int32  the observation each state brings
+  env_rows      (P,)       int32  the table row (environment) of each of the P planned
   states, labels (P, N, K) int32
   weights       (P, K)     float64 candidate masses (0: padding)
   entropies     (P, N)     float64
@@ -23,24 +24,25 @@ FLAT_F64 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 @ti.kernel
 def expand_level(
-    successors: FLAT_I32, observations: FLAT_I32,
+    successors: FLAT_I32, observations: FLAT_I32, env_rows: FLAT_I32,
     parent_states: FLAT_I32, parent_labels: FLAT_I32, child_states: FLAT_I32, child_labels: FLAT_I32,
     rows: ti.i32, nodes: ti.i32, count: ti.i32, num_states: ti.i32,
 ):
     """Children j*A + a of every node j: each candidate takes action a and observes."""
     for p, node, action in ti.ndrange(rows, nodes, NUM_ACTIONS):
+        table = env_rows[p] * num_states
         parent = (p * nodes + node) * count
         child = ((p * nodes + node) * NUM_ACTIONS + action) * count
         for i in range(count):
             state = parent_states[parent + i]
-            child_states[child + i] = successors[(p * num_states + state) * NUM_ACTIONS + action]
+            child_states[child + i] = successors[(table + state) * NUM_ACTIONS + action]
         for i in range(count):
-            seen = observations[p * num_states + child_states[child + i]]
+            seen = observations[table + child_states[child + i]]
             history = parent_labels[parent + i]
             label = i
             j = 0
             while j < i:
-                if parent_labels[parent + j] == history and observations[p * num_states + child_states[child + j]] == seen:
+                if parent_labels[parent + j] == history and observations[table + child_states[child + j]] == seen:
                     label = j
                     j = i  # the first match is the label
                 j += 1

@@ -20,6 +20,7 @@ from helpers import random_designs
 from reference2d import depth, depth_map, move
 
 THRESHOLD = 1e-5
+ONE_ENV = torch.tensor([0])
 
 # Two hypotheses facing east with the same depth ahead (2), the same depth on
 # their right (south, 1) and after a step forward (1); only their left (north)
@@ -99,7 +100,7 @@ def test_expected_entropy_equals_brute_force_enumeration():
         weights.append(mass / mass.sum())
     states = torch.tensor(np.array(states))
     weights = torch.tensor(np.array(weights))
-    levels = aml.expected_entropies(world_of(designs), states, weights, horizon, first_level=1)
+    levels = aml.expected_entropies(world_of(designs), torch.arange(len(designs)), states, weights, horizon, first_level=1)
     for depth_of_tree, entropies in enumerate(levels, start=1):
         for b, design in enumerate(designs):
             poses = [pose_of(int(s), height, width) for s in states[b]]
@@ -114,7 +115,7 @@ def test_merging_paths_count_as_one_state():
     near, far = (2, 2, Orientation.EAST), (2, 1, Orientation.EAST)
     height, width = design.shape
     states = torch.tensor([[flat_index(near, height, width), flat_index(far, height, width)]])
-    (entropies,) = aml.expected_entropies(world_of(design[None]), states, torch.tensor([[0.5, 0.5]]), 2)
+    (entropies,) = aml.expected_entropies(world_of(design[None]), ONE_ENV, states, torch.tensor([[0.5, 0.5]]), 2)
     forward_twice = Action.FORWARD * NUM_ACTIONS + Action.FORWARD
     assert entropies[0, forward_twice].item() == pytest.approx(0.0, abs=1e-12)
     assert entropies[0, 0].item() == pytest.approx(0.0, abs=1e-12)  # TURN_LEFT first: north depths 1 and 2 differ
@@ -132,14 +133,14 @@ def test_a_separating_observation_is_preferred():
     world = world_of(SEPARABLE[None])
     belief = separable_belief()
     states, weights = aml.candidates(belief, THRESHOLD)
-    (entropies,) = aml.expected_entropies(world, states, weights, 1)
+    (entropies,) = aml.expected_entropies(world, ONE_ENV, states, weights, 1)
     assert entropies[0, Action.TURN_LEFT].item() == pytest.approx(0.0, abs=1e-12)
     for action in (Action.TURN_RIGHT, Action.FORWARD):
         assert entropies[0, action].item() == pytest.approx(math.log(2))
     for ties in (True, False):
         for u in np.linspace(0.0, 0.999, 7):
             config = aml.PlannerConfig(horizon=1, threshold=THRESHOLD, extend_ties=ties)
-            assert aml.plan(world, belief, torch.tensor([u], dtype=torch.float64), config).tolist() == [[Action.TURN_LEFT]]
+            assert aml.plan(world, ONE_ENV, belief, torch.tensor([u], dtype=torch.float64), config).tolist() == [[Action.TURN_LEFT]]
 
 
 def loop_plan(design, poses, weights, horizon, extend, uniform):
@@ -174,9 +175,8 @@ def test_batched_planner_picks_what_a_plain_loop_picks(horizon, extend):
     rows = ((counts > 1) & (counts <= 12)).nonzero().squeeze(1)
     assert len(rows) >= 10
     uniforms = torch.from_numpy(np.random.default_rng(horizon).random(len(rows)))
-    world = aml.depth_world(env.depths).subset(rows)
     config = aml.PlannerConfig(horizon=horizon, threshold=THRESHOLD, extend_ties=extend)
-    batched = aml.plan(world, belief[rows], uniforms, config)
+    batched = aml.plan(aml.depth_world(env.depths), rows, belief[rows], uniforms, config)
     _, height, width = env.designs.shape
     for k, b in enumerate(rows.tolist()):
         support = (belief[b] > THRESHOLD).nonzero().squeeze(1).tolist()
@@ -191,9 +191,10 @@ def test_planning_in_chunks_changes_nothing(monkeypatch):
     belief = env.belief.reshape(env.batch_size, -1)
     uniforms = torch.from_numpy(np.random.default_rng(0).random(env.batch_size))
     config = aml.PlannerConfig(horizon=2, threshold=THRESHOLD)
-    whole = aml.plan(aml.depth_world(env.depths), belief, uniforms, config)
+    rows = torch.arange(env.batch_size)
+    whole = aml.plan(aml.depth_world(env.depths), rows, belief, uniforms, config)
     monkeypatch.setattr(aml, "MAX_PLAN_ELEMENTS", 1)  # one environment per chunk
-    assert torch.equal(aml.plan(aml.depth_world(env.depths), belief, uniforms, config), whole)
+    assert torch.equal(aml.plan(aml.depth_world(env.depths), rows, belief, uniforms, config), whole)
 
 
 def fake_env(belief, step, length):
