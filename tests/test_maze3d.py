@@ -6,13 +6,15 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from anl_ti.conventions import FREE, NUM_ORIENTATIONS, Action
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, disc_hits_wall, sweep
 from anl_ti.errors import AnlError
+from anl_ti.world import landmark_grid_cells
 from cli import main
 
 CONFIG = Maze3DConfig()
 RADIUS = CONFIG.agent_radius
+CAMERA_ROWS, CAMERA_COLUMNS = CONFIG.camera.height, CONFIG.camera.width
 
 
 @pytest.fixture(scope="module")
@@ -172,3 +174,23 @@ def test_memory_images_of_some_environments_are_those_of_all(env):
     assert torch.equal(some.cells, everything.cells[everything.env == 2])
     with pytest.raises(AnlError):
         env.memory_images(envs=[4])
+
+
+def test_every_landmark_is_seen_from_the_corridor_in_front_of_it(env):
+    env.reset(seed=6)
+    world = env.worlds[0]
+    poses = []
+    for landmark in world.landmarks:
+        rows, cols = landmark_grid_cells(landmark, CONFIG.world)
+        d_row, d_col = ORIENTATION_STEP[landmark.face]
+        # Two cells out from the middle of the face, looking back at it.
+        middle_row = (rows.start + rows.stop) / 2 + d_row * 2.5
+        middle_col = (cols.start + cols.stop) / 2 + d_col * 2.5
+        poses.append((middle_row, middle_col, ((landmark.face + 2) % NUM_ORIENTATIONS) * QUARTER_TURN))
+    world_index = np.zeros(len(poses), dtype=np.int32)
+    with_landmarks = env.renderer.render(poses, env.scenes, world_index)
+    plain = env.scenes._replace(face_texture=np.full_like(env.scenes.face_texture, env.bank.wall))
+    without = env.renderer.render(poses, plain, world_index)
+    centre = slice(CAMERA_ROWS // 3, 2 * CAMERA_ROWS // 3), slice(CAMERA_COLUMNS // 3, 2 * CAMERA_COLUMNS // 3)
+    for seen, unseen in zip(with_landmarks, without):
+        assert (np.abs(seen[centre].astype(int) - unseen[centre]).max(axis=-1) > 8).mean() > 0.5
