@@ -122,6 +122,7 @@ def run_planner(mazes: MazeSet, length: int, cache: PlannerCache) -> tuple[float
         support = sum(1 << state for state in states.tolist())
         for step in range(length):
             plan = planner.plan_support(support, length - step)
+            planner.forget_expansions()  # as `--method optimal` does after every step
             if step == 0:
                 start_values.append(plan.value)
             true_pose = planner.move(true_pose, plan.action)

@@ -36,7 +36,8 @@ import torch
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.errors import AnlError
 
-ACTIONS = tuple(Action)
+# Actions as plain ints inside the search: memo entries of ints only are skipped by the garbage collector.
+ACTIONS = tuple(int(action) for action in Action)
 # Relative belief masses this close are equal (float32 beliefs of <= 4*H*W states).
 MASS_TOLERANCE = 1e-3
 # A set of poses that cannot all be localised leaves at least two together.
@@ -126,14 +127,14 @@ class ExactPlanner:
             movable.append(_bits(plane.reshape(-1)))
         self._movable = tuple(movable)  # per orientation
         self._stay = _bits((free & (depths == 1)).reshape(-1))
-        # set -> [the largest d known not enough, the smallest d known enough, the action for it]
-        self._bounds: dict[int, list] = {}
+        # set -> (the largest d known not enough, the smallest d known enough, the action for it)
+        self._bounds: dict[int, tuple[int, int, int]] = {}
         self._expansions: dict[int, tuple] = {}  # set -> ((action, open children), ...) best first
         self._lost: dict[tuple, tuple] = {}  # (set, steps) -> (poses lost or a lower bound, exact, action)
 
     # -- the set stage ---------------------------------------------------------------------
 
-    def move(self, states: int, action: Action) -> int:
+    def move(self, states: int, action: int) -> int:
         """The set of poses `states` (a bitmask) after `action`."""
         return self._movers[action](states)
 
@@ -182,7 +183,7 @@ class ExactPlanner:
         self._expansions[states] = expansion
         return expansion
 
-    def _localises_in_one(self, states: int) -> Action | None:
+    def _localises_in_one(self, states: int) -> int | None:
         """An action after which every pose of `states` observes its own depth, if there is one."""
         for action, mover in zip(ACTIONS, self._movers):
             rest = mover(states)
@@ -202,23 +203,25 @@ class ExactPlanner:
         memo = self._bounds
         bounds = memo.get(states)
         if bounds is None:
-            bounds = memo[states] = [0, NEVER, None]
-        elif steps <= bounds[0]:
-            return False
-        elif steps >= bounds[1]:
-            return True
+            failed, solved = 0, NEVER
+        else:
+            failed, solved, _ = bounds
+            if steps <= failed:
+                return False
+            if steps >= solved:
+                return True
         if steps == 1:  # most calls: decided without building (and keeping) the expansion
             action = self._localises_in_one(states)
             if action is None:
-                bounds[0] = 1
+                memo[states] = (1, solved, ACTIONS[0])
                 return False
-            bounds[1:] = 1, action
+            memo[states] = (failed, 1, action)
             return True
         expansion = self._expansions.get(states) or self._expand(states)
         below = steps - 1
         for action, children in expansion:
             if not children:
-                bounds[1:] = 1, action
+                memo[states] = (failed, 1, action)
                 return True
             # The child known to need the most steps goes first; one known to need more than steps - 1
             # rules the action out at once, and children known to need no more are skipped.
@@ -241,12 +244,12 @@ class ExactPlanner:
                     children[0], children[k] = child, children[0]  # the child that failed goes first next time
                     break
             else:
-                bounds[1:] = steps, action
+                memo[states] = (failed, steps, action)
                 return True
-        bounds[0] = steps
+        memo[states] = (steps, solved, ACTIONS[0] if bounds is None else bounds[2])
         return False
 
-    def shallowest(self, states: int, limit: int) -> tuple[int, Action] | None:
+    def shallowest(self, states: int, limit: int) -> tuple[int, int] | None:
         """(fewest worst-case steps to localise `states` (>= 2 poses), the action), or None if over `limit`."""
         bounds = self._bounds.get(states)
         for steps in range(1 if bounds is None else bounds[0] + 1, limit + 1):
@@ -261,7 +264,7 @@ class ExactPlanner:
 
     # -- the value stage ------------------------------------------------------------------
 
-    def _least_lost(self, states: int, steps: int, cap: int) -> tuple[int, Action]:
+    def _least_lost(self, states: int, steps: int, cap: int) -> tuple[int, int]:
         """(the fewest poses of `states` that any policy leaves unlocalised after `steps`, its first action),
         exact when below `cap`; otherwise a lower bound of at least `cap` (branch and bound)."""
         count = states.bit_count()
@@ -280,7 +283,7 @@ class ExactPlanner:
         self._lost[key] = result
         return result[0], result[2]
 
-    def _search_lost(self, states: int, steps: int, cap: int) -> tuple[int, bool, Action]:
+    def _search_lost(self, states: int, steps: int, cap: int) -> tuple[int, bool, int]:
         """`_least_lost` for a set that cannot all be localised: (lost, exact, action)."""
         best, best_action = cap, None  # only losses below `best` are of interest
         for action, children in self._expand(states):  # the most splitting first: meets the floor soonest
@@ -318,14 +321,14 @@ class ExactPlanner:
         if steps_left < 0:
             raise AnlError(f"steps left must be non-negative, got {steps_left}")
         if not support & (support - 1):
-            return Plan(ACTIONS[0], 1.0, 0)
+            return Plan(Action(ACTIONS[0]), 1.0, 0)
         found = self.shallowest(support, steps_left)
         if found is not None:
             steps, action = found
-            return Plan(action, 1.0, steps)
+            return Plan(Action(action), 1.0, steps)
         count = support.bit_count()
         lost, action = self._least_lost(support, steps_left, count + 1)
-        return Plan(action, (count - lost) / count, None)
+        return Plan(Action(action), (count - lost) / count, None)
 
 
 def plan_beliefs(planners: list[ExactPlanner], beliefs: np.ndarray, steps_left: np.ndarray) -> list[Plan]:
