@@ -30,12 +30,13 @@ from anl_ti.checkpoint import policy_from_state, read_checkpoint, save_checkpoin
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
-from anl_ti.imitation import ImitationConfig, imitate
+from anl_ti.imitation import ImitationConfig, Imitator
 from anl_ti.models import Policy2D, push_history, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.training_mazes import TrainingMazes, held_out_sets, validation_set
 
 TEACHERS = (None, "optimal")
+A3C_PHASE, IMITATION_PHASE = "a3c", "imitation"
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
 STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
 STATS_FIELDS = 3
@@ -200,8 +201,9 @@ def run_episode(
     stats[rank, STATS_ACCURATE] += int(info["accurate"].sum())
 
 
-def worker_main(rank, config, shared, adam_state, stats, stop, errors) -> None:
-    """One A3C worker: runs until `stop` is set; reports a failure on `errors`."""
+def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C_PHASE) -> None:
+    """One worker of `phase` (A3C, or imitation of the teacher): runs until `stop`
+    is set; reports a failure on `errors`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
     try:
         torch.set_num_threads(1)
@@ -210,9 +212,19 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors) -> None:
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
         training = TrainingMazes(config.size, config.pool_size, held_out_sets(config.size, config.validation_episodes), rng)
-        env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
         local = Policy2D(config.size, config.episode_length)
         optimizer = shared_adam(shared, adam_state, config)
+        if phase == IMITATION_PHASE:
+            imitation = ImitationConfig(rollout_envs=config.envs_per_worker, learning_rate=config.learning_rate)
+            imitator = Imitator(local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
+                                config.value_weight, seed)
+            while not stop.is_set():
+                steps, accurate = imitator.round()
+                stats[rank, STATS_STEPS] += steps
+                stats[rank, STATS_EPISODES] += config.envs_per_worker
+                stats[rank, STATS_ACCURATE] += accurate
+            return
+        env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
         while not stop.is_set():
             run_episode(env, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats, rank)
     except Exception:  # reported to the main process, which stops the run
@@ -326,38 +338,20 @@ def _budget_done(config: TrainConfig, steps: int, seconds: float) -> bool:
     return config.minutes is not None and seconds >= config.minutes * 60.0
 
 
-def _imitation_phase(run: _Run, validate: _Validator) -> None:
-    """DAgger on the exact planner in this process, before the A3C workers start."""
-    config = run.config
-    rng = np.random.default_rng(config.seed)
-    training = TrainingMazes(config.size, config.pool_size, held_out_sets(config.size, config.validation_episodes), rng)
-    start = time.perf_counter()
-    seconds_before, steps_before = run.seconds, run.steps
-    last_eval = start
+def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> float:
+    """Spawn the workers of `phase` and watch them until its budget is spent; returns steps/s.
 
-    def on_round(_round: int, steps: int) -> None:
-        nonlocal last_eval
-        elapsed = time.perf_counter() - start
-        run.steps, run.seconds = steps_before + steps, seconds_before + elapsed
-        if time.perf_counter() - last_eval >= config.eval_every_seconds:
-            validate("imitation", math.nan, steps / elapsed)
-            last_eval = time.perf_counter()
-
-    imitation = ImitationConfig(minutes=config.teacher_minutes, learning_rate=config.learning_rate)
-    imitate(run.shared, training, imitation, config.episode_length, config.gamma, config.value_weight, config.seed, on_round)
-    run.imitated = True
-    validate("imitation", math.nan, (run.steps - steps_before) / (time.perf_counter() - start))
-
-
-def _a3c_phase(run: _Run, validate: _Validator, report) -> float:
-    """Spawn the workers and watch them until the budget is spent; returns steps/s."""
+    Imitation stops after the teacher's minutes (or the whole budget), A3C at
+    the whole budget; the Adam state carries over from one to the other.
+    """
     config = run.config
     context = mp.get_context("spawn")
     stats = torch.zeros(config.workers, STATS_FIELDS, dtype=torch.float64).share_memory_()
     stop = context.Event()
     errors = context.Queue()
     processes = [
-        context.Process(target=worker_main, args=(rank, config, run.shared, run.adam_state, stats, stop, errors), daemon=True)
+        context.Process(target=worker_main, args=(rank, config, run.shared, run.adam_state, stats, stop, errors, phase),
+                        daemon=True)
         for rank in range(config.workers)
     ]
     start = time.perf_counter()
@@ -384,13 +378,17 @@ def _a3c_phase(run: _Run, validate: _Validator, report) -> float:
             accurate = totals[STATS_ACCURATE] - last_counts[STATS_ACCURATE]
             train_acc = float(accurate / episodes) if episodes > 0 else math.nan
             done = _budget_done(config, run.steps, run.seconds)
+            if phase == IMITATION_PHASE:
+                done = done or time.perf_counter() - start >= config.teacher_minutes * 60.0
             if report is not None:
                 report("progress", {
                     "steps": run.steps, "steps_per_second": rate, "train_acc": train_acc,
                     "seconds": run.seconds, "best_validation_acc": run.best_acc,
                 })
             if done or time.perf_counter() - last_eval >= config.eval_every_seconds:
-                validate("a3c", train_acc, rate)
+                if done and phase == IMITATION_PHASE:
+                    run.imitated = True
+                validate(phase, train_acc, rate)
                 last_counts = totals.clone()
                 last_eval = time.perf_counter()
             if done:
@@ -432,9 +430,9 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
             validate.write_header()
         try:
             if config.teacher is not None and not run.imitated:
-                _imitation_phase(run, validate)
+                rate = _workers_phase(run, validate, report, IMITATION_PHASE)
             if not _budget_done(config, run.steps, run.seconds):
-                rate = _a3c_phase(run, validate, report)
+                rate = _workers_phase(run, validate, report, A3C_PHASE)
         except KeyboardInterrupt:
             run.save()
     return TrainResult(

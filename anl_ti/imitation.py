@@ -8,9 +8,7 @@ probability `teacher_share` (decaying each round), so that early rollouts see
 the beliefs a good policy reaches; later rounds follow the student, whose
 mistakes the labels then correct.
 """
-import time
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import torch
@@ -25,7 +23,6 @@ from anl_ti.training_mazes import TrainingMazes
 
 @dataclass(frozen=True)
 class ImitationConfig:
-    minutes: float
     rollout_envs: int = 128
     dataset_capacity: int = 200_000
     minibatch: int = 256
@@ -92,51 +89,61 @@ def _rollout(policy: Policy2D, env: Maze2D, mazes, cache: PlannerCache, teacher_
         use_teacher = torch.from_numpy(rng.random(env.batch_size) < teacher_share)
         actions = torch.where(use_teacher, labels, logits.argmax(dim=1))
         history = push_history(history, actions)
-        observation, belief, reward, _, _ = env.step(actions.to(torch.int32))
+        observation, belief, reward, _, info = env.step(actions.to(torch.int32))
         rewards.append(reward)
     returns = torch.zeros(env.batch_size)
     for sample, reward in zip(reversed(samples), reversed(rewards)):
         returns = reward + gamma * returns
         dataset.add(*sample, returns)
-    return env.batch_size * length
+    return env.batch_size * length, int(info["accurate"].sum())
 
 
-def imitate(
-    policy: Policy2D,
-    training: TrainingMazes,
-    config: ImitationConfig,
-    episode_length: int,
-    gamma: float,
-    value_weight: float,
-    seed: int,
-    on_round: Callable[[int, int], None],
-) -> int:
-    """Train `policy` in place for `config.minutes`; `on_round(round, steps)` after each
-    round (the caller validates and saves). Returns the environment steps rolled out."""
-    size = policy.size
-    env = Maze2D(Maze2DConfig(size, episode_length), config.rollout_envs)
-    dataset = ImitationDataset(config.dataset_capacity, size)
-    cache = PlannerCache(config.planner_cache)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    generator = torch.Generator().manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    deadline = time.perf_counter() + config.minutes * 60.0
-    steps = 0
-    round_index = 0
-    while time.perf_counter() < deadline:
-        share = config.teacher_share * config.teacher_decay**round_index
-        policy.eval()
-        steps += _rollout(policy, env, training.draw(config.rollout_envs), cache, share, gamma, rng, dataset)
-        policy.train()
+class Imitator:
+    """DAgger rounds for one process: roll out `local`, label, and train on the dataset.
+
+    Gradients are computed on `local` and handed to `shared` for `optimizer`'s
+    step (the shared Adam in A3C workers); `local` is refreshed from `shared`
+    before each round. In a single process both may be the same module.
+    """
+
+    def __init__(self, local: Policy2D, shared: Policy2D, optimizer: torch.optim.Optimizer, training: TrainingMazes,
+                 config: ImitationConfig, episode_length: int, gamma: float, value_weight: float, seed: int):
+        self.local, self.shared, self.optimizer = local, shared, optimizer
+        self.training, self.config = training, config
+        self.gamma, self.value_weight = gamma, value_weight
+        self.env = Maze2D(Maze2DConfig(local.size, episode_length), config.rollout_envs)
+        self.dataset = ImitationDataset(config.dataset_capacity, local.size)
+        self.cache = PlannerCache(config.planner_cache)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.rounds = 0
+
+    def round(self) -> tuple[int, int]:
+        """One rollout and its updates; returns the environment steps rolled out and
+        the number of its episodes that ended accurate."""
+        config = self.config
+        if self.local is not self.shared:
+            self.local.load_state_dict(self.shared.state_dict())
+        share = config.teacher_share * config.teacher_decay**self.rounds
+        self.local.eval()
+        steps, accurate = _rollout(self.local, self.env, self.training.draw(config.rollout_envs), self.cache, share, self.gamma,
+                         self.rng, self.dataset)
+        self.local.train()
         for _ in range(config.updates_per_round):
-            belief, design, history, depth, time_step, label, returns = dataset.sample(config.minibatch, generator)
-            logits, value = policy(belief, design, history, depth, time_step)
+            belief, design, history, depth, time_step, label, returns = self.dataset.sample(config.minibatch, self.generator)
+            logits, value = self.local(belief, design, history, depth, time_step)
             # The critic learns the returns too, so that A3C starts from a sensible baseline.
-            loss = F.cross_entropy(logits, label) + value_weight * F.mse_loss(value.squeeze(1), returns)
-            optimizer.zero_grad()
+            loss = F.cross_entropy(logits, label) + self.value_weight * F.mse_loss(value.squeeze(1), returns)
+            self.optimizer.zero_grad()
+            self.local.zero_grad()
             loss.backward()
-            optimizer.step()
-        on_round(round_index, steps)
-        round_index += 1
-    policy.eval()
-    return steps
+            if self.local is not self.shared:
+                for local_parameter, shared_parameter in zip(self.local.parameters(), self.shared.parameters()):
+                    shared_parameter.grad = local_parameter.grad
+                self.optimizer.step()
+                self.local.load_state_dict(self.shared.state_dict())
+            else:
+                self.optimizer.step()
+        self.local.eval()
+        self.rounds += 1
+        return steps, accurate

@@ -8,11 +8,13 @@ import torch
 from click.testing import CliRunner
 
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.imitation import ImitationConfig, ImitationDataset, imitate
+from anl_ti.imitation import ImitationConfig, ImitationDataset, Imitator
 from anl_ti.models import Policy2D, start_history
 from anl_ti.optimal import PlannerCache, optimal_actions
 from anl_ti.training_mazes import HeldOut, TrainingMazes
 from cli import main
+
+ROUNDS = 12
 
 
 def test_dataset_is_a_ring_buffer():
@@ -44,9 +46,12 @@ def test_imitation_learns_the_planner_s_first_action():
     held_out = TrainingMazes(7, 50, HeldOut(frozenset(), frozenset()), np.random.default_rng(1)).draw(200)
     policy = Policy2D(7, length)
     before = _agreement(policy, held_out, length)
-    config = ImitationConfig(minutes=0.15, rollout_envs=64, dataset_capacity=20_000)
-    steps = imitate(policy, training, config, length, gamma=0.99, value_weight=0.5, seed=0, on_round=lambda r, s: None)
-    assert steps > 0
+    config = ImitationConfig(rollout_envs=64, dataset_capacity=20_000)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    imitator = Imitator(policy, policy, optimizer, training, config, length, gamma=0.99, value_weight=0.5, seed=0)
+    for _ in range(ROUNDS):
+        steps, accurate = imitator.round()
+        assert steps == 64 * length and 0 <= accurate <= 64
     after = _agreement(policy, held_out, length)
     assert after > before + 0.25  # ties between equally good actions keep the agreement below 1
 
