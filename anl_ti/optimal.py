@@ -43,6 +43,7 @@ MASS_TOLERANCE = 1e-3
 # A set of poses that cannot all be localised leaves at least two together.
 LEAST_LOST = 2
 NEVER = 1 << 30  # "no number of steps known to be enough"
+UNKNOWN_BOUNDS = (0, NEVER, ACTIONS[0])  # (too few steps, enough steps, the action for them) of an unseen set
 
 
 @dataclass(frozen=True)
@@ -202,26 +203,23 @@ class ExactPlanner:
         """Whether some policy makes every pose in `states` (>= 2 of them) certain within `steps`."""
         memo = self._bounds
         bounds = memo.get(states)
-        if bounds is None:
-            failed, solved = 0, NEVER
-        else:
-            failed, solved, _ = bounds
-            if steps <= failed:
+        if bounds is not None:
+            if steps <= bounds[0]:
                 return False
-            if steps >= solved:
+            if steps >= bounds[1]:
                 return True
         if steps == 1:  # most calls: decided without building (and keeping) the expansion
             action = self._localises_in_one(states)
             if action is None:
-                memo[states] = (1, solved, ACTIONS[0])
+                self._record_failure(states, 1)
                 return False
-            memo[states] = (failed, 1, action)
+            self._record_success(states, 1, action)
             return True
         expansion = self._expansions.get(states) or self._expand(states)
         below = steps - 1
         for action, children in expansion:
             if not children:
-                memo[states] = (failed, 1, action)
+                self._record_success(states, 1, action)
                 return True
             # The child known to need the most steps goes first; one known to need more than steps - 1
             # rules the action out at once, and children known to need no more are skipped.
@@ -244,10 +242,19 @@ class ExactPlanner:
                     children[0], children[k] = child, children[0]  # the child that failed goes first next time
                     break
             else:
-                memo[states] = (failed, steps, action)
+                self._record_success(states, steps, action)
                 return True
-        memo[states] = (steps, solved, ACTIONS[0] if bounds is None else bounds[2])
+        self._record_failure(states, steps)
         return False
+
+    # The search below a set may have tightened its bounds meanwhile: update the entry as it is now.
+    def _record_failure(self, states: int, steps: int) -> None:
+        _, solved, action = self._bounds.get(states, UNKNOWN_BOUNDS)
+        self._bounds[states] = (steps, solved, action)
+
+    def _record_success(self, states: int, steps: int, action: int) -> None:
+        failed = self._bounds.get(states, UNKNOWN_BOUNDS)[0]
+        self._bounds[states] = (failed, steps, action)
 
     def shallowest(self, states: int, limit: int) -> tuple[int, int] | None:
         """(fewest worst-case steps to localise `states` (>= 2 poses), the action), or None if over `limit`."""
