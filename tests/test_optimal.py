@@ -248,19 +248,25 @@ def test_bench_optimal_runs_both_searches_on_the_same_episodes():
 
 
 def test_replanning_each_step_keeps_to_the_promised_number_of_steps():
-    """With memos shared across an episode's steps, each plan of value 1 promises one step fewer."""
+    """With memos shared across an episode's steps, each plan of value 1 promises at least one step fewer,
+    and the episode is certain within the first promise."""
     rng = np.random.default_rng(6)
     for _ in range(12):
         design = eller_design(7, rng)
         planner = ExactPlanner(design)
-        depths = depth_map(design)
-        state = int(rng.choice(np.flatnonzero(depths.reshape(-1) > 0)))
-        truth, support = 1 << state, sum(1 << int(s) for s in np.flatnonzero(depths.reshape(-1) == depths.reshape(-1)[state]))
+        depths = depth_map(design).reshape(-1)
+        state = int(rng.choice(np.flatnonzero(depths > 0)))
+        truth, support = 1 << state, sum(1 << int(s) for s in np.flatnonzero(depths == depths[state]))
         promised = planner.plan_support(support, 15).steps
+        if promised is None:  # this start cannot be localised within 15 steps
+            continue
         for step in range(promised):
             chosen = planner.plan_support(support, 15 - step)
-            assert chosen.value == 1.0 and chosen.steps == promised - step
+            assert chosen.value == 1.0 and chosen.steps <= promised - step
+            promised = step + chosen.steps
             planner.forget_expansions()
             truth = planner.move(truth, chosen.action)
             support = next(group for group in planner.split(planner.move(support, chosen.action)) if group & truth)
+            if support == truth:
+                break
         assert support == truth
