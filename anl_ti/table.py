@@ -124,8 +124,10 @@ def format_markdown(cells: list[Cell], config: TableConfig) -> str:
         "# Maze2D: this project beside the paper",
         "",
         f"Each cell: accuracy (final belief certain and on the true pose) and seconds for {config.episodes} episodes "
-        f"on the shipped Eller test sets (seed {config.seed}, {os.cpu_count()} CPU cores), in bold; "
-        "in brackets the paper's Table 1 (accuracy; seconds per 1000 episodes). Columns: map size, episode length.",
+        f"on the shipped Eller test sets (seed {config.seed}), in bold; "
+        "in brackets the paper's Table 1 (accuracy; seconds per 1000 episodes). Columns: map size, episode length. "
+        f"Seconds are wall-clock on {os.cpu_count()} CPU cores that other jobs may share "
+        f"(load average {os.getloadavg()[0]:.1f} when the table was written).",
         "",
         "| method | " + " | ".join(settings) + " | mean |",
         "| --- |" + " --- |" * (len(settings) + 1),
