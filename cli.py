@@ -67,10 +67,11 @@ def mazes(env, size, count, generator, seed, output):
 
 
 def _format_eval_line(result: dict) -> str:
+    ceiling = f" ceiling={result['ceiling']:.4f}" if "ceiling" in result else ""
     return (
         f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "
         f"episodes={result['episodes']} acc={result['acc']:.3f} acc_argmax={result['acc_argmax']:.3f} "
-        f"steps={result['mean_steps']:.2f} time={result['seconds']:.2f}s"
+        f"steps={result['mean_steps']:.2f} time={result['seconds']:.2f}s{ceiling}"
     )
 
 
