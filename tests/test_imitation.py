@@ -15,6 +15,7 @@ from anl_ti.training_mazes import HeldOut, TrainingMazes
 from cli import main
 
 ROUNDS = 12
+ROLLOUT_ENVS = 32
 
 
 def test_dataset_is_a_ring_buffer():
@@ -46,12 +47,12 @@ def test_imitation_learns_the_planner_s_first_action():
     held_out = TrainingMazes(7, 50, HeldOut(frozenset(), frozenset()), np.random.default_rng(1)).draw(200)
     policy = Policy2D(7, length)
     before = _agreement(policy, held_out, length)
-    config = ImitationConfig(rollout_envs=64, dataset_capacity=20_000)
+    config = ImitationConfig(rollout_envs=ROLLOUT_ENVS, minibatch=64, updates_per_round=16, dataset_capacity=5_000)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
     imitator = Imitator(policy, policy, optimizer, training, config, length, gamma=0.99, value_weight=0.5, seed=0)
     for _ in range(ROUNDS):
         steps, accurate = imitator.round()
-        assert steps == 64 * length and 0 <= accurate <= 64
+        assert steps == ROLLOUT_ENVS * length and 0 <= accurate <= ROLLOUT_ENVS
     after = _agreement(policy, held_out, length)
     assert after > before + 0.25  # ties between equally good actions keep the agreement below 1
 
