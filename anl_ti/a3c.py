@@ -215,13 +215,13 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
         local = Policy2D(config.size, config.episode_length)
         optimizer = shared_adam(shared, adam_state, config)
         if phase == IMITATION_PHASE:
-            imitation = ImitationConfig(rollout_envs=config.envs_per_worker, learning_rate=config.learning_rate)
+            imitation = ImitationConfig(learning_rate=config.learning_rate)
             imitator = Imitator(local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
                                 config.value_weight, seed)
             while not stop.is_set():
                 steps, accurate = imitator.round()
                 stats[rank, STATS_STEPS] += steps
-                stats[rank, STATS_EPISODES] += config.envs_per_worker
+                stats[rank, STATS_EPISODES] += imitation.rollout_envs
                 stats[rank, STATS_ACCURATE] += accurate
             return
         env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
