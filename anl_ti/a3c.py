@@ -244,6 +244,7 @@ class _Run:
         self.adam_state = new_adam_state(self.shared)
         self.best_model = None
         self.best_acc = -1.0
+        self.best_mean_steps = math.inf
         self.steps = 0
         self.seconds = 0.0
         self.imitated = False
@@ -263,6 +264,7 @@ class _Run:
         load_adam_state(self.adam_state, latest["optimizer"])
         self.best_model = content["model"]
         self.best_acc = float(content.get("training", {}).get("best_validation_acc", -1.0))
+        self.best_mean_steps = float(content.get("training", {}).get("best_validation_mean_steps", math.inf))
         self.steps = int(latest["steps"])
         self.seconds = float(latest["seconds"])
         self.imitated = bool(latest.get("imitated", False))
@@ -275,6 +277,7 @@ class _Run:
             "model": {k: v.clone() for k, v in model.items()},
             "training": {
                 "steps": self.steps, "seconds": self.seconds, "best_validation_acc": self.best_acc,
+                "best_validation_mean_steps": self.best_mean_steps,
                 "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.config).items()},
             },
             "latest": {
@@ -306,8 +309,9 @@ class _Validator:
         snapshot.eval()
         config = run.config
         result = evaluate_maze2d(PolicyAgent(snapshot), self.validation, EvalConfig(config.episode_length, len(self.validation), config.seed))
-        if result.acc > run.best_acc:
-            run.best_acc = result.acc
+        # Ties (a saturated validation set) go to the policy that localises sooner.
+        if (result.acc, -result.mean_steps) > (run.best_acc, -run.best_mean_steps):
+            run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
             run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
         run.save()
         row = {
