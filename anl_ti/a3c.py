@@ -303,12 +303,22 @@ class _Validator:
     def write_header(self) -> None:
         self.log.writeheader()
 
+    def _score(self, model: Policy2D):
+        snapshot = copy.deepcopy(model)
+        snapshot.eval()
+        config = self.run.config
+        return evaluate_maze2d(PolicyAgent(snapshot), self.validation, EvalConfig(config.episode_length, len(self.validation), config.seed))
+
+    def rescore_best(self) -> None:
+        """On resume, measure the kept best on this run's validation set (its size may differ)."""
+        run = self.run
+        if run.best_model is not None:
+            result = self._score(policy_from_state(run.best_model, run.config.size, run.config.episode_length, run.config.output))
+            run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
+
     def __call__(self, phase: str, train_acc: float, rate: float) -> None:
         run = self.run
-        snapshot = copy.deepcopy(run.shared)
-        snapshot.eval()
-        config = run.config
-        result = evaluate_maze2d(PolicyAgent(snapshot), self.validation, EvalConfig(config.episode_length, len(self.validation), config.seed))
+        result = self._score(run.shared)
         # Ties (a saturated validation set) go to the policy that localises sooner.
         if (result.acc, -result.mean_steps) > (run.best_acc, -run.best_mean_steps):
             run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
@@ -432,6 +442,7 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         validate = _Validator(run, log_file, report)
         if new_log:
             validate.write_header()
+        validate.rescore_best()
         try:
             if config.teacher is not None and not run.imitated:
                 rate = _workers_phase(run, validate, report, IMITATION_PHASE)
