@@ -1,4 +1,4 @@
-# `make run` evaluates the default method on the shipped test set; `make test` runs the tests.
+# `make run` evaluates the shipped 7x7 checkpoint on the shipped test set; `make test` runs the tests.
 # Both create .venv on first use, installing pinned versions from constraints.txt.
 PYTHON ?= python3
 VENV := .venv
@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/anl eval maze2d -m 7 -l 15 --method markov
+	$(BIN)/anl eval maze2d -m 7 -l 15
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

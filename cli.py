@@ -79,7 +79,8 @@ def _format_eval_line(result: dict) -> str:
 @click.argument("env", type=click.Choice(["maze2d"]))
 @click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
 @click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
-@click.option("--method", default="markov", show_default=True, help="markov (see anl_ti/methods.py for all)")
+@click.option("--method", default="anl", show_default=True,
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal")
 @click.option("--mazes", "mazes_file", type=str, default=None, help="maze file (default: the shipped test set)")
 @click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
 @click.option("--lookahead", type=int, default=None, help="AML n_l: planned sequence length (--method aml)")
