@@ -165,11 +165,18 @@ def save_maze_set(mazes: MazeSet, path: str | Path) -> None:
     atomic_write(path, lambda f: np.save(f, array, allow_pickle=False))
 
 
+def has_wall_border(designs: np.ndarray) -> bool:
+    """Every border cell a wall, for one (H, W) design or a stack (..., H, W)."""
+    return bool(
+        np.all(designs[..., 0, :] == WALL) and np.all(designs[..., -1, :] == WALL)
+        and np.all(designs[..., :, 0] == WALL) and np.all(designs[..., :, -1] == WALL)
+    )
+
+
 def _validate_row(path: str, k: int, design: np.ndarray, pose: np.ndarray) -> None:
     where = f"{path}: row {k}"
     m = design.shape[0]
-    border = np.concatenate([design[0], design[-1], design[:, 0], design[:, -1]])
-    if np.any(border != WALL):
+    if not has_wall_border(design):
         raise AnlError(f"{where}: the border of the map is open")
     if np.any(pose != np.round(pose)):
         raise AnlError(f"{where}: start pose {pose.tolist()} is not integer")

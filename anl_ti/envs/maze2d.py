@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from anl_ti.conventions import CERTAIN_THRESHOLD, FREE, NUM_ORIENTATIONS, WALL
+from anl_ti.conventions import CERTAIN_THRESHOLD, FREE, NUM_ORIENTATIONS
 from anl_ti.errors import AnlError
-from anl_ti.maze import GENERATORS, POSE_COLUMNS, MazeSet, random_design, random_start
+from anl_ti.maze import GENERATORS, POSE_COLUMNS, MazeSet, has_wall_border, random_design, random_start
 from kernels import filter2d
 
 
@@ -40,14 +40,6 @@ def uniform_prior(designs: torch.Tensor) -> torch.Tensor:
     free = (designs == FREE).to(torch.float32)  # (B, H, W)
     prior = free.unsqueeze(1).expand(-1, NUM_ORIENTATIONS, -1, -1).contiguous()  # (B, O, H, W)
     return prior / prior.sum(dim=(1, 2, 3), keepdim=True)
-
-
-def has_wall_border(designs: np.ndarray) -> bool:
-    """(K, H, W) designs: every border cell a wall (the kernels rely on it)."""
-    return bool(
-        np.all(designs[:, 0] == WALL) and np.all(designs[:, -1] == WALL)
-        and np.all(designs[:, :, 0] == WALL) and np.all(designs[:, :, -1] == WALL)
-    )
 
 
 def flat_state_index(poses: torch.Tensor, height: int, width: int) -> torch.Tensor:
