@@ -168,25 +168,25 @@ def run_episode(
     while env.step_count < length:
         local.load_state_dict(shared.state_dict())
         log_probs, entropies, values, rewards = [], [], [], []
-        for _ in range(min(config.rollout_steps, length - env.step_count)):
-            time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+        # One autocast region for the whole rollout: each weight is cast to bfloat16 once, not once per step.
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+            for _ in range(min(config.rollout_steps, length - env.step_count)):
+                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
                 logits, value = local(belief, env.designs, history, observation.long(), time_step)
-            logits, value = logits.float(), value.float()
-            log_prob_all = F.log_softmax(logits, dim=1)  # (B, 3)
-            actions = torch.multinomial(log_prob_all.exp(), 1).squeeze(1)  # (B,)
-            log_probs.append(log_prob_all.gather(1, actions.unsqueeze(1)).squeeze(1))
-            entropies.append(-(log_prob_all * log_prob_all.exp()).sum(dim=1))
-            values.append(value.squeeze(1))
-            history = push_history(history, actions)
-            observation, belief, reward, _, info = env.step(actions.to(torch.int32))
-            rewards.append(reward)
-        if env.step_count < length:
-            time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-            with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
-                bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1).float()
-        else:
-            bootstrap = torch.zeros(env.batch_size)
+                log_prob_all = F.log_softmax(logits.float(), dim=1)  # (B, 3)
+                actions = torch.multinomial(log_prob_all.exp(), 1).squeeze(1)  # (B,)
+                log_probs.append(log_prob_all.gather(1, actions.unsqueeze(1)).squeeze(1))
+                entropies.append(-(log_prob_all * log_prob_all.exp()).sum(dim=1))
+                values.append(value.float().squeeze(1))
+                history = push_history(history, actions)
+                observation, belief, reward, _, info = env.step(actions.to(torch.int32))
+                rewards.append(reward)
+            if env.step_count < length:
+                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
+                with torch.no_grad():
+                    bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1).float()
+            else:
+                bootstrap = torch.zeros(env.batch_size)
         loss = actor_critic_loss(
             torch.stack(log_probs), torch.stack(entropies), torch.stack(values), torch.stack(rewards), bootstrap, config
         )
