@@ -13,11 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anl_ti.conventions import ORIENTATION_STEP, Action
+from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.datasets import load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
-from anl_ti.optimal import PlannerCache, depth_map
+from anl_ti.optimal import depth_map
+from anl_ti.optimal_batch import BatchOptimalPlanner
+from anl_ti.runtime import init_taichi
+from kernels.filter2d import BLOCKED_AHEAD_DEPTH
 
 MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
 # Seconds for 1000 episodes of a plain-Python memoised DFS on this machine class, as issue #6 quotes them.
@@ -30,7 +33,7 @@ CHUNK = 50
 class OptimalBenchConfig:
     episodes: int = 1000
     settings: tuple = MAZE2D_SETTINGS  # (m, L) pairs
-    cache_capacity: int = 1000  # the planner's designs kept between episodes, as `--method optimal` keeps them
+    cache_capacity: int = 1000  # the Python fallback's designs kept between episodes, as `--method optimal` keeps them
 
 
 def successor_table(design: np.ndarray, depths: np.ndarray) -> list[list[int]]:
@@ -110,40 +113,76 @@ def run_reference(mazes: MazeSet, length: int) -> tuple[float, float, float]:
     return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
 
 
-def run_planner(mazes: MazeSet, length: int, cache: PlannerCache) -> tuple[float, float, float]:
-    """(accuracy, mean start value, seconds) of the exact planner, re-planning every step."""
-    localised, start_values = 0, []
+def _advance(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, actions: np.ndarray, depths: np.ndarray,
+             width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every episode's true state and hypotheses after its action and the observation there.
+
+    (B,) flat true states, the hypotheses as (K,) flat `states` of (K,) episode `rows` (ascending), (B,) actions,
+    (B, N) depths -> the true states and the hypotheses (rows, states) that agree with the new observation."""
+    num_states = depths.shape[1]
+    plane = num_states // NUM_ORIENTATIONS
+    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,) flat index steps
+
+    def moved(episode: np.ndarray, state: np.ndarray) -> np.ndarray:
+        action = actions[episode]
+        stepped = np.where(depths[episode, state] > BLOCKED_AHEAD_DEPTH, state + ahead[state // plane], state)
+        return np.select(
+            [action == Action.TURN_LEFT, action == Action.TURN_RIGHT],
+            [(state + plane) % num_states, (state - plane) % num_states], stepped,
+        )
+
+    episodes = np.arange(len(truth))
+    truth = moved(episodes, truth)
+    states = moved(rows, states)
+    agree = depths[rows, states] == depths[episodes, truth][rows]
+    order = np.sort(rows[agree] * num_states + states[agree])  # turns reorder the planes: ascending again
+    return truth, order // num_states, order % num_states
+
+
+def run_planner(mazes: MazeSet, length: int, planner: BatchOptimalPlanner) -> tuple[float, float, float]:
+    """(accuracy, mean start value, seconds) of the exact planner, re-planning every step, all the episodes
+    in lockstep as one batch (its tables, the depth maps, are built inside the timing)."""
     start = time.perf_counter()
-    for design, pose in zip(mazes.designs, mazes.starts):
-        depths = depth_map(design)  # (O, H, W)
-        planner = cache.planner(design, depths)
-        true_state, states = _start(design, pose, depths)
-        true_pose = 1 << true_state
-        support = sum(1 << state for state in states.tolist())
-        for step in range(length):
-            plan = planner.plan_support(support, length - step)
-            planner.forget_expansions()  # as `--method optimal` does after every step
-            if step == 0:
-                start_values.append(plan.value)
-            true_pose = planner.move(true_pose, plan.action)
-            support = next(group for group in planner.split(planner.move(support, plan.action)) if group & true_pose)
-        localised += not support & (support - 1)
-    return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
+    planner.load(mazes.designs)
+    depths = planner.depths  # (B, N)
+    height, width = mazes.designs.shape[1:]
+    start_rows, start_cols, start_orientations = mazes.starts.astype(np.int64).T  # (B,) each
+    truth = (start_orientations * height + start_rows) * width + start_cols  # (B,) flat true states
+    # The hypotheses after the first observation: (K,) episode rows and flat states.
+    rows, states = np.nonzero(depths == depths[np.arange(len(mazes)), truth][:, None])
+    for step in range(length):
+        plans = planner.plan(rows, states, length - step)
+        if step == 0:
+            start_values = plans.values
+        truth, rows, states = _advance(truth, rows, states, plans.actions, depths, width)
+    localised = np.bincount(rows, minlength=len(mazes)) == 1
+    return float(localised.mean()), float(start_values.mean()), time.perf_counter() - start
+
+
+def warm_up(config: OptimalBenchConfig) -> float:
+    """Seconds to compile (or load from Taichi's cache) the planner's kernels, on one episode."""
+    init_taichi()
+    size, length = config.settings[0]
+    start = time.perf_counter()
+    run_planner(load_test_set(size).subset(1), length, BatchOptimalPlanner(config.cache_capacity))
+    return time.perf_counter() - start
 
 
 def bench_optimal(config: OptimalBenchConfig) -> dict:
-    """Per setting: both searches on the same episodes, in alternating chunks; seconds and their ratio."""
+    """Per setting: both searches on the same episodes, in alternating chunks; seconds and their ratio
+    (the planner's kernels compiled first, their seconds reported apart)."""
+    compile_seconds = warm_up(config)
     rows = []
     for size, length in config.settings:
         mazes = load_test_set(size)
         if not 1 <= config.episodes <= len(mazes):
             raise AnlError(f"episodes must be between 1 and {len(mazes)}, got {config.episodes}")
-        cache = PlannerCache(config.cache_capacity)
+        planner = BatchOptimalPlanner(config.cache_capacity)
         totals = {"planner": [0, 0.0, 0.0], "reference": [0, 0.0, 0.0]}  # localised, sum of start values, seconds
         for begin in range(0, config.episodes, CHUNK):
             chunk = MazeSet(mazes.designs[begin:begin + CHUNK], mazes.starts[begin:begin + CHUNK])
             chunk = chunk.subset(min(CHUNK, config.episodes - begin))
-            for name, result in (("planner", run_planner(chunk, length, cache)), ("reference", run_reference(chunk, length))):
+            for name, result in (("planner", run_planner(chunk, length, planner)), ("reference", run_reference(chunk, length))):
                 accuracy, start_value, seconds = result
                 totals[name][0] += round(accuracy * len(chunk))
                 totals[name][1] += start_value * len(chunk)
@@ -159,4 +198,4 @@ def bench_optimal(config: OptimalBenchConfig) -> dict:
             "ratio_to_reference": reference[2] / planner[2],
             "ratio_to_quoted": None if quoted is None else quoted / (planner[2] * per_thousand),
         })
-    return {"optimal": rows}
+    return {"optimal": rows, "compile_seconds": compile_seconds}

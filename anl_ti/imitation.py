@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.models import HISTORY, Policy2D, push_history, start_history
-from anl_ti.optimal import PlannerCache, optimal_actions
+from anl_ti.optimal_batch import BatchOptimalPlanner, optimal_actions
 from anl_ti.training_mazes import TrainingMazes
 
 
@@ -30,7 +30,7 @@ class ImitationConfig:
     learning_rate: float = 1e-3
     teacher_share: float = 0.5  # chance of the teacher's action in round 0
     teacher_decay: float = 0.7  # the share shrinks by this factor each round
-    planner_cache: int = 2000  # designs whose planner memos are kept
+    planner_cache: int = 2000  # designs whose Python planners (the fallback) keep their memos
 
 
 class ImitationDataset:
@@ -71,7 +71,7 @@ class ImitationDataset:
         )
 
 
-def _rollout(policy: Policy2D, env: Maze2D, mazes, cache: PlannerCache, teacher_share: float, gamma: float,
+def _rollout(policy: Policy2D, env: Maze2D, mazes, planner: BatchOptimalPlanner, teacher_share: float, gamma: float,
              rng: np.random.Generator, dataset: ImitationDataset) -> int:
     """One batch of episodes: label every visited belief, act with the teacher or the student."""
     observation, belief, _ = env.reset(mazes=mazes)
@@ -81,7 +81,7 @@ def _rollout(policy: Policy2D, env: Maze2D, mazes, cache: PlannerCache, teacher_
     samples, rewards = [], []
     while env.step_count < length:
         time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-        labels, _ = optimal_actions(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), cache)
+        labels, _ = optimal_actions(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), planner)
         labels = torch.from_numpy(labels)
         samples.append((belief.clone(), env.designs.clone(), history, observation.long(), time_step, labels))
         with torch.no_grad():
@@ -113,7 +113,7 @@ class Imitator:
         self.gamma, self.value_weight = gamma, value_weight
         self.env = Maze2D(Maze2DConfig(local.size, episode_length), config.rollout_envs)
         self.dataset = ImitationDataset(config.dataset_capacity, local.size)
-        self.cache = PlannerCache(config.planner_cache)
+        self.planner = BatchOptimalPlanner(config.planner_cache)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.rounds = 0
@@ -126,7 +126,7 @@ class Imitator:
             self.local.load_state_dict(self.shared.state_dict())
         share = config.teacher_share * config.teacher_decay**self.rounds
         self.local.eval()
-        steps, accurate = _rollout(self.local, self.env, self.training.draw(config.rollout_envs), self.cache, share, self.gamma,
+        steps, accurate = _rollout(self.local, self.env, self.training.draw(config.rollout_envs), self.planner, share, self.gamma,
                          self.rng, self.dataset)
         self.local.train()
         for _ in range(config.updates_per_round):

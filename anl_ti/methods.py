@@ -5,7 +5,7 @@ from anl_ti.agent import PolicyAgent
 from anl_ti.baselines import AML_FAST, AML_SLOW, ActiveMarkovLocalization, MarkovLocalization
 from anl_ti.checkpoint import default_checkpoint_path, load_policy
 from anl_ti.errors import AnlError
-from anl_ti.optimal import OptimalConfig, OptimalLocalization
+from anl_ti.optimal_batch import OptimalConfig, OptimalLocalization
 
 
 @dataclass(frozen=True)

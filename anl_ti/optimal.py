@@ -25,13 +25,14 @@ flat state index o*H*W + row*W + col (each action is a few shifts and masks):
    the first in the search order.
 
 Memos live in the planner of one design and are shared by every step and
-episode on that design (re-planning after a step reuses them).
+episode on that design (re-planning after a step reuses them). This is the
+reference and the fallback of the compiled batch planner (anl_ti.optimal_batch),
+which answers the set stage for many episodes at once.
 """
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.errors import AnlError
@@ -338,20 +339,18 @@ class ExactPlanner:
         return Plan(Action(action), (count - lost) / count, None)
 
 
-def plan_beliefs(planners: list[ExactPlanner], beliefs: np.ndarray, steps_left: np.ndarray) -> list[Plan]:
-    """One plan per row: planners[b] for (B, O, H, W) exact beliefs with (B,) steps left."""
+def exact_supports(beliefs: np.ndarray) -> np.ndarray:
+    """(B, O, H, W) exact Maze2D beliefs (uniform over their support) -> (B, N) bool supports."""
+    beliefs = np.asarray(beliefs)
+    if beliefs.ndim != 4 or beliefs.shape[1] != NUM_ORIENTATIONS:
+        raise AnlError(f"beliefs are (B, {NUM_ORIENTATIONS}, H, W), got shape {beliefs.shape}")
     flat = beliefs.reshape(beliefs.shape[0], -1)  # (B, N)
-    if len(planners) != flat.shape[0] or any(planner.num_states != flat.shape[1] for planner in planners):
-        raise AnlError(f"{len(planners)} planners do not match beliefs of shape {beliefs.shape}")
     smallest = np.where(flat > 0, flat, np.inf).min(axis=1)  # (B,) least positive mass
     if not np.all(np.isfinite(smallest)):
         raise AnlError("a belief with no support has no hypotheses")
     if np.any(flat.max(axis=1) > smallest * (1 + MASS_TOLERANCE)):
         raise AnlError("not an exact Maze2D belief: its mass differs over its support")
-    return [
-        planner.plan_support(support, int(steps))
-        for planner, support, steps in zip(planners, support_bitmasks(beliefs), steps_left)
-    ]
+    return flat > 0
 
 
 class PlannerCache:
@@ -374,55 +373,3 @@ class PlannerCache:
         else:
             self._planners.move_to_end(key)
         return planner
-
-
-def optimal_actions(
-    designs: np.ndarray, beliefs: np.ndarray, steps_left: np.ndarray, cache: PlannerCache
-) -> tuple[np.ndarray, np.ndarray]:
-    """Label a batch for imitation: (B, H, W) designs, (B, O, H, W) exact beliefs, (B,) steps left ->
-    (B,) int64 optimal actions and (B,) float64 values (probability of ending certain)."""
-    designs, beliefs = np.asarray(designs), np.asarray(beliefs)
-    if beliefs.ndim != 4 or beliefs.shape[1] != NUM_ORIENTATIONS or beliefs.shape[:1] + beliefs.shape[2:] != designs.shape:
-        raise AnlError(f"beliefs {beliefs.shape} do not match designs {designs.shape}")
-    steps_left = np.broadcast_to(np.asarray(steps_left, dtype=np.int64), (designs.shape[0],))
-    planners = [cache.planner(design) for design in designs]
-    plans = plan_beliefs(planners, beliefs, steps_left)
-    for planner in planners:
-        planner.forget_expansions()
-    return np.array([plan.action for plan in plans], dtype=np.int64), np.array([plan.value for plan in plans])
-
-
-@dataclass(frozen=True)
-class OptimalConfig:
-    # Designs whose planners (and memos) are kept between batches: the 7 x 7 test set repeats designs.
-    cache_capacity: int = 1000
-
-
-class OptimalLocalization:
-    """The exact optimal policy as a Maze2D method; `summary` reports the ceiling (mean start value).
-
-    It reads only the designs, their depth maps and the belief (never the true pose).
-    """
-
-    name = "optimal"
-
-    def __init__(self, config: OptimalConfig):
-        self._cache = PlannerCache(config.cache_capacity)
-        self._start_values: dict[int, float] = {}  # episode id -> value at the first action
-
-    def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
-        designs, depths = env.designs.numpy(), env.depths.numpy()
-        self._planners = [self._cache.planner(designs[b], depths[b]) for b in range(env.batch_size)]
-        self._episode_ids = episode_ids
-
-    def act(self, env, observation, belief, info) -> torch.Tensor:
-        steps_left = np.full(env.batch_size, env.config.episode_length - env.step_count)
-        plans = plan_beliefs(self._planners, belief.numpy(), steps_left)
-        for planner in self._planners:
-            planner.forget_expansions()  # re-planning needs only the bounds; the children are most of the memory
-        if env.step_count == 0:
-            self._start_values.update((int(k), plan.value) for k, plan in zip(self._episode_ids, plans))
-        return torch.tensor([plan.action for plan in plans], dtype=torch.int32)
-
-    def summary(self) -> dict:
-        return {"ceiling": float(np.mean(list(self._start_values.values())))}

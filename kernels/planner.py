@@ -21,23 +21,22 @@ memo is cleared and the search runs again, and a search that overflows even a
 cleared memo reports OVERFLOWED (the caller falls back to the Python planner).
 
 The outermost loop runs over slots in parallel; one slot's search is serial.
-Arrays are flat (one dimension) and indexed with explicit offsets, as in
-filter2d. Logical shapes, per slot b a contiguous block:
-  designs     (B, H, W)             uint8, with a wall border
-  depths      (B, N)                int32 depth each state observes (N = 4*H*W)
-  keys        (N,)                  int32 random key of each state
-  table       (B, T)                int32 hash buckets: entry + 1, or EMPTY_BUCKET (T a power of two)
-  entries     (B, E, ENTRY_FIELDS)  int32
-  pool        (B, P)                int32 the entries' sets, back to back
-  expansions  (B, C)                int32 per expanded entry: EXPANSION_HEADER (action, count) pairs
-                                    best first, then each option's children (entries)
-  usage       (B, USAGE_FIELDS)     int32 entries, pool and expansions used
-  scratch     (B, S)                int32 work space of one expansion (see Layout)
-  frames      (B, F, FRAME_FIELDS)  int32 the search stack
-  states      (K,)                  int32 the supports, ascending within each slot's range
-  offsets     (B + 1,)              int32 slot b's support is states[offsets[b] : offsets[b + 1]]
-  limits      (B,)                  int32 steps left
-  results     (B, RESULT_FIELDS)    int32 outcome, steps, action
+Launch costs grow with every array argument, so each slot's data is one block
+of `slots` (flat, int32, indexed with explicit offsets as in filter2d), in
+regions at the offsets `Layout` holds:
+  depths      (N,)                  the depth each state observes (N = 4*H*W)
+  table       (T,)                  hash buckets: entry + 1, or EMPTY_BUCKET (T a power of two)
+  entries     (E, ENTRY_FIELDS)
+  pool        (P,)                  the entries' sets, back to back
+  expansions  (C,)                  per expanded entry: EXPANSION_HEADER (action, count) pairs best
+                                    first, then each option's children (entries)
+  scratch     (S,)                  work space of one expansion (see scratch_size)
+  support     (N,)                  the support to plan, ascending (CONTROL_SIZE of them)
+  control     (CONTROL_FIELDS,)     support size, steps left, reload flag, pool usage, the result
+and beside it
+  constants   (LAYOUT_FIELDS + N,)  the Layout, then a random key per state
+  frames      (B, F, FRAME_FIELDS)  the search stack
+  designs     (B, H, W)             uint8, with a wall border (loading only)
 """
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -70,16 +69,17 @@ EXPANSION_HEADER = NUM_ACTIONS * OPTION_FIELDS
 UNAVAILABLE = -1  # the children count of FORWARD into a wall: the set stays as it is, never worth a step
 UNAVAILABLE_SCORE = 1 << 30  # sorts such an option last
 
-USAGE_ENTRIES, USAGE_POOL, USAGE_EXPANSIONS = range(3)
-USAGE_FIELDS = 3
+# The control region: the request, what the pools use, the answer.
+(CONTROL_SIZE, CONTROL_LIMIT, CONTROL_RELOAD, USAGE_ENTRIES, USAGE_POOL, USAGE_EXPANSIONS,
+ RESULT_OUTCOME, RESULT_STEPS, RESULT_ACTION) = range(9)
+CONTROL_FIELDS = 9
+USAGE_FIELDS = range(USAGE_ENTRIES, USAGE_EXPANSIONS + 1)
+RESULT_FIELDS = range(RESULT_OUTCOME, RESULT_ACTION + 1)
 
 FRAME_ENTRY, FRAME_STEPS, FRAME_OPTION, FRAME_CHILD = range(4)
 FRAME_FIELDS = 4
 NO_REQUEST = -1  # no set waits to be decided
 UNSCREENED = -1  # a frame's child cursor before its option's children were screened against the memo
-
-RESULT_OUTCOME, RESULT_STEPS, RESULT_ACTION = range(3)
-RESULT_FIELDS = 3
 
 ATTEMPTS = 2  # the second on a cleared memo, after a pool overflowed
 MAX_DEPTH_BITS = 64  # one-step checks mark the depths seen in a u64
@@ -91,33 +91,37 @@ LOAD_FACTOR = 2  # hash buckets per entry, at least
 class PlannerCapacity:
     """Per slot pool sizes in multiples of the number of states N = 4*H*W.
 
-    An episode of the six Maze2D settings touches at most ~1.4 N sets of ~10 N
-    poses in all (21 x 21); the margins keep overflows (a cleared memo) rare.
+    Over 1000 episodes of each of the six Maze2D settings a slot held at most
+    2 N entries, 14.5 N pool and 14 N expansion entries (21 x 21, L=60); the
+    margins keep overflows (a cleared memo) rare.
     """
 
-    entries: int = 8
-    pool: int = 64
+    entries: int = 4
+    pool: int = 32
     expansions: int = 32
 
 
 Layout = ti.types.struct(
-    states=ti.i32, plane=ti.i32, width=ti.i32,
+    slots=ti.i32, states=ti.i32, plane=ti.i32, width=ti.i32, depth_values=ti.i32,
     buckets=ti.i32, entries=ti.i32, pool=ti.i32, expansions=ti.i32, frames=ti.i32,
-    depth_values=ti.i32, scratch=ti.i32,
+    stride=ti.i32, depths_at=ti.i32, table_at=ti.i32, entries_at=ti.i32, pool_at=ti.i32, expansions_at=ti.i32,
+    scratch_at=ti.i32, support_at=ti.i32, control_at=ti.i32,
 )
+LAYOUT_NAMES = tuple(Layout.members)
+LAYOUT_FIELDS = len(LAYOUT_NAMES)
+KEYS_AT = LAYOUT_FIELDS
+
+
+@ti.func
+def read_layout(constants: ti.template()):
+    return Layout(*[constants[k] for k in ti.static(range(LAYOUT_FIELDS))])
 
 
 class Memory(NamedTuple):
     """The kernel's arrays, handed to the helpers as one compile-time bundle."""
 
-    depths: object
-    keys: object
-    table: object
-    entries: object
-    pool: object
-    expansions: object
-    usage: object
-    scratch: object
+    slots: object
+    constants: object
     frames: object
 
 
@@ -125,7 +129,7 @@ class Memory(NamedTuple):
 
 @ti.func
 def moved_at(layout, b):
-    return b * layout.scratch
+    return b * layout.stride + layout.scratch_at
 
 
 @ti.func
@@ -164,81 +168,114 @@ def option_scores_at(layout, b):
 
 
 def scratch_size(states: int, depth_values: int) -> int:
-    """Entries of `scratch` per slot (the layout above)."""
+    """The scratch region's size (the layout above)."""
     return 2 * states + 2 * depth_values + 2 * NUM_ACTIONS * depth_values + 2 * NUM_ACTIONS
+
+
+# -- the other regions of a slot --------------------------------------------------------------------------------------
+
+@ti.func
+def depths_at(layout, b):
+    return b * layout.stride + layout.depths_at
+
+
+@ti.func
+def table_at(layout, b):
+    return b * layout.stride + layout.table_at
+
+
+@ti.func
+def pool_at(layout, b):
+    return b * layout.stride + layout.pool_at
+
+
+@ti.func
+def expansions_at(layout, b):
+    return b * layout.stride + layout.expansions_at
+
+
+@ti.func
+def support_at(layout, b):
+    return b * layout.stride + layout.support_at
+
+
+@ti.func
+def control_at(layout, b):
+    return b * layout.stride + layout.control_at
 
 
 # -- entries ----------------------------------------------------------------------------------------------------------
 
 @ti.func
 def field_of(layout, b, entry, field):
-    return (b * layout.entries + entry) * ENTRY_FIELDS + field
+    return b * layout.stride + layout.entries_at + entry * ENTRY_FIELDS + field
 
 
 @ti.func
 def record_failure(mem: ti.template(), layout, b, entry, steps):
     index = field_of(layout, b, entry, ENTRY_FAILED)
-    mem.entries[index] = ti.max(mem.entries[index], steps)
+    mem.slots[index] = ti.max(mem.slots[index], steps)
 
 
 @ti.func
 def record_success(mem: ti.template(), layout, b, entry, steps, action):
     index = field_of(layout, b, entry, ENTRY_SOLVED)
-    if steps < mem.entries[index]:
-        mem.entries[index] = steps
-        mem.entries[field_of(layout, b, entry, ENTRY_ACTION)] = action
+    if steps < mem.slots[index]:
+        mem.slots[index] = steps
+        mem.slots[field_of(layout, b, entry, ENTRY_ACTION)] = action
 
 
 @ti.func
-def same_set(mem: ti.template(), layout, b, entry, source: ti.template(), begin, size, key):
-    same = mem.entries[field_of(layout, b, entry, ENTRY_HASH)] == key and mem.entries[field_of(layout, b, entry, ENTRY_SIZE)] == size
+def same_set(mem: ti.template(), layout, b, entry, begin, size, key):
+    same = mem.slots[field_of(layout, b, entry, ENTRY_HASH)] == key and mem.slots[field_of(layout, b, entry, ENTRY_SIZE)] == size
     if same:
-        start = b * layout.pool + mem.entries[field_of(layout, b, entry, ENTRY_START)]
+        start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
         for i in range(size):
-            if mem.pool[start + i] != source[begin + i]:
+            if mem.slots[start + i] != mem.slots[begin + i]:
                 same = False
                 break
     return same
 
 
 @ti.func
-def add_entry(mem: ti.template(), layout, b, source: ti.template(), begin, size, key, bucket):
-    used = mem.usage[b * USAGE_FIELDS + USAGE_ENTRIES]
-    filled = mem.usage[b * USAGE_FIELDS + USAGE_POOL]
+def add_entry(mem: ti.template(), layout, b, begin, size, key, bucket):
+    control = control_at(layout, b)
+    used = mem.slots[control + USAGE_ENTRIES]
+    filled = mem.slots[control + USAGE_POOL]
     entry = FULL
     if used < layout.entries and filled + size <= layout.pool:
         entry = used
         for i in range(size):
-            mem.pool[b * layout.pool + filled + i] = source[begin + i]
-        mem.entries[field_of(layout, b, entry, ENTRY_START)] = filled
-        mem.entries[field_of(layout, b, entry, ENTRY_SIZE)] = size
-        mem.entries[field_of(layout, b, entry, ENTRY_HASH)] = key
-        mem.entries[field_of(layout, b, entry, ENTRY_FAILED)] = 0
-        mem.entries[field_of(layout, b, entry, ENTRY_SOLVED)] = NEVER
-        mem.entries[field_of(layout, b, entry, ENTRY_ACTION)] = TURN_LEFT
-        mem.entries[field_of(layout, b, entry, ENTRY_EXPANSION)] = NO_EXPANSION
-        mem.table[b * layout.buckets + bucket] = entry + 1
-        mem.usage[b * USAGE_FIELDS + USAGE_ENTRIES] = used + 1
-        mem.usage[b * USAGE_FIELDS + USAGE_POOL] = filled + size
+            mem.slots[pool_at(layout, b) + filled + i] = mem.slots[begin + i]
+        mem.slots[field_of(layout, b, entry, ENTRY_START)] = filled
+        mem.slots[field_of(layout, b, entry, ENTRY_SIZE)] = size
+        mem.slots[field_of(layout, b, entry, ENTRY_HASH)] = key
+        mem.slots[field_of(layout, b, entry, ENTRY_FAILED)] = 0
+        mem.slots[field_of(layout, b, entry, ENTRY_SOLVED)] = NEVER
+        mem.slots[field_of(layout, b, entry, ENTRY_ACTION)] = TURN_LEFT
+        mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] = NO_EXPANSION
+        mem.slots[table_at(layout, b) + bucket] = entry + 1
+        mem.slots[control + USAGE_ENTRIES] = used + 1
+        mem.slots[control + USAGE_POOL] = filled + size
     return entry
 
 
 @ti.func
-def intern(mem: ti.template(), layout, b, source: ti.template(), begin, size):
-    """The entry of the set source[begin : begin + size] (ascending), added if new; FULL if it cannot be."""
+def intern(mem: ti.template(), layout, b, begin, size):
+    """The entry of the set slots[begin : begin + size] (ascending), added if new; FULL if it cannot be."""
     key = 0
     for i in range(size):
-        key ^= mem.keys[source[begin + i]]
+        key ^= mem.constants[KEYS_AT + mem.slots[begin + i]]
     mask = layout.buckets - 1
     bucket = key & mask
     entry = FULL
     searching = True
     while searching:
-        held = mem.table[b * layout.buckets + bucket]
+        held = mem.slots[table_at(layout, b) + bucket]
         if held == EMPTY_BUCKET:
-            entry = add_entry(mem, layout, b, source, begin, size, key, bucket)
+            entry = add_entry(mem, layout, b, begin, size, key, bucket)
             searching = False
-        elif same_set(mem, layout, b, held - 1, source, begin, size, key):
+        elif same_set(mem, layout, b, held - 1, begin, size, key):
             entry = held - 1
             searching = False
         else:
@@ -249,16 +286,16 @@ def intern(mem: ti.template(), layout, b, source: ti.template(), begin, size):
 @ti.func
 def clear_memo(mem: ti.template(), layout, b):
     for k in range(layout.buckets):
-        mem.table[b * layout.buckets + k] = EMPTY_BUCKET
-    for k in ti.static(range(USAGE_FIELDS)):
-        mem.usage[b * USAGE_FIELDS + k] = 0
+        mem.slots[table_at(layout, b) + k] = EMPTY_BUCKET
+    for k in ti.static(USAGE_FIELDS):
+        mem.slots[control_at(layout, b) + k] = 0
 
 
 # -- moves ------------------------------------------------------------------------------------------------------------
 
 @ti.func
 def depth_of(mem: ti.template(), layout, b, state):
-    return mem.depths[b * layout.states + state]
+    return mem.slots[depths_at(layout, b) + state]
 
 
 @ti.func
@@ -286,22 +323,22 @@ def forward_state(mem: ti.template(), layout, b, state):
 
 @ti.func
 def move_into_scratch(mem: ti.template(), layout, b, start, size, action):
-    """The set pool[start : start + size] after `action`, ascending, at moved_at. FORWARD keeps the order (each
+    """The set slots[start : start + size] after `action`, ascending, at moved_at. FORWARD keeps the order (each
     plane shifts by its own step); a turn takes the states of one plane past the end (or the start) and shifts
     the rest the other way, so the states it takes to a lower index come first, each run keeping its order."""
     out = moved_at(layout, b)
     count = 0
     for run in range(2):
         for i in range(size):
-            state = mem.pool[start + i]
+            state = mem.slots[start + i]
             if action == FORWARD:
                 if run == 0:
-                    mem.scratch[out + count] = forward_state(mem, layout, b, state)
+                    mem.slots[out + count] = forward_state(mem, layout, b, state)
                     count += 1
             else:
                 after = turned_state(layout, state, action)
                 if (run == 0 and after < state) or (run == 1 and after > state):
-                    mem.scratch[out + count] = after
+                    mem.slots[out + count] = after
                     count += 1
 
 
@@ -311,18 +348,18 @@ def group_by_depth(mem: ti.template(), layout, b, size):
     moved, grouped = moved_at(layout, b), grouped_at(layout, b)
     counts, cursors = counts_at(layout, b), cursors_at(layout, b)
     for v in range(layout.depth_values):
-        mem.scratch[counts + v] = 0
+        mem.slots[counts + v] = 0
     for i in range(size):
-        mem.scratch[counts + depth_of(mem, layout, b, mem.scratch[moved + i])] += 1
+        mem.slots[counts + depth_of(mem, layout, b, mem.slots[moved + i])] += 1
     running = 0
     for v in range(layout.depth_values):
-        mem.scratch[cursors + v] = running
-        running += mem.scratch[counts + v]
+        mem.slots[cursors + v] = running
+        running += mem.slots[counts + v]
     for i in range(size):
-        state = mem.scratch[moved + i]
+        state = mem.slots[moved + i]
         v = depth_of(mem, layout, b, state)
-        mem.scratch[grouped + mem.scratch[cursors + v]] = state
-        mem.scratch[cursors + v] += 1
+        mem.slots[grouped + mem.slots[cursors + v]] = state
+        mem.slots[cursors + v] += 1
 
 
 # -- expansions -------------------------------------------------------------------------------------------------------
@@ -332,23 +369,23 @@ def add_child(mem: ti.template(), layout, b, option, count, child, size):
     """Insert a child among the option's first `count`, largest first (stable: it fails soonest)."""
     children, sizes = option_children_at(layout, b, option), option_sizes_at(layout, b, option)
     k = count
-    while k > 0 and mem.scratch[sizes + k - 1] < size:
-        mem.scratch[children + k] = mem.scratch[children + k - 1]
-        mem.scratch[sizes + k] = mem.scratch[sizes + k - 1]
+    while k > 0 and mem.slots[sizes + k - 1] < size:
+        mem.slots[children + k] = mem.slots[children + k - 1]
+        mem.slots[sizes + k] = mem.slots[sizes + k - 1]
         k -= 1
-    mem.scratch[children + k] = child
-    mem.scratch[sizes + k] = size
+    mem.slots[children + k] = child
+    mem.slots[sizes + k] = size
 
 
 @ti.func
 def expand(mem: ti.template(), layout, b, entry):
     """Give `entry` its expansion unless it has one; False when a pool is full."""
     ok = True
-    if mem.entries[field_of(layout, b, entry, ENTRY_EXPANSION)] == NO_EXPANSION:
-        start = b * layout.pool + mem.entries[field_of(layout, b, entry, ENTRY_START)]
-        size = mem.entries[field_of(layout, b, entry, ENTRY_SIZE)]
+    if mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] == NO_EXPANSION:
+        start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
+        size = mem.slots[field_of(layout, b, entry, ENTRY_SIZE)]
         counts, scores = option_counts_at(layout, b), option_scores_at(layout, b)
-        blocked = depth_of(mem, layout, b, mem.pool[start]) == BLOCKED_AHEAD_DEPTH
+        blocked = depth_of(mem, layout, b, mem.slots[start]) == BLOCKED_AHEAD_DEPTH
         total = 0
         for action in range(NUM_ACTIONS):
             count = 0
@@ -359,53 +396,53 @@ def expand(mem: ti.template(), layout, b, entry):
                 move_into_scratch(mem, layout, b, start, size, action)
                 group_by_depth(mem, layout, b, size)
                 for v in range(layout.depth_values):
-                    group = mem.scratch[counts_at(layout, b) + v]
+                    group = mem.slots[counts_at(layout, b) + v]
                     if group >= 2 and ok:
-                        end = mem.scratch[cursors_at(layout, b) + v]
-                        child = intern(mem, layout, b, mem.scratch, grouped_at(layout, b) + end - group, group)
+                        end = mem.slots[cursors_at(layout, b) + v]
+                        child = intern(mem, layout, b, grouped_at(layout, b) + end - group, group)
                         ok = child != FULL
                         add_child(mem, layout, b, action, count, child, group)
                         count += 1
                         score += group * group
                 total += count
-            mem.scratch[counts + action] = count
-            mem.scratch[scores + action] = score
-        filled = mem.usage[b * USAGE_FIELDS + USAGE_EXPANSIONS]
+            mem.slots[counts + action] = count
+            mem.slots[scores + action] = score
+        filled = mem.slots[control_at(layout, b) + USAGE_EXPANSIONS]
         if ok and filled + EXPANSION_HEADER + total > layout.expansions:
             ok = False
         if ok:
-            base = b * layout.expansions + filled
+            base = expansions_at(layout, b) + filled
             cursor = base + EXPANSION_HEADER
             for rank in range(NUM_ACTIONS):
                 for action in range(NUM_ACTIONS):
                     # The option of this rank: lower scores first, equal ones in action order.
                     ahead = 0
                     for other in range(NUM_ACTIONS):
-                        if mem.scratch[scores + other] < mem.scratch[scores + action] or (
-                            mem.scratch[scores + other] == mem.scratch[scores + action] and other < action
+                        if mem.slots[scores + other] < mem.slots[scores + action] or (
+                            mem.slots[scores + other] == mem.slots[scores + action] and other < action
                         ):
                             ahead += 1
                     if ahead == rank:
-                        count = mem.scratch[counts + action]
-                        mem.expansions[base + rank * OPTION_FIELDS] = action
-                        mem.expansions[base + rank * OPTION_FIELDS + 1] = count
+                        count = mem.slots[counts + action]
+                        mem.slots[base + rank * OPTION_FIELDS] = action
+                        mem.slots[base + rank * OPTION_FIELDS + 1] = count
                         children = option_children_at(layout, b, action)
                         for k in range(ti.max(count, 0)):
-                            mem.expansions[cursor + k] = mem.scratch[children + k]
+                            mem.slots[cursor + k] = mem.slots[children + k]
                         cursor += ti.max(count, 0)
-            mem.entries[field_of(layout, b, entry, ENTRY_EXPANSION)] = filled
-            mem.usage[b * USAGE_FIELDS + USAGE_EXPANSIONS] = filled + EXPANSION_HEADER + total
+            mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] = filled
+            mem.slots[control_at(layout, b) + USAGE_EXPANSIONS] = filled + EXPANSION_HEADER + total
     return ok
 
 
 @ti.func
 def option_of(mem: ti.template(), layout, b, entry, rank):
     """(action, number of children or UNAVAILABLE, where its children begin) of an expanded entry's option."""
-    base = b * layout.expansions + mem.entries[field_of(layout, b, entry, ENTRY_EXPANSION)]
+    base = expansions_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)]
     children = base + EXPANSION_HEADER
     for earlier in range(rank):
-        children += ti.max(mem.expansions[base + earlier * OPTION_FIELDS + 1], 0)
-    return mem.expansions[base + rank * OPTION_FIELDS], mem.expansions[base + rank * OPTION_FIELDS + 1], children
+        children += ti.max(mem.slots[base + earlier * OPTION_FIELDS + 1], 0)
+    return mem.slots[base + rank * OPTION_FIELDS], mem.slots[base + rank * OPTION_FIELDS + 1], children
 
 
 # -- the search -------------------------------------------------------------------------------------------------------
@@ -413,8 +450,8 @@ def option_of(mem: ti.template(), layout, b, entry, rank):
 @ti.func
 def localising_turn(mem: ti.template(), layout, b, entry):
     """A turn after which every pose of the set observes a depth of its own, or NO_ACTION (FORWARD never splits)."""
-    start = b * layout.pool + mem.entries[field_of(layout, b, entry, ENTRY_START)]
-    size = mem.entries[field_of(layout, b, entry, ENTRY_SIZE)]
+    start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
+    size = mem.slots[field_of(layout, b, entry, ENTRY_SIZE)]
     result = NO_ACTION
     if size <= layout.depth_values:  # more poses than depths: two must share one
         for action in range(TURN_RIGHT + 1):  # the turns
@@ -422,7 +459,7 @@ def localising_turn(mem: ti.template(), layout, b, entry):
                 seen = ti.u64(0)
                 distinct = True
                 for i in range(size):
-                    bit = ti.u64(1) << ti.u64(depth_of(mem, layout, b, turned_state(layout, mem.pool[start + i], action)))
+                    bit = ti.u64(1) << ti.u64(depth_of(mem, layout, b, turned_state(layout, mem.slots[start + i], action)))
                     if seen & bit:
                         distinct = False
                         break
@@ -436,9 +473,9 @@ def localising_turn(mem: ti.template(), layout, b, entry):
 def known_outcome(mem: ti.template(), layout, b, entry, steps):
     """CAN or CANNOT when the memo (or, for one step, a direct check) decides the set within `steps`."""
     outcome = UNDECIDED
-    if steps <= mem.entries[field_of(layout, b, entry, ENTRY_FAILED)]:
+    if steps <= mem.slots[field_of(layout, b, entry, ENTRY_FAILED)]:
         outcome = CANNOT
-    elif steps >= mem.entries[field_of(layout, b, entry, ENTRY_SOLVED)]:
+    elif steps >= mem.slots[field_of(layout, b, entry, ENTRY_SOLVED)]:
         outcome = CAN
     elif steps == 1:
         action = localising_turn(mem, layout, b, entry)
@@ -466,9 +503,9 @@ def push(mem: ti.template(), layout, b, top, entry, steps, option, child):
 
 @ti.func
 def swap_children(mem: ti.template(), first, other):
-    held = mem.expansions[first]
-    mem.expansions[first] = mem.expansions[other]
-    mem.expansions[other] = held
+    held = mem.slots[first]
+    mem.slots[first] = mem.slots[other]
+    mem.slots[other] = held
 
 
 @ti.func
@@ -478,9 +515,9 @@ def screen(mem: ti.template(), layout, b, children, count, below):
     hopeful = True
     hardest, hardest_failed = 0, 0
     for k in range(count):
-        child = mem.expansions[children + k]
-        if mem.entries[field_of(layout, b, child, ENTRY_SOLVED)] > below:
-            failed = mem.entries[field_of(layout, b, child, ENTRY_FAILED)]
+        child = mem.slots[children + k]
+        if mem.slots[field_of(layout, b, child, ENTRY_SOLVED)] > below:
+            failed = mem.slots[field_of(layout, b, child, ENTRY_FAILED)]
             if failed >= below:
                 hopeful = False
             elif failed > hardest_failed:
@@ -547,72 +584,67 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
                     else:
                         mem.frames[frame_of(layout, b, top, FRAME_OPTION)] = rank
                         mem.frames[frame_of(layout, b, top, FRAME_CHILD)] = cursor
-                        request, request_steps = mem.expansions[children + cursor], depth - 1
+                        request, request_steps = mem.slots[children + cursor], depth - 1
             if returned != UNDECIDED:
                 top -= 1  # the frame is decided: its parent (if any) takes the answer
     return outcome
 
 
 @ti.func
-def plan_slot(mem: ti.template(), layout, b, states: ti.template(), begin, size, limit):
-    """(CAN, steps, action) with the fewest worst-case steps for the support, (CANNOT, ...) beyond `limit`,
-    or (OVERFLOWED, ...): iterative deepening from the largest number of steps known too few."""
+def plan_slot(mem: ti.template(), layout, b, limit):
+    """(CAN, steps, action) with the fewest worst-case steps for the slot's support, (CANNOT, ...) beyond
+    `limit`, or (OVERFLOWED, ...): iterative deepening from the largest number of steps known too few."""
     outcome = CANNOT
     steps, action = 0, TURN_LEFT
-    root = intern(mem, layout, b, states, begin, size)
+    root = intern(mem, layout, b, support_at(layout, b), mem.slots[control_at(layout, b) + CONTROL_SIZE])
     if root == FULL:
         outcome = OVERFLOWED
     else:
-        if mem.entries[field_of(layout, b, root, ENTRY_SOLVED)] <= limit:
+        if mem.slots[field_of(layout, b, root, ENTRY_SOLVED)] <= limit:
             outcome = CAN
-        depth = mem.entries[field_of(layout, b, root, ENTRY_FAILED)] + 1
+        depth = mem.slots[field_of(layout, b, root, ENTRY_FAILED)] + 1
         while outcome == CANNOT and depth <= limit:
             found = can_localise(mem, layout, b, root, depth)
             if found != CANNOT:
                 outcome = found
             depth += 1
         if outcome == CAN:
-            steps = mem.entries[field_of(layout, b, root, ENTRY_SOLVED)]
-            action = mem.entries[field_of(layout, b, root, ENTRY_ACTION)]
+            steps = mem.slots[field_of(layout, b, root, ENTRY_SOLVED)]
+            action = mem.slots[field_of(layout, b, root, ENTRY_ACTION)]
     return outcome, steps, action
 
 
 @ti.kernel
-def plan_supports(
-    depths: FLAT_I32, keys: FLAT_I32, table: FLAT_I32, entries: FLAT_I32, pool: FLAT_I32, expansions: FLAT_I32,
-    usage: FLAT_I32, scratch: FLAT_I32, frames: FLAT_I32, states: FLAT_I32, offsets: FLAT_I32, limits: FLAT_I32,
-    results: FLAT_I32, layout: Layout,
-):
-    mem = ti.static(Memory(depths, keys, table, entries, pool, expansions, usage, scratch, frames))
-    for b in range(limits.shape[0]):
-        begin = offsets[b]
-        size = offsets[b + 1] - begin
+def plan_supports(slots: FLAT_I32, constants: FLAT_I32, frames: FLAT_I32):
+    """Every slot's answer for its support and steps left, into its control region."""
+    mem = ti.static(Memory(slots, constants, frames))
+    layout = read_layout(constants)
+    for b in range(layout.slots):
+        control = control_at(layout, b)
         outcome, steps, action = CAN, 0, TURN_LEFT  # one pose is certain already
-        if size >= 2:
+        if slots[control + CONTROL_SIZE] >= 2:
             outcome = OVERFLOWED
             for attempt in range(ATTEMPTS):
                 if outcome == OVERFLOWED:
                     if attempt > 0:
                         clear_memo(mem, layout, b)
-                    outcome, steps, action = plan_slot(mem, layout, b, states, begin, size, limits[b])
-        results[b * RESULT_FIELDS + RESULT_OUTCOME] = outcome
-        results[b * RESULT_FIELDS + RESULT_STEPS] = steps
-        results[b * RESULT_FIELDS + RESULT_ACTION] = action
+                    outcome, steps, action = plan_slot(mem, layout, b, slots[control + CONTROL_LIMIT])
+        slots[control + RESULT_OUTCOME] = outcome
+        slots[control + RESULT_STEPS] = steps
+        slots[control + RESULT_ACTION] = action
 
 
 @ti.kernel
-def load_designs(designs: FLAT_U8, reload: FLAT_I32, depths: FLAT_I32, table: FLAT_I32, usage: FLAT_I32,
-                 height: ti.i32, width: ti.i32, buckets: ti.i32):
-    """For every slot with reload[b]: the depth map of its design, and an empty memo."""
-    states = NUM_ORIENTATIONS * height * width
-    for b in range(reload.shape[0]):
-        if reload[b]:
-            for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, width):
-                depths[b * states + (o * height + row) * width + col] = depth_ahead(designs, b, row, col, o, height, width)
-            for k in range(buckets):
-                table[b * buckets + k] = EMPTY_BUCKET
-            for k in ti.static(range(USAGE_FIELDS)):
-                usage[b * USAGE_FIELDS + k] = 0
+def load_designs(designs: FLAT_U8, slots: FLAT_I32, constants: FLAT_I32, frames: FLAT_I32, height: ti.i32):
+    """For every slot whose reload flag is set: the depth map of its design, and an empty memo."""
+    mem = ti.static(Memory(slots, constants, frames))
+    layout = read_layout(constants)
+    for b in range(layout.slots):
+        if slots[control_at(layout, b) + CONTROL_RELOAD]:
+            for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, layout.width):
+                state = (o * height + row) * layout.width + col
+                slots[depths_at(layout, b) + state] = depth_ahead(designs, b, row, col, o, height, layout.width)
+            clear_memo(mem, layout, b)
 
 
 def _power_of_two_at_least(count: int) -> int:
@@ -632,58 +664,63 @@ class BatchPlanner:
         if max(height, width) >= MAX_DEPTH_BITS:
             raise AnlError(f"designs up to {MAX_DEPTH_BITS - 1} cells a side, got {height} x {width}")
         self.slots, self.height, self.width = slots, height, width
-        self.num_states = NUM_ORIENTATIONS * height * width
-        states = self.num_states
-        entries = capacity.entries * states
+        self.num_states = states = NUM_ORIENTATIONS * height * width
         depth_values = max(height, width) + 1  # depths 0 (walls) to the longest free run
-        self._layout = dict(
-            states=states, plane=height * width, width=width,
-            buckets=_power_of_two_at_least(LOAD_FACTOR * entries), entries=entries,
-            pool=capacity.pool * states, expansions=capacity.expansions * states, frames=1,
-            depth_values=depth_values, scratch=scratch_size(states, depth_values),
+        entries = capacity.entries * states
+        sizes = {  # region -> its size, in the order of the block
+            "depths": states, "table": _power_of_two_at_least(LOAD_FACTOR * entries), "entries": entries * ENTRY_FIELDS,
+            "pool": capacity.pool * states, "expansions": capacity.expansions * states,
+            "scratch": scratch_size(states, depth_values), "support": states, "control": CONTROL_FIELDS,
+        }
+        starts = np.cumsum([0, *sizes.values()])
+        layout = dict(
+            slots=slots, states=states, plane=height * width, width=width, depth_values=depth_values,
+            buckets=sizes["table"], entries=entries, pool=sizes["pool"], expansions=sizes["expansions"], frames=0,
+            stride=int(starts[-1]), **{f"{name}_at": int(start) for name, start in zip(sizes, starts)},
         )
-        rng = np.random.default_rng(ZOBRIST_SEED)
-        self._keys = rng.integers(np.iinfo(np.int32).min, np.iinfo(np.int32).max, states, dtype=np.int32, endpoint=True)
-        self._depths = np.zeros(slots * states, dtype=np.int32)  # (B, N)
-        self._table = np.zeros(slots * self._layout["buckets"], dtype=np.int32)  # (B, T)
-        self._entries = np.zeros(slots * entries * ENTRY_FIELDS, dtype=np.int32)  # (B, E, ENTRY_FIELDS)
-        self._pool = np.zeros(slots * self._layout["pool"], dtype=np.int32)  # (B, P)
-        self._expansions = np.zeros(slots * self._layout["expansions"], dtype=np.int32)  # (B, C)
-        self._usage = np.zeros(slots * USAGE_FIELDS, dtype=np.int32)  # (B, USAGE_FIELDS)
-        self._scratch = np.zeros(slots * self._layout["scratch"], dtype=np.int32)  # (B, S)
-        self._frames = np.zeros(slots * FRAME_FIELDS, dtype=np.int32)  # (B, F, FRAME_FIELDS)
-        self._results = np.zeros(slots * RESULT_FIELDS, dtype=np.int32)  # (B, RESULT_FIELDS)
+        self._layout = np.array([layout[name] for name in LAYOUT_NAMES], dtype=np.int32)
+        keys = np.random.default_rng(ZOBRIST_SEED).integers(
+            np.iinfo(np.int32).min, np.iinfo(np.int32).max, states, dtype=np.int32, endpoint=True
+        )
+        self._constants = ti.ndarray(ti.i32, LAYOUT_FIELDS + states)
+        self._constants.from_numpy(np.concatenate([self._layout, keys]))
+        self._slots = np.zeros(slots * layout["stride"], dtype=np.int32)
+        self._block = self._slots.reshape(slots, layout["stride"])  # (B, stride) one row per slot
+        self._control = self._block[:, layout["control_at"]:]  # (B, CONTROL_FIELDS)
+        self._support_at = layout["support_at"]
+        self._frames = ti.ndarray(ti.i32, 1)
 
     @property
     def depths(self) -> np.ndarray:
         """(B, N) the depth each state of each slot's design observes (valid after `load`)."""
-        return self._depths.reshape(self.slots, self.num_states)
+        start = self._layout[LAYOUT_NAMES.index("depths_at")]
+        return self._block[:, start:start + self.num_states]
 
     def usage(self) -> np.ndarray:
         """(B, 3) entries, pool and expansions in use per slot."""
-        return self._usage.reshape(self.slots, USAGE_FIELDS).copy()
+        return self._control[:, list(USAGE_FIELDS)]
 
     def load(self, designs: np.ndarray, reload: np.ndarray) -> None:
         """(B, H, W) uint8 designs: slots with (B,) `reload` set take theirs, with empty memos."""
         designs = np.ascontiguousarray(designs, dtype=np.uint8)
         if designs.shape != (self.slots, self.height, self.width):
             raise AnlError(f"expected designs of shape {(self.slots, self.height, self.width)}, got {designs.shape}")
-        load_designs(
-            designs.reshape(-1), np.ascontiguousarray(reload, dtype=np.int32), self._depths, self._table, self._usage,
-            self.height, self.width, self._layout["buckets"],
-        )
+        self._control[:, CONTROL_RELOAD] = reload
+        load_designs(designs.reshape(-1), self._slots, self._constants, self._frames, self.height)
 
-    def plan(self, states: np.ndarray, offsets: np.ndarray, limits: np.ndarray) -> np.ndarray:
-        """Slot b's support is states[offsets[b] : offsets[b + 1]] (ascending, one depth, not empty) with
-        limits[b] steps left -> (B, RESULT_FIELDS) outcome (CAN, CANNOT, OVERFLOWED), steps, action."""
-        limits = np.ascontiguousarray(limits, dtype=np.int32)
-        frames = max(int(limits.max()), 1)  # a frame per step below the root's
-        if frames > self._layout["frames"]:
-            self._layout["frames"] = frames
-            self._frames = np.zeros(self.slots * frames * FRAME_FIELDS, dtype=np.int32)
-        plan_supports(
-            self._depths, self._keys, self._table, self._entries, self._pool, self._expansions, self._usage,
-            self._scratch, self._frames, np.ascontiguousarray(states, dtype=np.int32),
-            np.ascontiguousarray(offsets, dtype=np.int32), limits, self._results, Layout(**self._layout),
-        )
-        return self._results.reshape(self.slots, RESULT_FIELDS).copy()
+    def plan(self, rows: np.ndarray, states: np.ndarray, limits: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The supports: (K,) `states` of (K,) slot `rows`, ascending within each slot, at least one each, all
+        of one depth; (B,) `limits` steps left -> (B,) outcomes (CAN, CANNOT, OVERFLOWED), steps and actions."""
+        sizes = np.bincount(rows, minlength=self.slots)  # (B,)
+        firsts = np.cumsum(sizes) - sizes  # (B,) where each slot's states begin in `states`
+        self._block[rows, self._support_at + np.arange(len(rows)) - firsts[rows]] = states
+        self._control[:, CONTROL_SIZE] = sizes
+        self._control[:, CONTROL_LIMIT] = limits
+        frames = max(int(np.max(limits)), 1)  # a frame per step below the root's
+        frames_field = LAYOUT_NAMES.index("frames")
+        if frames > self._layout[frames_field]:
+            self._layout[frames_field] = frames
+            self._constants[frames_field] = frames
+            self._frames = ti.ndarray(ti.i32, self.slots * frames * FRAME_FIELDS)
+        plan_supports(self._slots, self._constants, self._frames)
+        return tuple(self._control[:, field].copy() for field in RESULT_FIELDS)

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.imitation import ImitationConfig, ImitationDataset, Imitator
 from anl_ti.models import Policy2D, start_history
-from anl_ti.optimal import PlannerCache, optimal_actions
+from anl_ti.optimal_batch import BatchOptimalPlanner, optimal_actions
 from anl_ti.training_mazes import HeldOut, TrainingMazes
 from cli import main
 
@@ -33,7 +33,7 @@ def test_dataset_is_a_ring_buffer():
 def _agreement(policy, mazes, length):
     env = Maze2D(Maze2DConfig(7, length), len(mazes))
     observation, belief, _ = env.reset(mazes=mazes)
-    labels, _ = optimal_actions(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), PlannerCache(100))
+    labels, _ = optimal_actions(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), BatchOptimalPlanner(100))
     with torch.no_grad():
         logits, _ = policy(belief, env.designs, start_history(len(mazes)), observation.long(), torch.ones(len(mazes), dtype=torch.long))
     return float((logits.argmax(dim=1).numpy() == labels).mean())
