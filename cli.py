@@ -214,7 +214,7 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
     line = (
         f"{env} m={size} l={episode_length} steps={result.steps} steps/s={result.steps_per_second:.0f} "
-        f"best_val_acc={result.best_validation_acc:.3f} time={result.seconds / 60:.1f}min -> {result.output}"
+        f"steps/cpu-s/worker={'-' if result.steps_per_cpu_second is None else f'{result.steps_per_cpu_second:.0f}'} best_val_acc={result.best_validation_acc:.3f} time={result.seconds / 60:.1f}min -> {result.output}"
     )
     _print_result(figures, as_json, line)
 

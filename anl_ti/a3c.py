@@ -39,7 +39,9 @@ TEACHERS = (None, "optimal")
 A3C_PHASE, IMITATION_PHASE = "a3c", "imitation"
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
 STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
-STATS_FIELDS = 3
+# A worker's steps and CPU seconds after its first batch of episodes (which also compiles the kernels).
+STATS_TIMED_STEPS, STATS_CPU_SECONDS = 3, 4
+STATS_FIELDS = 5
 WATCH_INTERVAL_S = 0.5
 JOIN_TIMEOUT_S = 10.0
 CSV_FIELDS = (
@@ -81,7 +83,8 @@ class TrainConfig:
 class TrainResult:
     steps: int
     seconds: float
-    steps_per_second: float
+    steps_per_second: float  # all workers together, wall clock
+    steps_per_cpu_second: float | None  # per worker: its steps over its own CPU time (A3C phase, after warm-up)
     best_validation_acc: float
     output: str
 
@@ -225,8 +228,14 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
                 stats[rank, STATS_ACCURATE] += accurate
             return
         env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
+        warm = False
         while not stop.is_set():
+            cpu_start, steps_start = time.process_time(), float(stats[rank, STATS_STEPS])
             run_episode(env, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats, rank)
+            if warm:
+                stats[rank, STATS_TIMED_STEPS] += float(stats[rank, STATS_STEPS]) - steps_start
+                stats[rank, STATS_CPU_SECONDS] += time.process_time() - cpu_start
+            warm = True
     except Exception:  # reported to the main process, which stops the run
         errors.put((rank, traceback.format_exc(limit=4)))
         raise SystemExit(1)
@@ -352,8 +361,9 @@ def _budget_done(config: TrainConfig, steps: int, seconds: float) -> bool:
     return config.minutes is not None and seconds >= config.minutes * 60.0
 
 
-def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> float:
-    """Spawn the workers of `phase` and watch them until its budget is spent; returns steps/s.
+def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple[float, float | None]:
+    """Spawn the workers of `phase` and watch them until its budget is spent; returns
+    (steps/s of all workers, steps per CPU-second of one worker or None before a timed batch).
 
     Imitation stops after the teacher's minutes (or the whole budget), A3C at
     the whole budget; the Adam state carries over from one to the other.
@@ -406,7 +416,8 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> float
                 last_counts = totals.clone()
                 last_eval = time.perf_counter()
             if done:
-                return rate
+                cpu_seconds = float(totals[STATS_CPU_SECONDS])
+                return rate, float(totals[STATS_TIMED_STEPS]) / cpu_seconds if cpu_seconds > 0 else None
     finally:
         stop.set()
         for process in processes:
@@ -437,7 +448,7 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     run = _Run(config)
     log_path = output.with_suffix(".csv")
     new_log = not (config.resume and log_path.exists())
-    rate = 0.0
+    rate, cpu_rate = 0.0, None
     with open(log_path, "w" if new_log else "a", newline="") as log_file:
         validate = _Validator(run, log_file, report)
         if new_log:
@@ -445,11 +456,12 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         validate.rescore_best()
         try:
             if config.teacher is not None and not run.imitated:
-                rate = _workers_phase(run, validate, report, IMITATION_PHASE)
+                rate, _ = _workers_phase(run, validate, report, IMITATION_PHASE)
             if not _budget_done(config, run.steps, run.seconds):
-                rate = _workers_phase(run, validate, report, A3C_PHASE)
+                rate, cpu_rate = _workers_phase(run, validate, report, A3C_PHASE)
         except KeyboardInterrupt:
             run.save()
     return TrainResult(
-        steps=run.steps, seconds=run.seconds, steps_per_second=rate, best_validation_acc=run.best_acc, output=str(output),
+        steps=run.steps, seconds=run.seconds, steps_per_second=rate, steps_per_cpu_second=cpu_rate,
+        best_validation_acc=run.best_acc, output=str(output),
     )

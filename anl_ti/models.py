@@ -7,7 +7,6 @@ policy_conv1 (16, 5, 3, 3), policy_conv2 (16, 16, 3, 3), proj_layer
 time_emb_layer (L+1, 8), critic_linear (1, 312), actor_linear (3, 312).
 """
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
@@ -49,8 +48,11 @@ class Policy2D(nn.Module):
         time_step: torch.Tensor,  # (B,) long, 1..L: the number of the action to choose
     ) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([belief, design.unsqueeze(1).to(belief.dtype)], dim=1)  # (B, 5, H, W)
-        x = F.elu(self.policy_conv1(x))
-        x = F.elu(self.policy_conv2(x))  # (B, 16, m-4, m-4)
+        # oneDNN's convolutions are several times faster on channels-last tensors; the second
+        # one's output goes back to (C, H, W) order, which the projection of the original layout reads.
+        x = x.contiguous(memory_format=torch.channels_last)
+        x = elu(self.policy_conv1(x))
+        x = elu(self.policy_conv2(x).contiguous())  # (B, 16, m-4, m-4)
         projection = self.proj_layer(x.flatten(1))  # (B, 256)
         features = torch.cat(
             [
@@ -62,6 +64,28 @@ class Policy2D(nn.Module):
             dim=1,
         )  # (B, 312)
         return self.actor_linear(features), self.critic_linear(features)  # (B, 3), (B, 1)
+
+
+class _ELU(torch.autograd.Function):
+    """F.elu (alpha 1) from the vectorised exp: ATen's CPU ELU evaluates expm1 one element at a time,
+    which made its forward and backward a fifth of a 21 x 21 training step. elu(x) = max(x, exp(min(x, 0)) - 1), and its
+    derivative is exp(min(x, 0)), kept from the forward pass so the backward is one product."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        slope = torch.clamp(x, max=0).exp_()  # the derivative
+        ctx.save_for_backward(slope)
+        return torch.maximum(x, slope - 1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        (slope,) = ctx.saved_tensors
+        return grad * slope
+
+
+def elu(x: torch.Tensor) -> torch.Tensor:
+    """The policy's activation: F.elu's values and gradient."""
+    return _ELU.apply(x)
 
 
 def start_history(batch_size: int) -> torch.Tensor:

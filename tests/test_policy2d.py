@@ -3,12 +3,13 @@ import json
 
 import pytest
 import torch
+import torch.nn.functional as F
 from click.testing import CliRunner
 
 from anl_ti.a3c import TrainConfig, actor_critic_loss, new_adam_state, shared_adam
 from anl_ti.checkpoint import POLICY_KEYS, load_policy, save_checkpoint
 from anl_ti.errors import AnlError
-from anl_ti.models import HEAD_INPUT, NO_ACTION, Policy2D, push_history, start_history
+from anl_ti.models import HEAD_INPUT, NO_ACTION, Policy2D, elu, push_history, start_history
 from cli import main
 
 
@@ -24,6 +25,31 @@ def original_layout_state_dict(size, length):
     }
     generator = torch.Generator().manual_seed(0)
     return {name: torch.randn(shape, generator=generator) * 0.1 for name, shape in shapes.items()}
+
+
+def test_elu_equals_torch_elu_and_its_gradient_checks():
+    x = torch.linspace(-6, 6, 97, dtype=torch.float64).reshape(97, 1) * torch.rand(1, 5, dtype=torch.float64)
+    assert torch.allclose(elu(x), F.elu(x), rtol=0, atol=1e-12)
+    assert torch.autograd.gradcheck(elu, (x.clone().requires_grad_(),))
+
+
+def test_policy_matches_a_plain_nchw_forward_with_torch_elu():
+    """The channels-last convolutions and the ELU rewrite leave the policy's function unchanged."""
+    torch.manual_seed(0)
+    size, length, batch = 7, 15, 6
+    policy = Policy2D(size, length)
+    belief = torch.rand(batch, 4, size, size)
+    design = (torch.rand(batch, size, size) > 0.5).to(torch.uint8)
+    history, depth, time_step = start_history(batch), torch.randint(0, size, (batch,)), torch.randint(1, length + 1, (batch,))
+    x = torch.cat([belief, design.unsqueeze(1).float()], dim=1)
+    x = F.elu(policy.policy_conv2(F.elu(policy.policy_conv1(x))))
+    features = torch.cat([
+        policy.proj_layer(x.flatten(1)), policy.action_emb_layer(history).flatten(1),
+        policy.depth_emb_layer(depth), policy.time_emb_layer(time_step),
+    ], dim=1)
+    logits, value = policy(belief, design, history, depth, time_step)
+    assert torch.allclose(logits, policy.actor_linear(features), atol=1e-5)
+    assert torch.allclose(value, policy.critic_linear(features), atol=1e-5)
 
 
 @pytest.mark.parametrize("size,length", [(7, 15), (15, 20), (21, 60)])
