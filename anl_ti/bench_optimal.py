@@ -113,7 +113,7 @@ def run_reference(mazes: MazeSet, length: int) -> tuple[float, float, float]:
     return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
 
 
-def _advance(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, actions: np.ndarray, depths: np.ndarray,
+def advance_hypotheses(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, actions: np.ndarray, depths: np.ndarray,
              width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every episode's true state and hypotheses after its action and the observation there.
 
@@ -154,7 +154,7 @@ def run_planner(mazes: MazeSet, length: int, planner: BatchOptimalPlanner) -> tu
         plans = planner.plan(rows, states, length - step)
         if step == 0:
             start_values = plans.values
-        truth, rows, states = _advance(truth, rows, states, plans.actions, depths, width)
+        truth, rows, states = advance_hypotheses(truth, rows, states, plans.actions, depths, width)
     localised = np.bincount(rows, minlength=len(mazes)) == 1
     return float(localised.mean()), float(start_values.mean()), time.perf_counter() - start
 

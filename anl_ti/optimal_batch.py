@@ -61,6 +61,10 @@ class BatchOptimalPlanner:
         """(B, N) the depth each flat state of each slot's design observes."""
         return self._loaded().depths
 
+    def memo_usage(self) -> np.ndarray:
+        """(B, 3) entries, pool and expansion space each slot's memo holds."""
+        return self._loaded().usage()
+
     def plan_beliefs(self, beliefs: np.ndarray, steps_left: np.ndarray) -> BatchPlans:
         """(B, O, H, W) exact beliefs over the loaded designs, with (B,) steps left."""
         rows, states = np.nonzero(exact_supports(beliefs))  # (K,) each, ascending within each row

@@ -57,8 +57,8 @@ NO_ACTION = -1
 # A search's outcome for one set and number of steps.
 UNDECIDED, CANNOT, CAN, OVERFLOWED = range(4)
 
-ENTRY_START, ENTRY_SIZE, ENTRY_HASH, ENTRY_FAILED, ENTRY_SOLVED, ENTRY_ACTION, ENTRY_EXPANSION = range(7)
-ENTRY_FIELDS = 7
+ENTRY_START, ENTRY_SIZE, ENTRY_HASH, ENTRY_FAILED, ENTRY_SOLVED, ENTRY_ACTION, ENTRY_EXPANSION, ENTRY_FRAMES = range(8)
+ENTRY_FIELDS = 8
 NEVER = 1 << 30  # "no number of steps known to be enough"
 NO_EXPANSION = -1
 EMPTY_BUCKET = 0
@@ -254,6 +254,7 @@ def add_entry(mem: ti.template(), layout, b, begin, size, key, bucket):
         mem.slots[field_of(layout, b, entry, ENTRY_SOLVED)] = NEVER
         mem.slots[field_of(layout, b, entry, ENTRY_ACTION)] = TURN_LEFT
         mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] = NO_EXPANSION
+        mem.slots[field_of(layout, b, entry, ENTRY_FRAMES)] = 0
         mem.slots[table_at(layout, b) + bucket] = entry + 1
         mem.slots[control + USAGE_ENTRIES] = used + 1
         mem.slots[control + USAGE_POOL] = filled + size
@@ -502,14 +503,22 @@ def push(mem: ti.template(), layout, b, top, entry, steps, option, child):
 
 
 @ti.func
-def swap_children(mem: ti.template(), first, other):
-    held = mem.slots[first]
-    mem.slots[first] = mem.slots[other]
-    mem.slots[other] = held
+def swap_children(mem: ti.template(), layout, b, entry, first, other):
+    """Reorder an entry's children, unless a frame further up the stack is going through the same list."""
+    if mem.slots[field_of(layout, b, entry, ENTRY_FRAMES)] == 1:
+        held = mem.slots[first]
+        mem.slots[first] = mem.slots[other]
+        mem.slots[other] = held
 
 
 @ti.func
-def screen(mem: ti.template(), layout, b, children, count, below):
+def count_frame(mem: ti.template(), layout, b, entry, change):
+    index = field_of(layout, b, entry, ENTRY_FRAMES)
+    mem.slots[index] += change
+
+
+@ti.func
+def screen(mem: ti.template(), layout, b, entry, children, count, below):
     """Before an option's children are searched: False if one is known to need more than `below` steps;
     else the one known to need the most goes first (it fails soonest)."""
     hopeful = True
@@ -523,7 +532,7 @@ def screen(mem: ti.template(), layout, b, children, count, below):
             elif failed > hardest_failed:
                 hardest, hardest_failed = k, failed
     if hopeful and hardest > 0:
-        swap_children(mem, children, children + hardest)
+        swap_children(mem, layout, b, entry, children, children + hardest)
     return hopeful
 
 
@@ -533,6 +542,8 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
 
     A frame is (entry, steps, the rank of the option being tried, its child being searched); a child is
     asked for by `request` and answers in `returned`. A child that fails goes first in its option next time.
+    A set can meet itself further down (four turns that split nothing), so each entry counts its frames on
+    the stack, and only its sole frame reorders its children (the others' cursors index the same list).
     """
     outcome = UNDECIDED
     top = -1
@@ -545,10 +556,15 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
                 if expand(mem, layout, b, request):
                     top += 1
                     push(mem, layout, b, top, request, request_steps, 0, UNSCREENED)
+                    count_frame(mem, layout, b, request, 1)
                 else:
                     returned = OVERFLOWED
             request = NO_REQUEST
-        if returned == OVERFLOWED or (top < 0 and returned != UNDECIDED):
+        if returned == OVERFLOWED:
+            outcome = returned
+            for level in range(top + 1):  # abandon the stack
+                count_frame(mem, layout, b, mem.frames[frame_of(layout, b, level, FRAME_ENTRY)], -1)
+        elif top < 0 and returned != UNDECIDED:
             outcome = returned
         else:
             entry = mem.frames[frame_of(layout, b, top, FRAME_ENTRY)]
@@ -559,7 +575,7 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
                 cursor += 1
             elif returned == CANNOT:
                 _action, _count, failed_children = option_of(mem, layout, b, entry, rank)
-                swap_children(mem, failed_children, failed_children + cursor)
+                swap_children(mem, layout, b, entry, failed_children, failed_children + cursor)
                 rank, cursor = rank + 1, UNSCREENED
             returned = UNDECIDED
             while returned == UNDECIDED and request == NO_REQUEST:
@@ -574,7 +590,7 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
                         record_success(mem, layout, b, entry, 1, action)
                         returned = CAN
                     elif cursor == UNSCREENED:
-                        if screen(mem, layout, b, children, count, depth - 1):
+                        if screen(mem, layout, b, entry, children, count, depth - 1):
                             cursor = 0
                         else:
                             rank += 1
@@ -586,6 +602,7 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
                         mem.frames[frame_of(layout, b, top, FRAME_CHILD)] = cursor
                         request, request_steps = mem.slots[children + cursor], depth - 1
             if returned != UNDECIDED:
+                count_frame(mem, layout, b, entry, -1)
                 top -= 1  # the frame is decided: its parent (if any) takes the answer
     return outcome
 
@@ -593,15 +610,14 @@ def can_localise(mem: ti.template(), layout, b, root, steps):
 @ti.func
 def plan_slot(mem: ti.template(), layout, b, limit):
     """(CAN, steps, action) with the fewest worst-case steps for the slot's support, (CANNOT, ...) beyond
-    `limit`, or (OVERFLOWED, ...): iterative deepening from the largest number of steps known too few."""
+    `limit`, or (OVERFLOWED, ...): iterative deepening from the largest number of steps known too few (a
+    number known enough need not be the fewest: a set met as a child was only asked about its parent's steps)."""
     outcome = CANNOT
     steps, action = 0, TURN_LEFT
     root = intern(mem, layout, b, support_at(layout, b), mem.slots[control_at(layout, b) + CONTROL_SIZE])
     if root == FULL:
         outcome = OVERFLOWED
     else:
-        if mem.slots[field_of(layout, b, root, ENTRY_SOLVED)] <= limit:
-            outcome = CAN
         depth = mem.slots[field_of(layout, b, root, ENTRY_FAILED)] + 1
         while outcome == CANNOT and depth <= limit:
             found = can_localise(mem, layout, b, root, depth)
