@@ -7,6 +7,11 @@ pose remains, 0 at the end; memoised on the node, with early exit at 1. Both
 play the same episodes (the shipped test mazes, from the first observation),
 re-planning every step with memos shared across the episode, and both must
 reach the same accuracy and the same start values.
+
+The planner (anl_ti.optimal_batch) plays a chunk's episodes in lockstep, one
+batch per step; its timing counts everything it does, the depth maps
+included. Its kernels are compiled (or loaded from Taichi's cache) once
+before any timing, and those seconds are reported apart.
 """
 import time
 from dataclasses import dataclass
@@ -122,14 +127,13 @@ def advance_hypotheses(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, 
     num_states = depths.shape[1]
     plane = num_states // NUM_ORIENTATIONS
     ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,) flat index steps
+    turn = np.zeros(len(Action), dtype=np.int64)  # (A,) what a turn adds to the flat index, mod N
+    turn[Action.TURN_LEFT], turn[Action.TURN_RIGHT] = plane, -plane
 
     def moved(episode: np.ndarray, state: np.ndarray) -> np.ndarray:
         action = actions[episode]
         stepped = np.where(depths[episode, state] > BLOCKED_AHEAD_DEPTH, state + ahead[state // plane], state)
-        return np.select(
-            [action == Action.TURN_LEFT, action == Action.TURN_RIGHT],
-            [(state + plane) % num_states, (state - plane) % num_states], stepped,
-        )
+        return np.where(action == Action.FORWARD, stepped, (state + turn[action]) % num_states)
 
     episodes = np.arange(len(truth))
     truth = moved(episodes, truth)

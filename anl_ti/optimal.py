@@ -85,12 +85,6 @@ def states_of(mask: int) -> np.ndarray:
     return np.flatnonzero(np.unpackbits(raw, bitorder="little"))
 
 
-def support_bitmasks(beliefs: np.ndarray) -> list[int]:
-    """(B, O, H, W) beliefs -> each one's support as a bitmask over flat state indices."""
-    packed = np.packbits(beliefs.reshape(beliefs.shape[0], -1) > 0, axis=1, bitorder="little")  # (B, bytes)
-    return [int.from_bytes(row.tobytes(), "little") for row in packed]
-
-
 def _score(option: tuple) -> int:
     return option[0]
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from anl_ti.conventions import Action
 from anl_ti.errors import AnlError
 from anl_ti.optimal import PlannerCache, exact_supports
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
@@ -87,9 +88,11 @@ class BatchOptimalPlanner:
         observed = kernel.depths[rows, states]  # (K,)
         if np.any(observed < 1) or np.any(observed != observed[np.cumsum(sizes)[rows] - sizes[rows]]):
             raise AnlError("a support must be free states that all observe the same depth")
+        values = np.ones(kernel.slots)
+        if np.all(sizes == 1):  # every belief certain: nothing to search
+            return BatchPlans(np.full(kernel.slots, int(Action.TURN_LEFT)), values, np.zeros(kernel.slots, dtype=np.int64))
         outcomes, steps, actions = kernel.plan(rows, states, steps_left)  # (B,) each
         actions, steps = actions.astype(np.int64), steps.astype(np.int64)
-        values = np.ones(kernel.slots)
         for b in np.flatnonzero(outcomes != CAN).tolist():
             planner = self._fallback.planner(self._designs[b])
             plan = planner.plan_states(states[rows == b], int(steps_left[b]))
