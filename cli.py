@@ -212,9 +212,11 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
     )
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
+    cpu_rate = "-" if result.steps_per_cpu_second is None else f"{result.steps_per_cpu_second:.0f}"
     line = (
         f"{env} m={size} l={episode_length} steps={result.steps} steps/s={result.steps_per_second:.0f} "
-        f"steps/cpu-s/worker={'-' if result.steps_per_cpu_second is None else f'{result.steps_per_cpu_second:.0f}'} best_val_acc={result.best_validation_acc:.3f} time={result.seconds / 60:.1f}min -> {result.output}"
+        f"steps/cpu-s/worker={cpu_rate} best_val_acc={result.best_validation_acc:.3f} "
+        f"time={result.seconds / 60:.1f}min -> {result.output}"
     )
     _print_result(figures, as_json, line)
 

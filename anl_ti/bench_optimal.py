@@ -41,17 +41,18 @@ class OptimalBenchConfig:
     cache_capacity: int = 1000  # the Python fallback's designs kept between episodes, as `--method optimal` keeps them
 
 
-def successor_table(design: np.ndarray, depths: np.ndarray) -> list[list[int]]:
-    """Per action, every flat state's successor (FORWARD stays where a wall is ahead)."""
-    states = np.arange(depths.size).reshape(depths.shape)  # (O, H, W) flat indices
-    width = design.shape[1]
+def successor_array(depths: np.ndarray) -> np.ndarray:
+    """(..., O, H, W) depth maps -> (..., A, N) per action every flat state's successor (FORWARD stays where a
+    wall is ahead)."""
+    *batch, orientations, height, width = depths.shape
+    states = np.broadcast_to(np.arange(orientations * height * width).reshape(orientations, height, width), depths.shape)
     ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP]).reshape(-1, 1, 1)  # (O, 1, 1)
     tables = {
-        Action.TURN_LEFT: np.roll(states, -1, axis=0),  # the state o + 1 sits where o was
-        Action.TURN_RIGHT: np.roll(states, 1, axis=0),
-        Action.FORWARD: np.where(depths > 1, states + ahead, states),
+        Action.TURN_LEFT: np.roll(states, -1, axis=-3),  # the state o + 1 sits where o was
+        Action.TURN_RIGHT: np.roll(states, 1, axis=-3),
+        Action.FORWARD: np.where(depths > BLOCKED_AHEAD_DEPTH, states + ahead, states),
     }
-    return [tables[action].reshape(-1).tolist() for action in Action]
+    return np.stack([tables[action].reshape(*batch, -1) for action in Action], axis=-2)
 
 
 class ReferenceDFS:
@@ -59,7 +60,7 @@ class ReferenceDFS:
 
     def __init__(self, design: np.ndarray):
         depths = depth_map(design)  # (O, H, W)
-        self.successors = successor_table(design, depths)
+        self.successors = successor_array(depths).tolist()
         self.observed = depths.reshape(-1).tolist()
         self.memo: dict[tuple, tuple[float, Action]] = {}
 
@@ -118,26 +119,17 @@ def run_reference(mazes: MazeSet, length: int) -> tuple[float, float, float]:
     return localised / len(mazes), float(np.mean(start_values)), time.perf_counter() - start
 
 
-def advance_hypotheses(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, actions: np.ndarray, depths: np.ndarray,
-             width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def advance_hypotheses(truth: np.ndarray, rows: np.ndarray, states: np.ndarray, actions: np.ndarray,
+                       successors: np.ndarray, depths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every episode's true state and hypotheses after its action and the observation there.
 
     (B,) flat true states, the hypotheses as (K,) flat `states` of (K,) episode `rows` (ascending), (B,) actions,
-    (B, N) depths -> the true states and the hypotheses (rows, states) that agree with the new observation."""
+    (B, A, N) successors, (B, N) depths -> the true states and the hypotheses (rows, states) that agree with the
+    new observation."""
     num_states = depths.shape[1]
-    plane = num_states // NUM_ORIENTATIONS
-    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,) flat index steps
-    turn = np.zeros(len(Action), dtype=np.int64)  # (A,) what a turn adds to the flat index, mod N
-    turn[Action.TURN_LEFT], turn[Action.TURN_RIGHT] = plane, -plane
-
-    def moved(episode: np.ndarray, state: np.ndarray) -> np.ndarray:
-        action = actions[episode]
-        stepped = np.where(depths[episode, state] > BLOCKED_AHEAD_DEPTH, state + ahead[state // plane], state)
-        return np.where(action == Action.FORWARD, stepped, (state + turn[action]) % num_states)
-
     episodes = np.arange(len(truth))
-    truth = moved(episodes, truth)
-    states = moved(rows, states)
+    truth = successors[episodes, actions, truth]
+    states = successors[rows, actions[rows], states]
     agree = depths[rows, states] == depths[episodes, truth][rows]
     order = np.sort(rows[agree] * num_states + states[agree])  # turns reorder the planes: ascending again
     return truth, order // num_states, order % num_states
@@ -150,6 +142,7 @@ def run_planner(mazes: MazeSet, length: int, planner: BatchOptimalPlanner) -> tu
     planner.load(mazes.designs)
     depths = planner.depths  # (B, N)
     height, width = mazes.designs.shape[1:]
+    successors = successor_array(depths.reshape(len(mazes), NUM_ORIENTATIONS, height, width))  # (B, A, N)
     start_rows, start_cols, start_orientations = mazes.starts.astype(np.int64).T  # (B,) each
     truth = (start_orientations * height + start_rows) * width + start_cols  # (B,) flat true states
     # The hypotheses after the first observation: (K,) episode rows and flat states.
@@ -158,7 +151,7 @@ def run_planner(mazes: MazeSet, length: int, planner: BatchOptimalPlanner) -> tu
         plans = planner.plan(rows, states, length - step)
         if step == 0:
             start_values = plans.values
-        truth, rows, states = advance_hypotheses(truth, rows, states, plans.actions, depths, width)
+        truth, rows, states = advance_hypotheses(truth, rows, states, plans.actions, successors, depths)
     localised = np.bincount(rows, minlength=len(mazes)) == 1
     return float(localised.mean()), float(start_values.mean()), time.perf_counter() - start
 

@@ -125,11 +125,17 @@ class Memory(NamedTuple):
     frames: object
 
 
+@ti.func
+def region(layout, b, region_at):
+    """Where slot b's region that starts at offset `region_at` of a block (a Layout field) begins in `slots`."""
+    return b * layout.stride + region_at
+
+
 # -- scratch of one expansion: moved poses, the same grouped by depth, a counting sort, per option children, scores ---
 
 @ti.func
 def moved_at(layout, b):
-    return b * layout.stride + layout.scratch_at
+    return region(layout, b, layout.scratch_at)
 
 
 @ti.func
@@ -172,43 +178,11 @@ def scratch_size(states: int, depth_values: int) -> int:
     return 2 * states + 2 * depth_values + 2 * NUM_ACTIONS * depth_values + 2 * NUM_ACTIONS
 
 
-# -- the other regions of a slot --------------------------------------------------------------------------------------
-
-@ti.func
-def depths_at(layout, b):
-    return b * layout.stride + layout.depths_at
-
-
-@ti.func
-def table_at(layout, b):
-    return b * layout.stride + layout.table_at
-
-
-@ti.func
-def pool_at(layout, b):
-    return b * layout.stride + layout.pool_at
-
-
-@ti.func
-def expansions_at(layout, b):
-    return b * layout.stride + layout.expansions_at
-
-
-@ti.func
-def support_at(layout, b):
-    return b * layout.stride + layout.support_at
-
-
-@ti.func
-def control_at(layout, b):
-    return b * layout.stride + layout.control_at
-
-
 # -- entries ----------------------------------------------------------------------------------------------------------
 
 @ti.func
 def field_of(layout, b, entry, field):
-    return b * layout.stride + layout.entries_at + entry * ENTRY_FIELDS + field
+    return region(layout, b, layout.entries_at) + entry * ENTRY_FIELDS + field
 
 
 @ti.func
@@ -229,7 +203,7 @@ def record_success(mem: ti.template(), layout, b, entry, steps, action):
 def same_set(mem: ti.template(), layout, b, entry, begin, size, key):
     same = mem.slots[field_of(layout, b, entry, ENTRY_HASH)] == key and mem.slots[field_of(layout, b, entry, ENTRY_SIZE)] == size
     if same:
-        start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
+        start = region(layout, b, layout.pool_at) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
         for i in range(size):
             if mem.slots[start + i] != mem.slots[begin + i]:
                 same = False
@@ -239,14 +213,14 @@ def same_set(mem: ti.template(), layout, b, entry, begin, size, key):
 
 @ti.func
 def add_entry(mem: ti.template(), layout, b, begin, size, key, bucket):
-    control = control_at(layout, b)
+    control = region(layout, b, layout.control_at)
     used = mem.slots[control + USAGE_ENTRIES]
     filled = mem.slots[control + USAGE_POOL]
     entry = FULL
     if used < layout.entries and filled + size <= layout.pool:
         entry = used
         for i in range(size):
-            mem.slots[pool_at(layout, b) + filled + i] = mem.slots[begin + i]
+            mem.slots[region(layout, b, layout.pool_at) + filled + i] = mem.slots[begin + i]
         mem.slots[field_of(layout, b, entry, ENTRY_START)] = filled
         mem.slots[field_of(layout, b, entry, ENTRY_SIZE)] = size
         mem.slots[field_of(layout, b, entry, ENTRY_HASH)] = key
@@ -255,7 +229,7 @@ def add_entry(mem: ti.template(), layout, b, begin, size, key, bucket):
         mem.slots[field_of(layout, b, entry, ENTRY_ACTION)] = TURN_LEFT
         mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] = NO_EXPANSION
         mem.slots[field_of(layout, b, entry, ENTRY_FRAMES)] = 0
-        mem.slots[table_at(layout, b) + bucket] = entry + 1
+        mem.slots[region(layout, b, layout.table_at) + bucket] = entry + 1
         mem.slots[control + USAGE_ENTRIES] = used + 1
         mem.slots[control + USAGE_POOL] = filled + size
     return entry
@@ -272,7 +246,7 @@ def intern(mem: ti.template(), layout, b, begin, size):
     entry = FULL
     searching = True
     while searching:
-        held = mem.slots[table_at(layout, b) + bucket]
+        held = mem.slots[region(layout, b, layout.table_at) + bucket]
         if held == EMPTY_BUCKET:
             entry = add_entry(mem, layout, b, begin, size, key, bucket)
             searching = False
@@ -287,16 +261,16 @@ def intern(mem: ti.template(), layout, b, begin, size):
 @ti.func
 def clear_memo(mem: ti.template(), layout, b):
     for k in range(layout.buckets):
-        mem.slots[table_at(layout, b) + k] = EMPTY_BUCKET
+        mem.slots[region(layout, b, layout.table_at) + k] = EMPTY_BUCKET
     for k in ti.static(USAGE_FIELDS):
-        mem.slots[control_at(layout, b) + k] = 0
+        mem.slots[region(layout, b, layout.control_at) + k] = 0
 
 
 # -- moves ------------------------------------------------------------------------------------------------------------
 
 @ti.func
 def depth_of(mem: ti.template(), layout, b, state):
-    return mem.slots[depths_at(layout, b) + state]
+    return mem.slots[region(layout, b, layout.depths_at) + state]
 
 
 @ti.func
@@ -383,7 +357,7 @@ def expand(mem: ti.template(), layout, b, entry):
     """Give `entry` its expansion unless it has one; False when a pool is full."""
     ok = True
     if mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] == NO_EXPANSION:
-        start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
+        start = region(layout, b, layout.pool_at) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
         size = mem.slots[field_of(layout, b, entry, ENTRY_SIZE)]
         counts, scores = option_counts_at(layout, b), option_scores_at(layout, b)
         blocked = depth_of(mem, layout, b, mem.slots[start]) == BLOCKED_AHEAD_DEPTH
@@ -408,11 +382,11 @@ def expand(mem: ti.template(), layout, b, entry):
                 total += count
             mem.slots[counts + action] = count
             mem.slots[scores + action] = score
-        filled = mem.slots[control_at(layout, b) + USAGE_EXPANSIONS]
+        filled = mem.slots[region(layout, b, layout.control_at) + USAGE_EXPANSIONS]
         if ok and filled + EXPANSION_HEADER + total > layout.expansions:
             ok = False
         if ok:
-            base = expansions_at(layout, b) + filled
+            base = region(layout, b, layout.expansions_at) + filled
             cursor = base + EXPANSION_HEADER
             for rank in range(NUM_ACTIONS):
                 for action in range(NUM_ACTIONS):
@@ -432,14 +406,14 @@ def expand(mem: ti.template(), layout, b, entry):
                             mem.slots[cursor + k] = mem.slots[children + k]
                         cursor += ti.max(count, 0)
             mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)] = filled
-            mem.slots[control_at(layout, b) + USAGE_EXPANSIONS] = filled + EXPANSION_HEADER + total
+            mem.slots[region(layout, b, layout.control_at) + USAGE_EXPANSIONS] = filled + EXPANSION_HEADER + total
     return ok
 
 
 @ti.func
 def option_of(mem: ti.template(), layout, b, entry, rank):
     """(action, number of children or UNAVAILABLE, where its children begin) of an expanded entry's option."""
-    base = expansions_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)]
+    base = region(layout, b, layout.expansions_at) + mem.slots[field_of(layout, b, entry, ENTRY_EXPANSION)]
     children = base + EXPANSION_HEADER
     for earlier in range(rank):
         children += ti.max(mem.slots[base + earlier * OPTION_FIELDS + 1], 0)
@@ -451,7 +425,7 @@ def option_of(mem: ti.template(), layout, b, entry, rank):
 @ti.func
 def localising_turn(mem: ti.template(), layout, b, entry):
     """A turn after which every pose of the set observes a depth of its own, or NO_ACTION (FORWARD never splits)."""
-    start = pool_at(layout, b) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
+    start = region(layout, b, layout.pool_at) + mem.slots[field_of(layout, b, entry, ENTRY_START)]
     size = mem.slots[field_of(layout, b, entry, ENTRY_SIZE)]
     result = NO_ACTION
     if size <= layout.depth_values:  # more poses than depths: two must share one
@@ -614,7 +588,7 @@ def plan_slot(mem: ti.template(), layout, b, limit):
     number known enough need not be the fewest: a set met as a child was only asked about its parent's steps)."""
     outcome = CANNOT
     steps, action = 0, TURN_LEFT
-    root = intern(mem, layout, b, support_at(layout, b), mem.slots[control_at(layout, b) + CONTROL_SIZE])
+    root = intern(mem, layout, b, region(layout, b, layout.support_at), mem.slots[region(layout, b, layout.control_at) + CONTROL_SIZE])
     if root == FULL:
         outcome = OVERFLOWED
     else:
@@ -636,7 +610,7 @@ def plan_supports(slots: FLAT_I32, constants: FLAT_I32, frames: FLAT_I32):
     mem = ti.static(Memory(slots, constants, frames))
     layout = read_layout(constants)
     for b in range(layout.slots):
-        control = control_at(layout, b)
+        control = region(layout, b, layout.control_at)
         outcome, steps, action = CAN, 0, TURN_LEFT  # one pose is certain already
         if slots[control + CONTROL_SIZE] >= 2:
             outcome = OVERFLOWED
@@ -656,10 +630,10 @@ def load_designs(designs: FLAT_U8, slots: FLAT_I32, constants: FLAT_I32, frames:
     mem = ti.static(Memory(slots, constants, frames))
     layout = read_layout(constants)
     for b in range(layout.slots):
-        if slots[control_at(layout, b) + CONTROL_RELOAD]:
+        if slots[region(layout, b, layout.control_at) + CONTROL_RELOAD]:
             for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, layout.width):
                 state = (o * height + row) * layout.width + col
-                slots[depths_at(layout, b) + state] = depth_ahead(designs, b, row, col, o, height, layout.width)
+                slots[region(layout, b, layout.depths_at) + state] = depth_ahead(designs, b, row, col, o, height, layout.width)
             clear_memo(mem, layout, b)
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from anl_ti.bench_optimal import advance_hypotheses
+from anl_ti.bench_optimal import advance_hypotheses, successor_array
 from anl_ti.maze import random_design
 from anl_ti.optimal import ExactPlanner, depth_map
 from anl_ti.optimal_batch import NOT_CERTAIN, BatchOptimalPlanner
@@ -77,13 +77,14 @@ def play(planner, designs, starts, length):
     planner.load(designs)
     depths = planner.depths
     height, width = designs.shape[1:]
+    successors = successor_array(depths.reshape(len(designs), -1, height, width))
     truth = (starts[:, 2] * height + starts[:, 0]) * width + starts[:, 1]
     rows, states = np.nonzero(depths == depths[np.arange(len(designs)), truth][:, None])
     history = []
     for step in range(length):
         plans = planner.plan(rows, states, length - step)
         history.append(plans)
-        truth, rows, states = advance_hypotheses(truth, rows, states, plans.actions, depths, width)
+        truth, rows, states = advance_hypotheses(truth, rows, states, plans.actions, successors, depths)
     return history, np.bincount(rows, minlength=len(designs)) == 1
 
 
