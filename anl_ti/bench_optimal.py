@@ -18,14 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
+from anl_ti.conventions import NUM_ORIENTATIONS, Action
 from anl_ti.datasets import load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
-from anl_ti.optimal import depth_map
+from anl_ti.optimal import depth_map, successor_array
 from anl_ti.optimal_batch import BatchOptimalPlanner
 from anl_ti.runtime import init_taichi
-from kernels.filter2d import BLOCKED_AHEAD_DEPTH
 
 MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
 # Seconds for 1000 episodes of a plain-Python memoised DFS on this machine class, as issue #6 quotes them.
@@ -39,20 +38,6 @@ class OptimalBenchConfig:
     episodes: int = 1000
     settings: tuple = MAZE2D_SETTINGS  # (m, L) pairs
     cache_capacity: int = 1000  # the Python fallback's designs kept between episodes, as `--method optimal` keeps them
-
-
-def successor_array(depths: np.ndarray) -> np.ndarray:
-    """(..., O, H, W) depth maps -> (..., A, N) per action every flat state's successor (FORWARD stays where a
-    wall is ahead)."""
-    *batch, orientations, height, width = depths.shape
-    states = np.broadcast_to(np.arange(orientations * height * width).reshape(orientations, height, width), depths.shape)
-    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP]).reshape(-1, 1, 1)  # (O, 1, 1)
-    tables = {
-        Action.TURN_LEFT: np.roll(states, -1, axis=-3),  # the state o + 1 sits where o was
-        Action.TURN_RIGHT: np.roll(states, 1, axis=-3),
-        Action.FORWARD: np.where(depths > BLOCKED_AHEAD_DEPTH, states + ahead, states),
-    }
-    return np.stack([tables[action].reshape(*batch, -1) for action in Action], axis=-2)
 
 
 class ReferenceDFS:

@@ -1,12 +1,17 @@
 """Imitation of the exact planner (DAgger), the first phase of `anl train --teacher optimal`.
 
 Each round rolls out the student on a batch of training mazes, labels every
-belief it visits with the planner's action for the steps left, adds the
+belief it visits with the planner's optimal actions for the steps left, adds the
 samples to a bounded dataset, and trains the policy on that growing set with
 cross-entropy. In the first rounds the teacher's own action is taken with
 probability `teacher_share` (decaying each round), so that early rollouts see
 the beliefs a good policy reaches; later rounds follow the student, whose
 mistakes the labels then correct.
+
+The target is the set of optimal actions, not the one the planner's tie rule
+picks: a third of the beliefs have two or three, and the loss (minus the log
+of the probability the policy gives the set) leaves the student free to pick
+any of them instead of learning the planner's search order.
 """
 from dataclasses import dataclass
 
@@ -14,10 +19,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.models import HISTORY, Policy2D, push_history, start_history
-from anl_ti.optimal_batch import BatchOptimalPlanner, optimal_actions
+from anl_ti.optimal_batch import BatchOptimalPlanner, teacher_labels
 from anl_ti.training_mazes import TrainingMazes
 
 
@@ -30,11 +35,12 @@ class ImitationConfig:
     learning_rate: float = 1e-3
     teacher_share: float = 0.5  # chance of the teacher's action in round 0
     teacher_decay: float = 0.7  # the share shrinks by this factor each round
+    safe_weight: float = 1.0  # of the loss on the safe actions, beside the one on the optimal actions
     planner_cache: int = 2000  # designs whose Python planners (the fallback) keep their memos
 
 
 class ImitationDataset:
-    """A ring buffer of (policy inputs, teacher action) samples."""
+    """A ring buffer of (policy inputs, optimal actions) samples."""
 
     def __init__(self, capacity: int, size: int):
         self.capacity = capacity
@@ -43,14 +49,15 @@ class ImitationDataset:
         self.histories = torch.zeros(capacity, HISTORY, dtype=torch.long)  # (N, 5)
         self.depths = torch.zeros(capacity, dtype=torch.long)  # (N,)
         self.time_steps = torch.zeros(capacity, dtype=torch.long)  # (N,)
-        self.labels = torch.zeros(capacity, dtype=torch.long)  # (N,)
+        self.optimal = torch.zeros(capacity, NUM_ACTIONS, dtype=torch.bool)  # (N, A)
+        self.safe = torch.zeros(capacity, NUM_ACTIONS, dtype=torch.bool)  # (N, A)
         self.returns = torch.zeros(capacity)  # (N,) discounted return from the sample on, for the critic
         self.count = 0
         self._next = 0
 
-    def add(self, beliefs, designs, histories, depths, time_steps, labels, returns) -> None:
-        for start in range(0, len(labels), self.capacity):
-            chunk = slice(start, min(start + self.capacity, len(labels)))
+    def add(self, beliefs, designs, histories, depths, time_steps, optimal, safe, returns) -> None:
+        for start in range(0, len(returns), self.capacity):
+            chunk = slice(start, min(start + self.capacity, len(returns)))
             count = chunk.stop - chunk.start
             index = (self._next + torch.arange(count)) % self.capacity
             self.beliefs[index] = beliefs[chunk].to(torch.float16)
@@ -58,7 +65,8 @@ class ImitationDataset:
             self.histories[index] = histories[chunk]
             self.depths[index] = depths[chunk]
             self.time_steps[index] = time_steps[chunk]
-            self.labels[index] = labels[chunk]
+            self.optimal[index] = optimal[chunk]
+            self.safe[index] = safe[chunk]
             self.returns[index] = returns[chunk]
             self._next = (self._next + count) % self.capacity
             self.count = min(self.count + count, self.capacity)
@@ -67,7 +75,7 @@ class ImitationDataset:
         index = torch.randint(self.count, (count,), generator=generator)
         return (
             self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index],
-            self.depths[index], self.time_steps[index], self.labels[index], self.returns[index],
+            self.depths[index], self.time_steps[index], self.optimal[index], self.safe[index], self.returns[index],
         )
 
 
@@ -81,13 +89,13 @@ def _rollout(policy: Policy2D, env: Maze2D, mazes, planner: BatchOptimalPlanner,
     samples, rewards = [], []
     while env.step_count < length:
         time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-        labels, _ = optimal_actions(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), planner)
-        labels = torch.from_numpy(labels)
-        samples.append((belief.clone(), env.designs.clone(), history, observation.long(), time_step, labels))
+        labels = teacher_labels(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), planner)
+        samples.append((belief.clone(), env.designs.clone(), history, observation.long(), time_step,
+                        torch.from_numpy(labels.optimal), torch.from_numpy(labels.safe)))
         with torch.no_grad():
             logits, _ = policy(belief, env.designs, history, observation.long(), time_step)
         use_teacher = torch.from_numpy(rng.random(env.batch_size) < teacher_share)
-        actions = torch.where(use_teacher, labels, logits.argmax(dim=1))
+        actions = torch.where(use_teacher, torch.from_numpy(labels.planned), logits.argmax(dim=1))
         history = push_history(history, actions)
         observation, belief, reward, _, info = env.step(actions.to(torch.int32))
         rewards.append(reward)
@@ -96,6 +104,13 @@ def _rollout(policy: Policy2D, env: Maze2D, mazes, planner: BatchOptimalPlanner,
         returns = reward + gamma * returns
         dataset.add(*sample, returns)
     return env.batch_size * length, int(info["accurate"].sum())
+
+
+def set_cross_entropy(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Mean of -log P(the policy picks one of the target actions): (B, A) logits, (B, A) bool targets with at
+    least one set per row; with one target each it is F.cross_entropy."""
+    in_set = logits.masked_fill(~targets, float("-inf"))
+    return (torch.logsumexp(logits, dim=1) - torch.logsumexp(in_set, dim=1)).mean()
 
 
 class Imitator:
@@ -130,10 +145,11 @@ class Imitator:
                          self.rng, self.dataset)
         self.local.train()
         for _ in range(config.updates_per_round):
-            belief, design, history, depth, time_step, label, returns = self.dataset.sample(config.minibatch, self.generator)
+            belief, design, history, depth, time_step, optimal, safe, returns = self.dataset.sample(config.minibatch, self.generator)
             logits, value = self.local(belief, design, history, depth, time_step)
             # The critic learns the returns too, so that A3C starts from a sensible baseline.
-            loss = F.cross_entropy(logits, label) + self.value_weight * F.mse_loss(value.squeeze(1), returns)
+            loss = (set_cross_entropy(logits, optimal) + config.safe_weight * set_cross_entropy(logits, safe)
+                    + self.value_weight * F.mse_loss(value.squeeze(1), returns))
             self.optimizer.zero_grad()
             self.local.zero_grad()
             loss.backward()

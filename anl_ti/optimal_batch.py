@@ -11,18 +11,23 @@ soon the kernel may pick another one.
 
 Each episode slot keeps its memo while it keeps its design, so re-planning on
 the next step of an episode is mostly a lookup.
+
+For the teacher, `action_steps` gives every action's worst-case steps (the
+kernel plans each child of it), so that the labels name all the optimal
+actions and all the safe ones, not only the one the tie rule picks.
 """
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from anl_ti.conventions import Action
+from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
-from anl_ti.optimal import PlannerCache, exact_supports
+from anl_ti.optimal import PlannerCache, exact_supports, successor_array
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
 NOT_CERTAIN = -1  # the steps of a plan whose value is below 1
+TOO_MANY = np.iinfo(np.int32).max  # the steps of an action after which the steps left do not suffice
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,7 @@ class BatchOptimalPlanner:
         self._capacity = capacity
         self._kernel: BatchPlanner | None = None
         self._designs: np.ndarray | None = None  # (B, H, W) the design each slot holds
+        self._successors: np.ndarray | None = None  # (B, A, N) every flat state's successor per action
 
     def load(self, designs: np.ndarray) -> None:
         """(B, H, W) designs for the B slots; a slot whose design changed starts with an empty memo."""
@@ -55,6 +61,8 @@ class BatchOptimalPlanner:
             reload = np.any(designs != self._designs, axis=(1, 2))
         if reload.any():
             self._kernel.load(designs, reload)
+            height, width = designs.shape[1:]
+            self._successors = successor_array(self._kernel.depths.reshape(-1, NUM_ORIENTATIONS, height, width))
         self._designs = designs.copy()
 
     @property
@@ -70,6 +78,12 @@ class BatchOptimalPlanner:
         """(B, O, H, W) exact beliefs over the loaded designs, with (B,) steps left."""
         rows, states = np.nonzero(exact_supports(beliefs))  # (K,) each, ascending within each row
         return self.plan(rows, states, steps_left)
+
+    def label_beliefs(self, beliefs: np.ndarray, steps_left: np.ndarray) -> tuple[BatchPlans, np.ndarray]:
+        """`plan_beliefs`, and its (B, A) `action_steps`."""
+        rows, states = np.nonzero(exact_supports(beliefs))
+        plans = self.plan(rows, states, steps_left)
+        return plans, self.action_steps(rows, states, steps_left, plans)
 
     def plan(self, rows: np.ndarray, states: np.ndarray, steps_left: np.ndarray) -> BatchPlans:
         """The supports as (K,) flat `states` of (K,) slot `rows`, ascending, at least one per slot, each slot's
@@ -101,23 +115,104 @@ class BatchOptimalPlanner:
             steps[b] = NOT_CERTAIN if plan.steps is None else plan.steps
         return BatchPlans(actions, values, steps)
 
+    def action_steps(self, rows: np.ndarray, states: np.ndarray, steps_left: np.ndarray, plans: BatchPlans) -> np.ndarray:
+        """(B, A) int64: per action, the fewest worst-case steps to a certain belief when the episode starts with
+        it, for the supports and (B,) steps left that `plans` answered (as `plan` takes them); TOO_MANY where that
+        is more than the steps left. A certain belief needs 0 whatever the action. Where the value is below 1
+        only the planned action is known: it gets `steps_left`, the others TOO_MANY.
+
+        An action's steps are 1 + the most that any child of it (its poses split by the depth they observe)
+        needs: the kernel answers that for one child per slot and call, within steps left - 1."""
+        kernel = self._loaded()
+        slots = kernel.slots
+        rows, states = np.asarray(rows, dtype=np.int64), np.asarray(states, dtype=np.int64)
+        steps_left = np.broadcast_to(np.asarray(steps_left, dtype=np.int64), (slots,))
+        sizes = np.bincount(rows, minlength=slots)  # (B,)
+        tested = (sizes > 1) & (plans.steps != NOT_CERTAIN)  # (B,)
+        every_slot = np.arange(slots)
+        result = np.full((slots, NUM_ACTIONS), TOO_MANY, dtype=np.int64)
+        result[sizes == 1] = 0
+        result[every_slot, plans.actions] = np.where(sizes == 1, 0, np.where(tested, plans.steps, steps_left))
+        if not tested.any():
+            return result
+        actions = np.arange(NUM_ACTIONS)
+        keep = tested[rows][:, None] & (actions[None, :] != plans.actions[rows][:, None])  # (K, A)
+        child_rows = np.broadcast_to(rows[:, None], keep.shape)[keep]  # (C,) one entry per pose of every child
+        child_actions = np.broadcast_to(actions[None, :], keep.shape)[keep]
+        moved = self._successors[child_rows, child_actions, np.broadcast_to(states[:, None], keep.shape)[keep]]
+        observed = kernel.depths[child_rows, moved]
+        # Sorting by (slot, action, depth, state) puts each child's poses together and in ascending order.
+        group = (child_rows * NUM_ACTIONS + child_actions) * (int(kernel.depths.max()) + 1) + observed
+        order = np.lexsort((moved, group))
+        moved, group = moved[order], group[order]
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])  # (G,) where each child begins
+        counts = np.diff(np.r_[starts, len(group)])
+        task_slot, task_action = child_rows[order][starts], child_actions[order][starts]  # (G,) slots ascending
+        tested_pairs = np.zeros((slots, NUM_ACTIONS), dtype=bool)
+        tested_pairs[task_slot, task_action] = True
+        worst = np.where(tested_pairs, 0, TOO_MANY)  # (B, A) the most steps any child needs so far
+        open_children = counts > 1  # a single pose is already localised
+        starts, counts = starts[open_children], counts[open_children]
+        task_slot, task_action = task_slot[open_children], task_action[open_children]
+        limits = steps_left - 1  # (B,) the steps a child may take
+        worst[task_slot[limits[task_slot] == 0], task_action[limits[task_slot] == 0]] = TOO_MANY
+        pending = limits[task_slot] > 0  # (T,)
+        first_states = states[np.cumsum(sizes) - sizes]  # (B,) a single pose per slot, for slots with nothing to ask
+        while True:
+            live = np.flatnonzero(pending & (worst[task_slot, task_action] < TOO_MANY))
+            if live.size == 0:
+                break
+            _, first = np.unique(task_slot[live], return_index=True)
+            chosen = live[first]  # (S,) one child per slot that has one
+            pending[chosen] = False
+            asking = task_slot[chosen]
+            lengths = np.ones(slots, dtype=np.int64)
+            lengths[asking] = counts[chosen]
+            offsets = np.cumsum(lengths) - lengths
+            ask_rows = np.repeat(every_slot, lengths)
+            child_start = np.full(slots, -1, dtype=np.int64)
+            child_start[asking] = starts[chosen]
+            index = child_start[ask_rows] + np.arange(len(ask_rows)) - offsets[ask_rows]
+            ask_states = np.where(index < 0, first_states[ask_rows], moved[np.maximum(index, 0)])
+            ask_limits = np.zeros(slots, dtype=np.int64)
+            ask_limits[asking] = limits[asking]
+            outcomes, child_steps, _ = kernel.plan(ask_rows, ask_states, ask_limits)
+            found = outcomes[asking] == CAN  # an overflowed search counts as too many: the label stays safe
+            pair = (asking, task_action[chosen])
+            worst[pair] = np.where(found, np.maximum(worst[pair], child_steps[asking]), TOO_MANY)
+        others = tested[:, None] & (actions[None, :] != plans.actions[:, None])
+        result[others] = np.where(worst[others] < TOO_MANY, 1 + worst[others], TOO_MANY)
+        return result
+
     def _loaded(self) -> BatchPlanner:
         if self._kernel is None:
             raise AnlError("load designs before planning")
         return self._kernel
 
 
-def optimal_actions(
+@dataclass(frozen=True)
+class TeacherLabels:
+    planned: np.ndarray  # (B,) int64 the planner's action, the teacher's move
+    optimal: np.ndarray  # (B, A) bool every action that localises as soon as the planned one (any is as good)
+    safe: np.ndarray  # (B, A) bool every action after which optimal play still localises within the steps left
+
+
+def teacher_labels(
     designs: np.ndarray, beliefs: np.ndarray, steps_left: np.ndarray, planner: BatchOptimalPlanner
-) -> tuple[np.ndarray, np.ndarray]:
-    """Label a batch for imitation: (B, H, W) designs, (B, O, H, W) exact beliefs, (B,) steps left ->
-    (B,) int64 optimal actions and (B,) float64 values (probability of ending certain)."""
+) -> TeacherLabels:
+    """Label a batch for imitation: (B, H, W) designs, (B, O, H, W) exact beliefs, (B,) steps left. Where the
+    value is below 1 the planned action is the only optimal and the only safe one."""
     designs, beliefs = np.asarray(designs), np.asarray(beliefs)
     if beliefs.ndim != 4 or beliefs.shape[:1] + beliefs.shape[2:] != designs.shape:
         raise AnlError(f"beliefs {beliefs.shape} do not match designs {designs.shape}")
+    steps_left = np.broadcast_to(np.asarray(steps_left, dtype=np.int64), (len(designs),))
     planner.load(designs)
-    plans = planner.plan_beliefs(beliefs, steps_left)
-    return plans.actions, plans.values
+    plans, steps = planner.label_beliefs(beliefs, steps_left)  # (B, A) steps
+    planned_only = np.eye(NUM_ACTIONS, dtype=bool)[plans.actions]
+    sure = (plans.steps != NOT_CERTAIN)[:, None]  # (B, 1) value 1
+    optimal = np.where(sure, steps == plans.steps[:, None], planned_only)
+    safe = np.where(sure, steps <= steps_left[:, None], planned_only)
+    return TeacherLabels(plans.actions, optimal, safe)
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from anl_ti.bench_optimal import advance_hypotheses, successor_array
+from anl_ti.bench_optimal import advance_hypotheses
 from anl_ti.maze import random_design
-from anl_ti.optimal import ExactPlanner, depth_map
-from anl_ti.optimal_batch import NOT_CERTAIN, BatchOptimalPlanner
+from anl_ti.optimal import ExactPlanner, depth_map, successor_array
+from anl_ti.optimal_batch import NOT_CERTAIN, TOO_MANY, BatchOptimalPlanner, teacher_labels
 from kernels.planner import CAN, CANNOT, OVERFLOWED, BatchPlanner, PlannerCapacity
 
 GENERATORS = ("eller", "kruskal")
@@ -41,6 +41,72 @@ def bitmask(states):
 def localises_within(planner, support, action, steps):
     """Whether every child of `support` after `action` can be localised within steps - 1 (Python planner)."""
     return all(planner.can_localise(g, steps - 1) for g in planner.split(planner.move(support, action)) if g & (g - 1))
+
+
+def worst_case_steps(planner, support, action, limit):
+    """Fewest worst-case steps to localise `support` when its first action is `action` (Python planner), or
+    None when that takes more than `limit`."""
+    children = [g for g in planner.split(planner.move(support, action)) if g & (g - 1)]
+    if not children:
+        return 1
+    if limit <= 1:
+        return None
+    steps = [planner.shallowest(child, limit - 1) for child in children]
+    return None if None in steps else 1 + max(found[0] for found in steps)
+
+
+@pytest.mark.parametrize("size, slots", SIZES)
+def test_action_steps_are_the_python_planner_s_worst_case_per_action(size, slots):
+    rng = np.random.default_rng(size + 1)
+    designs = designs_of(size, slots, rng)
+    planner = BatchOptimalPlanner(fallback_designs=slots)
+    planner.load(designs)
+    pythons = [ExactPlanner(design) for design in designs]
+    seen_ties = seen_unsafe = seen_uncertain = 0
+    for _ in range(3):
+        rows, states = random_supports(planner.depths, rng)
+        rows, states = rows[rows != 0], states[rows != 0]  # slot 0 holds one pose: already certain
+        rows, states = np.r_[0, rows], np.r_[int(np.flatnonzero(planner.depths[0])[0]), states]
+        limits = rng.integers(1, MAX_STEPS + 1, slots)
+        plans = planner.plan(rows, states, limits)
+        steps = planner.action_steps(rows, states, limits, plans)
+        assert steps[0].tolist() == [0, 0, 0]
+        for b in range(1, slots):
+            planned = int(plans.actions[b])
+            if plans.steps[b] == NOT_CERTAIN:
+                seen_uncertain += 1
+                assert steps[b].tolist() == [limits[b] if a == planned else TOO_MANY for a in range(3)]
+                continue
+            support = bitmask(states[rows == b])
+            expected = [worst_case_steps(pythons[b], support, a, int(limits[b])) for a in range(3)]
+            assert steps[b].tolist() == [TOO_MANY if e is None else e for e in expected]
+            assert steps[b, planned] == plans.steps[b] == steps[b].min()
+            seen_ties += int((steps[b] == plans.steps[b]).sum() > 1)
+            seen_unsafe += int(None in expected)
+    assert seen_ties > 0 and seen_unsafe > 0 and seen_uncertain > 0
+
+
+def test_teacher_labels_mark_the_optimal_and_the_safe_actions():
+    rng = np.random.default_rng(5)
+    designs = designs_of(15, 12, rng)
+    planner = BatchOptimalPlanner(fallback_designs=12)
+    planner.load(designs)
+    rows, states = random_supports(planner.depths, rng)
+    beliefs = np.zeros((12, planner.depths.shape[1]), dtype=np.float32)
+    beliefs[rows, states] = 1.0
+    beliefs = beliefs.reshape(12, 4, 15, 15) / beliefs.sum(axis=1).reshape(12, 1, 1, 1)
+    limits = rng.integers(1, MAX_STEPS + 1, 12)
+    labels = teacher_labels(designs, beliefs, limits, planner)
+    plans = planner.plan(rows, states, limits)
+    steps = planner.action_steps(rows, states, limits, plans)
+    for b in range(12):
+        assert labels.optimal[b, labels.planned[b]] and labels.safe[b, labels.planned[b]]
+        if plans.steps[b] == NOT_CERTAIN:
+            assert labels.optimal[b].sum() == labels.safe[b].sum() == 1
+        else:
+            assert labels.optimal[b].tolist() == (steps[b] == steps[b].min()).tolist()
+            assert labels.safe[b].tolist() == (steps[b] <= limits[b]).tolist()
+    assert np.all(labels.safe >= labels.optimal)
 
 
 @pytest.mark.parametrize("size, slots", SIZES)

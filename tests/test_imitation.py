@@ -5,12 +5,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from click.testing import CliRunner
 
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.imitation import ImitationConfig, ImitationDataset, Imitator
+from anl_ti.imitation import ImitationConfig, ImitationDataset, Imitator, set_cross_entropy
 from anl_ti.models import Policy2D, start_history
-from anl_ti.optimal_batch import BatchOptimalPlanner, optimal_actions
+from anl_ti.optimal_batch import BatchOptimalPlanner, teacher_labels
 from anl_ti.training_mazes import HeldOut, TrainingMazes
 from cli import main
 
@@ -22,21 +23,37 @@ def test_dataset_is_a_ring_buffer():
     dataset = ImitationDataset(capacity=5, size=7)
     for start in (0, 3, 6):
         count = 3
-        labels = torch.arange(start, start + count) % 3
+        optimal = F.one_hot(torch.arange(start, start + count) % 3, 3).bool()
         returns = torch.arange(start, start + count, dtype=torch.float32)
         dataset.add(torch.rand(count, 4, 7, 7), torch.zeros(count, 7, 7, dtype=torch.uint8), start_history(count),
-                    torch.ones(count, dtype=torch.long), torch.ones(count, dtype=torch.long), labels, returns)
+                    torch.ones(count, dtype=torch.long), torch.ones(count, dtype=torch.long), optimal, optimal | optimal.roll(1, 1),
+                    returns)
     assert dataset.count == 5
     assert sorted(dataset.returns.tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0]  # the oldest four were overwritten
+    kept = dataset.returns.long() % 3  # each sample's optimal action, from its number
+    assert torch.equal(dataset.optimal.long().argmax(dim=1), kept)
+    assert torch.equal(dataset.safe.sum(dim=1), torch.full((5,), 2)) and bool((dataset.safe >= dataset.optimal).all())
+
+
+def test_set_cross_entropy_is_minus_the_log_of_the_set_s_probability():
+    logits = torch.randn(6, 3, dtype=torch.float64, requires_grad=True)
+    one_hot = F.one_hot(torch.tensor([0, 1, 2, 2, 1, 0]), 3).bool()
+    assert torch.allclose(set_cross_entropy(logits, one_hot), F.cross_entropy(logits, one_hot.long().argmax(dim=1)))
+    targets = torch.tensor([[1, 1, 0], [0, 1, 1], [1, 1, 1], [0, 0, 1], [1, 0, 1], [1, 0, 0]], dtype=torch.bool)
+    expected = -(torch.softmax(logits, dim=1) * targets).sum(dim=1).log().mean()
+    assert torch.allclose(set_cross_entropy(logits, targets), expected)
+    assert set_cross_entropy(logits, torch.ones(6, 3, dtype=torch.bool)).abs() < 1e-12  # every action optimal: no loss
+    assert torch.autograd.gradcheck(lambda x: set_cross_entropy(x, targets), (logits,))
 
 
 def _agreement(policy, mazes, length):
+    """The share of first actions that are optimal."""
     env = Maze2D(Maze2DConfig(7, length), len(mazes))
     observation, belief, _ = env.reset(mazes=mazes)
-    labels, _ = optimal_actions(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), BatchOptimalPlanner(100))
+    optimal = teacher_labels(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), BatchOptimalPlanner(100)).optimal
     with torch.no_grad():
         logits, _ = policy(belief, env.designs, start_history(len(mazes)), observation.long(), torch.ones(len(mazes), dtype=torch.long))
-    return float((logits.argmax(dim=1).numpy() == labels).mean())
+    return float(optimal[np.arange(len(mazes)), logits.argmax(dim=1).numpy()].mean())
 
 
 def test_imitation_learns_the_planner_s_first_action():
@@ -54,7 +71,7 @@ def test_imitation_learns_the_planner_s_first_action():
         steps, accurate = imitator.round()
         assert steps == ROLLOUT_ENVS * length and 0 <= accurate <= ROLLOUT_ENVS
     after = _agreement(policy, held_out, length)
-    assert after > before + 0.25  # ties between equally good actions keep the agreement below 1
+    assert after > before + 0.25
 
 
 def test_train_with_the_teacher_logs_both_phases(tmp_path):

@@ -13,7 +13,7 @@ from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, eller_design
 from anl_ti.optimal import ExactPlanner, depth_map, states_of
-from anl_ti.optimal_batch import BatchOptimalPlanner, OptimalConfig, OptimalLocalization, optimal_actions
+from anl_ti.optimal_batch import BatchOptimalPlanner, OptimalConfig, OptimalLocalization, teacher_labels
 from cli import main
 from helpers import random_designs
 from reference2d import depth, depth_map as reference_depth_map, move
@@ -208,7 +208,7 @@ def test_value_one_means_the_simulated_episode_localises():
     assert (values == 1.0).any() and (values < 1.0).any() and summary["ceiling"] == pytest.approx(values.mean())
 
 
-def test_optimal_actions_labels_a_batch_and_refuses_inexact_beliefs():
+def test_beliefs_are_planned_and_labelled_as_a_batch_and_inexact_ones_refused():
     rng = np.random.default_rng(3)
     designs = np.stack([eller_design(7, rng) for _ in range(4)])
     beliefs = np.zeros((4, NUM_ORIENTATIONS, 7, 7), dtype=np.float32)
@@ -216,7 +216,11 @@ def test_optimal_actions_labels_a_batch_and_refuses_inexact_beliefs():
         support = depth_map(design) == 1
         beliefs[b][support] = 1.0 / support.sum()
     planner = BatchOptimalPlanner(fallback_designs=2)
-    actions, values = optimal_actions(designs, beliefs, np.array([10, 10, 3, 0]), planner)
+    planner.load(designs)
+    plans = planner.plan_beliefs(beliefs, np.array([10, 10, 3, 0]))
+    actions, values = plans.actions, plans.values
+    labels = teacher_labels(designs, beliefs, np.array([10, 10, 3, 0]), planner)
+    assert np.array_equal(labels.planned, actions)
     assert actions.shape == values.shape == (4,) and set(actions) <= {int(a) for a in Action}
     for b in range(4):
         expected = ExactPlanner(designs[b]).plan_states(np.flatnonzero(beliefs[b].reshape(-1)), [10, 10, 3, 0][b])
@@ -227,7 +231,7 @@ def test_optimal_actions_labels_a_batch_and_refuses_inexact_beliefs():
     skewed = beliefs.copy()
     skewed[0][depth_map(designs[0]) == 1] *= np.linspace(1, 2, int((depth_map(designs[0]) == 1).sum()))
     with pytest.raises(AnlError):
-        optimal_actions(designs, skewed, 5, planner)
+        teacher_labels(designs, skewed, 5, planner)
 
 
 def test_states_of_inverts_the_bitmask():
