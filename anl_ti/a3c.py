@@ -12,6 +12,7 @@ every improvement, on Ctrl-C and at the end, plus a CSV log beside it.
 import copy
 import csv
 import math
+import os
 import queue
 import signal
 import time
@@ -208,6 +209,11 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
     """One worker of `phase` (A3C, or imitation of the teacher): runs until `stop`
     is set; reports a failure on `errors`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
+    parent = os.getppid()
+
+    def running() -> bool:  # until told to stop, or orphaned by a main process that was killed outright
+        return not stop.is_set() and os.getppid() == parent
+
     try:
         torch.set_num_threads(1)
         init_taichi(num_threads=1)
@@ -221,7 +227,7 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
             imitation = ImitationConfig(learning_rate=config.learning_rate)
             imitator = Imitator(local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
                                 config.value_weight, seed)
-            while not stop.is_set():
+            while running():
                 steps, accurate = imitator.round()
                 stats[rank, STATS_STEPS] += steps
                 stats[rank, STATS_EPISODES] += imitation.rollout_envs
@@ -229,7 +235,7 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
             return
         env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
         warm = False
-        while not stop.is_set():
+        while running():
             cpu_start, steps_start = time.process_time(), float(stats[rank, STATS_STEPS])
             run_episode(env, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats, rank)
             if warm:
@@ -257,6 +263,7 @@ class _Run:
         self.steps = 0
         self.seconds = 0.0
         self.imitated = False
+        self.stop_requested = False  # set by SIGTERM
         if config.resume:
             self._resume()
         self.shared.share_memory()
@@ -390,6 +397,8 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
     try:
         while True:
             time.sleep(WATCH_INTERVAL_S)
+            if run.stop_requested:
+                raise KeyboardInterrupt  # here, between polls, rather than from the handler inside a queue's lock
             _check_workers(processes, errors)
             totals = stats.sum(dim=0)
             run.steps = steps_before + int(totals[STATS_STEPS])
@@ -427,7 +436,7 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
 
 
 def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
-    """Train until the step or time budget is spent (or Ctrl-C); returns the figures.
+    """Train until the step or time budget is spent (or Ctrl-C, or SIGTERM); returns the figures.
 
     `report(kind, figures)` is called with kind "progress" every half second and
     "validation" after each evaluation of the shared model.
@@ -454,6 +463,11 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         if new_log:
             validate.write_header()
         validate.rescore_best()
+
+        def request_stop(signum, frame) -> None:  # `kill` saves and stops the workers as Ctrl-C does
+            run.stop_requested = True
+
+        previous_handler = signal.signal(signal.SIGTERM, request_stop)
         try:
             if config.teacher is not None and not run.imitated:
                 rate, _ = _workers_phase(run, validate, report, IMITATION_PHASE)
@@ -461,6 +475,8 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
                 rate, cpu_rate = _workers_phase(run, validate, report, A3C_PHASE)
         except KeyboardInterrupt:
             run.save()
+        finally:
+            signal.signal(signal.SIGTERM, previous_handler)
     return TrainResult(
         steps=run.steps, seconds=run.seconds, steps_per_second=rate, steps_per_cpu_second=cpu_rate,
         best_validation_acc=run.best_acc, output=str(output),

@@ -1,7 +1,10 @@
 """A3C training through the CLI on tiny budgets: checkpoint, resume, dead workers."""
+import csv
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -40,8 +43,12 @@ def test_tiny_training_writes_a_checkpoint_that_eval_loads_and_resume_continues(
     assert other_setting.exit_code == 2 and "l=5" in other_setting.stderr
 
 
-def _worker_pids():
-    """PIDs of this process's spawned children (not the resource tracker)."""
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _worker_pids(parent_pid=None):
+    """PIDs of the spawned children (not the resource tracker) of this process or of `parent_pid`."""
+    parent_pid = os.getpid() if parent_pid is None else parent_pid
     pids = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -51,7 +58,7 @@ def _worker_pids():
             command = (entry / "cmdline").read_bytes()
         except (OSError, IndexError, ValueError):
             continue
-        if parent == os.getpid() and b"spawn_main" in command and b"resource_tracker" not in command:
+        if parent == parent_pid and b"spawn_main" in command and b"resource_tracker" not in command:
             pids.append(int(entry.name))
     return pids
 
@@ -76,3 +83,43 @@ def test_a_dead_worker_stops_the_run_with_a_clear_message(tmp_path):
         train(config)
     killer.join()
     assert time.time() - started < 90
+
+
+def _training_process(path):
+    """`anl train` in its own process, returned once its workers have taken steps, with their PIDs."""
+    process = subprocess.Popen([sys.executable, "-c", "from cli import main; main()", "train", "maze2d", *TINY,
+                                "--minutes", "5", "-o", str(path)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = path.with_suffix(".csv")
+    deadline = time.time() + 90
+    while time.time() < deadline and not (log.exists() and any(int(row["steps"]) > 0 for row in csv.DictReader(log.open()))):
+        time.sleep(0.2)
+    workers = _worker_pids(process.pid)
+    assert workers and process.poll() is None
+    return process, workers
+
+
+def _gone(pids, seconds):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        alive = [pid for pid in pids if Path(f"/proc/{pid}").exists() and b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+        if not alive:
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_sigterm_saves_and_stops_the_workers(tmp_path):
+    path = tmp_path / "terminated.pt"
+    process, workers = _training_process(path)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 0, stderr.decode()
+    assert torch.load(path, weights_only=True)["latest"]["steps"] > 0
+    assert _gone(workers, 15)
+
+
+def test_workers_of_a_killed_main_process_exit(tmp_path):
+    process, workers = _training_process(tmp_path / "killed.pt")
+    process.kill()
+    process.communicate(timeout=30)
+    assert _gone(workers, 30)
