@@ -11,7 +11,9 @@ mistakes the labels then correct.
 The target is the set of optimal actions, not the one the planner's tie rule
 picks: a third of the beliefs have two or three, and the loss (minus the log
 of the probability the policy gives the set) leaves the student free to pick
-any of them instead of learning the planner's search order.
+any of them instead of learning the planner's search order. A second such
+loss, weighted by `safe_weight`, is on the safe actions: those after which the
+steps left still suffice.
 """
 from dataclasses import dataclass
 

@@ -148,9 +148,7 @@ class BatchOptimalPlanner:
         starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])  # (G,) where each child begins
         counts = np.diff(np.r_[starts, len(group)])
         task_slot, task_action = child_rows[order][starts], child_actions[order][starts]  # (G,) slots ascending
-        tested_pairs = np.zeros((slots, NUM_ACTIONS), dtype=bool)
-        tested_pairs[task_slot, task_action] = True
-        worst = np.where(tested_pairs, 0, TOO_MANY)  # (B, A) the most steps any child needs so far
+        worst = np.zeros((slots, NUM_ACTIONS), dtype=np.int64)  # (B, A) the most steps any child needs so far
         open_children = counts > 1  # a single pose is already localised
         starts, counts = starts[open_children], counts[open_children]
         task_slot, task_action = task_slot[open_children], task_action[open_children]

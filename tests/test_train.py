@@ -98,11 +98,17 @@ def _training_process(path):
     return process, workers
 
 
+def _is_worker(pid):
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:  # it has exited
+        return False
+
+
 def _gone(pids, seconds):
     deadline = time.time() + seconds
     while time.time() < deadline:
-        alive = [pid for pid in pids if Path(f"/proc/{pid}").exists() and b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
-        if not alive:
+        if not any(_is_worker(pid) for pid in pids):
             return True
         time.sleep(0.2)
     return False
