@@ -146,7 +146,7 @@ def table(env, episodes, methods, seed, output):
 @_fails_cleanly
 def render(env, seed, landmarks, unseen_textures, output):
     """Write a sheet: the top-down map and first-person frames at a few poses."""
-    from anl_ti.render_sheet import SheetConfig, write_sheet
+    from anl_ti.render.sheet import SheetConfig, write_sheet
 
     textures = "unseen" if unseen_textures else "seen"
     write_sheet(SheetConfig(seed=seed, landmarks=landmarks, textures=textures), output)
@@ -202,8 +202,8 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
           bf16, eval_every_seconds,
           validation_episodes, output, resume, seed, as_json):
     """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
-    from anl_ti.a3c import TrainConfig, train as run_training
-    from anl_ti.checkpoint import default_checkpoint_path
+    from anl_ti.train.a3c import TrainConfig, train as run_training
+    from anl_ti.models.checkpoint import default_checkpoint_path
 
     config = TrainConfig(
         size=size, episode_length=episode_length, output=output or str(default_checkpoint_path(size, episode_length)),
@@ -248,7 +248,7 @@ def _format_filter_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_filter(episodes, as_json):
     """Markov-evaluation steps/s per setting, and the belief update against a memory copy."""
-    from anl_ti.bench import FilterBenchConfig, bench_filter as run_bench
+    from anl_ti.bench.filter import FilterBenchConfig, bench_filter as run_bench
 
     result = run_bench(FilterBenchConfig(episodes=episodes))
     _print_result(result, as_json, _format_filter_bench(result))
@@ -269,7 +269,7 @@ def _format_render_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_render(batches, as_json):
     """Frames/s of the Taichi ray caster and of the NumPy reference, side by side."""
-    from anl_ti.render_bench import DEFAULT_BATCHES, RenderBenchConfig, bench_render as run_bench
+    from anl_ti.bench.render import DEFAULT_BATCHES, RenderBenchConfig, bench_render as run_bench
 
     result = run_bench(RenderBenchConfig(batches=tuple(batches) or DEFAULT_BATCHES))
     _print_result(result, as_json, _format_render_bench(result))
@@ -295,7 +295,7 @@ def _format_optimal_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_optimal(episodes, settings, as_json):
     """The exact planner against a plain-Python memoised DFS on the same test episodes."""
-    from anl_ti.bench_optimal import MAZE2D_SETTINGS, OptimalBenchConfig, bench_optimal as run_bench
+    from anl_ti.bench.optimal import MAZE2D_SETTINGS, OptimalBenchConfig, bench_optimal as run_bench
 
     result = run_bench(OptimalBenchConfig(episodes=episodes, settings=tuple(settings) or MAZE2D_SETTINGS))
     _print_result(result, as_json, _format_optimal_bench(result))

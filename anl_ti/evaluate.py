@@ -10,7 +10,7 @@ from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, load_maze_set
-from anl_ti.methods import MethodSpec, build_method
+from anl_ti.methods.registry import MethodSpec, build_method
 from anl_ti.runtime import init_taichi
 
 DEFAULT_BATCH = 1000

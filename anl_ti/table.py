@@ -6,11 +6,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from anl_ti.checkpoint import default_checkpoint_path
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
 from anl_ti.fileio import atomic_write
-from anl_ti.methods import BUILDERS
+from anl_ti.methods.registry import BUILDERS
+from anl_ti.models.checkpoint import default_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, MAZE2D_SETTINGS, MAZE2D_TABLE
 
 # The paper's rows first, in its order, then the exact planner when it is built.

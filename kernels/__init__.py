@@ -1,4 +1,1 @@
-"""Taichi kernels only: ray casting, belief transition, likelihoods, interpolation."""
-import os
-
-os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+"""Taichi kernels only: ray casting, belief transition, likelihoods, interpolation, planners."""

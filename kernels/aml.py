@@ -14,9 +14,8 @@ share its work. Logical shapes (flat arrays, as in filter2d):
   entropies     (P, N)     float64
 The outermost loop runs over (environment, node) pairs in parallel.
 """
-import taichi as ti
-
 from anl_ti.conventions import NUM_ACTIONS
+from anl_ti.runtime import ti
 
 FLAT_I32 = ti.types.ndarray(dtype=ti.i32, ndim=1)
 FLAT_F64 = ti.types.ndarray(dtype=ti.f64, ndim=1)

@@ -18,9 +18,8 @@ likelihood, correction, max/argmax) into one launch, visiting only the states
 that can explain the observation (`depth_index`). It needs the wall border:
 the cell behind a free cell is then always inside the map.
 """
-import taichi as ti
-
 from anl_ti.conventions import Action, NUM_ORIENTATIONS, WALL
+from anl_ti.runtime import ti
 
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 FLAT_F32 = ti.types.ndarray(dtype=ti.f32, ndim=1)

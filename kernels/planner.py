@@ -1,6 +1,6 @@
 """The exact planner's set stage, batched: one launch plans every episode slot (Taichi, CPU).
 
-For each slot the kernel answers what `anl_ti.optimal.ExactPlanner.shallowest`
+For each slot the kernel answers what `anl_ti.methods.optimal.ExactPlanner.shallowest`
 answers for a support (a set of >= 2 poses that all observe one depth): the
 fewest worst-case steps within which some policy makes every pose certain, and
 a first action for them, or that the steps left are too few. A node is a set
@@ -42,10 +42,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import taichi as ti
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
+from anl_ti.runtime import ti
 from kernels.filter2d import BLOCKED_AHEAD_DEPTH, depth_ahead, step_of
 
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)

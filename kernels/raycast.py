@@ -36,7 +36,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import taichi as ti
+
+from anl_ti.runtime import ti
 
 LIGHT_FIELDS = ("row", "col", "height", "intensity", "radius")
 CHANNELS = 3

@@ -9,12 +9,12 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from anl_ti import aml
-from anl_ti.baselines import AMLConfig, ActiveMarkovLocalization
+from anl_ti.methods import aml_planner as aml
 from anl_ti.conventions import NUM_ACTIONS, Action, Orientation
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.maze import MazeSet
+from anl_ti.methods.aml import AMLConfig, ActiveMarkovLocalization
 from cli import main
 from helpers import random_designs
 from reference2d import depth, depth_map, move

@@ -1,11 +1,11 @@
-"""The compiled batch planner (kernels.planner, anl_ti.optimal_batch) against the Python ExactPlanner."""
+"""The compiled batch planner (kernels.planner, anl_ti.methods.optimal_batch) against the Python ExactPlanner."""
 import numpy as np
 import pytest
 
-from anl_ti.bench_optimal import advance_hypotheses
+from anl_ti.bench.optimal import advance_hypotheses
 from anl_ti.maze import random_design
-from anl_ti.optimal import ExactPlanner, depth_map, successor_array
-from anl_ti.optimal_batch import NOT_CERTAIN, TOO_MANY, BatchOptimalPlanner, teacher_labels
+from anl_ti.methods.optimal import ExactPlanner, depth_map, successor_array
+from anl_ti.methods.optimal_batch import NOT_CERTAIN, TOO_MANY, BatchOptimalPlanner, teacher_labels
 from kernels.planner import CAN, CANNOT, OVERFLOWED, BatchPlanner, PlannerCapacity
 
 GENERATORS = ("eller", "kruskal")

@@ -9,10 +9,10 @@ import torch.nn.functional as F
 from click.testing import CliRunner
 
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.imitation import ImitationConfig, ImitationDataset, Imitator, set_cross_entropy
-from anl_ti.models import Policy2D, start_history
-from anl_ti.optimal_batch import BatchOptimalPlanner, teacher_labels
-from anl_ti.training_mazes import HeldOut, TrainingMazes
+from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
+from anl_ti.models.policy2d import Policy2D, start_history
+from anl_ti.train.imitation import ImitationConfig, ImitationDataset, Imitator, set_cross_entropy
+from anl_ti.train.mazes import HeldOut, TrainingMazes
 from cli import main
 
 ROUNDS = 12

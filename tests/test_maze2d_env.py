@@ -4,12 +4,12 @@ import pytest
 import torch
 
 import reference2d as ref
-from anl_ti.baselines import MarkovLocalization
 from anl_ti.conventions import NUM_ACTIONS, Action
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig, flat_state_index, uniform_prior
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
 from anl_ti.maze import MazeSet, generate_maze_set
+from anl_ti.methods.markov import MarkovLocalization
 
 
 @pytest.mark.parametrize("size", [7, 15])

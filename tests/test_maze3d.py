@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, disc_hits_wall, sweep
 from anl_ti.errors import AnlError
-from anl_ti.world import landmark_grid_cells
+from anl_ti.world.maze_world import landmark_grid_cells
 from cli import main
 
 CONFIG = Maze3DConfig()

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from anl_ti.bench_optimal import ReferenceDFS
+from anl_ti.bench.optimal import ReferenceDFS
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, Action
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, eller_design
-from anl_ti.optimal import ExactPlanner, depth_map, states_of
-from anl_ti.optimal_batch import BatchOptimalPlanner, OptimalConfig, OptimalLocalization, teacher_labels
+from anl_ti.methods.optimal import ExactPlanner, depth_map, states_of
+from anl_ti.methods.optimal_batch import BatchOptimalPlanner, OptimalConfig, OptimalLocalization, teacher_labels
 from cli import main
 from helpers import random_designs
 from reference2d import depth, depth_map as reference_depth_map, move

@@ -6,10 +6,10 @@ import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
 
-from anl_ti.a3c import TrainConfig, actor_critic_loss, new_adam_state, shared_adam
-from anl_ti.checkpoint import POLICY_KEYS, load_policy, save_checkpoint
 from anl_ti.errors import AnlError
-from anl_ti.models import HEAD_INPUT, NO_ACTION, Policy2D, elu, push_history, start_history
+from anl_ti.models.checkpoint import POLICY_KEYS, load_policy, save_checkpoint
+from anl_ti.models.policy2d import HEAD_INPUT, NO_ACTION, Policy2D, elu, push_history, start_history
+from anl_ti.train.a3c import TrainConfig, actor_critic_loss, new_adam_state, shared_adam
 from cli import main
 
 

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from anl_ti.envs.maze3d import random_start, shared_ray_caster
-from anl_ti.render_reference import render_reference
-from anl_ti.textures import make_texture_bank
-from anl_ti.world import Lighting, WorldConfig, random_world, stack_worlds
+from anl_ti.render.reference import render_reference
+from anl_ti.world.maze_world import Lighting, WorldConfig, random_world, stack_worlds
+from anl_ti.world.textures import make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster, Scenes, mip_chain
 
 CAMERA = CameraConfig()

@@ -2,10 +2,10 @@
 import numpy as np
 import torch
 
+from anl_ti.bench.reference_filter import ReferenceFilter
 from anl_ti.conventions import NUM_ACTIONS
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.reference_filter import ReferenceFilter
 
 
 def test_reference_filter_agrees_with_the_batched_environment():

@@ -5,10 +5,10 @@ from pathlib import Path
 
 import pytest
 
-from anl_ti.agent import PolicyAgent
-from anl_ti.checkpoint import CHECKPOINT_DIR, load_policy
 from anl_ti.datasets import load_test_set
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.methods.anl import PolicyAgent
+from anl_ti.models.checkpoint import CHECKPOINT_DIR, load_policy
 
 MANIFEST = CHECKPOINT_DIR / "manifest.json"
 EPISODES = 50

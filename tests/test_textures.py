@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from anl_ti.textures import (
+from anl_ti.world.textures import (
     BASE_TEXTURES,
     MIN_BLOCK_DIFFERENCE,
     TEXTURE_SIZE,

@@ -13,8 +13,8 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from anl_ti.a3c import TrainConfig, train
 from anl_ti.errors import AnlError
+from anl_ti.train.a3c import TrainConfig, train
 from cli import main
 
 TINY = ["-m", "7", "-l", "5", "-j", "1", "--envs", "8", "--validation", "20", "--eval-every", "1"]

@@ -3,8 +3,8 @@ import pytest
 
 from anl_ti.conventions import FREE, ORIENTATION_STEP, WALL
 from anl_ti.errors import AnlError
-from anl_ti.textures import make_texture_bank
-from anl_ti.world import (
+from anl_ti.world.textures import make_texture_bank
+from anl_ti.world.maze_world import (
     WorldConfig,
     design_spans,
     landmark_candidates,

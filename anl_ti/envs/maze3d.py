@@ -22,9 +22,9 @@ import torch
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.envs.maze2d import episode_rngs
 from anl_ti.errors import AnlError
-from anl_ti.textures import SPLITS, TextureBank, make_texture_bank
 from anl_ti.maze import random_design
-from anl_ti.world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
+from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
+from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster
 
 QUARTER_TURN = math.pi / 2

@@ -23,7 +23,7 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
-from anl_ti.optimal import PlannerCache, exact_supports, successor_array
+from anl_ti.methods.optimal import PlannerCache, exact_supports, successor_array
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
 NOT_CERTAIN = -1  # the steps of a plan whose value is below 1

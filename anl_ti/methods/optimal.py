@@ -26,7 +26,7 @@ flat state index o*H*W + row*W + col (each action is a few shifts and masks):
 
 Memos live in the planner of one design and are shared by every step and
 episode on that design (re-planning after a step reuses them). This is the
-reference and the fallback of the compiled batch planner (anl_ti.optimal_batch),
+reference and the fallback of the compiled batch planner (anl_ti.methods.optimal_batch),
 which answers the set stage for many episodes at once.
 """
 from collections import OrderedDict

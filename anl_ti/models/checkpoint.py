@@ -12,11 +12,11 @@ import torch
 
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
-from anl_ti.models import Policy2D
+from anl_ti.models.policy2d import Policy2D
 
 FORMAT = "anl-ti/policy2d"
 VERSION = 1
-CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
 POLICY_KEYS = (
     "policy_conv1.weight", "policy_conv1.bias", "policy_conv2.weight", "policy_conv2.bias",
     "proj_layer.weight", "proj_layer.bias", "action_emb_layer.weight", "depth_emb_layer.weight",

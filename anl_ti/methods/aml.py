@@ -1,5 +1,4 @@
-"""Localization methods that need no training: Markov Localization (random
-actions) and generalised Active Markov Localization (planned actions).
+"""Generalised Active Markov Localization: the Bayes filter with planned actions.
 
 A method is anything with `begin(env, episode_ids, seed)`, called once per
 batch of episodes with their global indices (B,) (draw randomness with
@@ -11,23 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from anl_ti.aml import PlannerConfig, depth_world, plan
 from anl_ti.conventions import NUM_ACTIONS
 from anl_ti.errors import AnlError
+from anl_ti.methods.aml_planner import PlannerConfig, depth_world, plan
 from anl_ti.rng import episode_integers, episode_uniforms
-
-
-class MarkovLocalization:
-    """The Bayes filter with uniformly random actions."""
-
-    name = "markov"
-
-    def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
-        actions = episode_integers(seed, episode_ids, env.config.episode_length, NUM_ACTIONS)
-        self._actions = torch.from_numpy(actions.astype(np.int32).T.copy())  # (L, B)
-
-    def act(self, env, observation, belief, info) -> torch.Tensor:
-        return self._actions[env.step_count]
 
 
 TIE_BREAKS = ("lookahead", "random")
@@ -75,7 +61,7 @@ class ActiveMarkovLocalization:
     the best sequence of min(n_l, steps left) actions (steps past the episode's
     end cannot help the judged belief) and takes its first n_g actions. Ties
     (frequent: often no sequence of n_l actions separates any hypotheses) are
-    broken as `config.ties` says; see `anl_ti.aml.plan`. A belief
+    broken as `config.ties` says; see `anl_ti.methods.aml_planner.plan`. A belief
     with a single candidate is already localized: it takes random actions.
     """
 

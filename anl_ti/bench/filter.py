@@ -5,13 +5,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from anl_ti.baselines import MarkovLocalization
+from anl_ti.bench.reference_filter import ReferenceFilter
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, WALL
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
 from anl_ti.maze import eller_design
-from anl_ti.reference_filter import ReferenceFilter
+from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.runtime import init_taichi
 
 MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))

@@ -10,7 +10,7 @@ from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
 from anl_ti.runtime import init_taichi
-from anl_ti.world import landmark_grid_cells
+from anl_ti.world.maze_world import landmark_grid_cells
 
 MAP_SCALE = 6  # sheet pixels per grid cell
 FRAME_SCALE = 2  # sheet pixels per frame pixel

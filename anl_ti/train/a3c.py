@@ -26,15 +26,15 @@ import torch
 import torch.multiprocessing as mp
 import torch.nn.functional as F
 
-from anl_ti.agent import PolicyAgent
-from anl_ti.checkpoint import policy_from_state, read_checkpoint, save_checkpoint
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
-from anl_ti.imitation import ImitationConfig, Imitator
-from anl_ti.models import Policy2D, push_history, start_history
+from anl_ti.methods.anl import PolicyAgent
+from anl_ti.models.checkpoint import policy_from_state, read_checkpoint, save_checkpoint
+from anl_ti.models.policy2d import Policy2D, push_history, start_history
 from anl_ti.runtime import init_taichi
-from anl_ti.training_mazes import TrainingMazes, held_out_sets, validation_set
+from anl_ti.train.imitation import ImitationConfig, Imitator
+from anl_ti.train.mazes import TrainingMazes, held_out_sets, validation_set
 
 TEACHERS = (None, "optimal")
 A3C_PHASE, IMITATION_PHASE = "a3c", "imitation"
@@ -73,7 +73,7 @@ class TrainConfig:
     # bfloat16 autocast of the policy's matrix products (AMX on recent Xeons);
     # the loss and the optimizer stay in float32.
     bf16: bool = False
-    teacher: str | None = None  # "optimal": imitate the exact planner first (anl_ti.imitation)
+    teacher: str | None = None  # "optimal": imitate the exact planner first (anl_ti.train.imitation)
     teacher_minutes: float = 10.0
     eval_every_seconds: float = 60.0
     validation_episodes: int = 500

@@ -2,7 +2,7 @@
 import numpy as np
 import torch
 
-from anl_ti.models import Policy2D, push_history, start_history
+from anl_ti.models.policy2d import Policy2D, push_history, start_history
 
 
 class PolicyAgent:

@@ -27,7 +27,7 @@ import numpy as np
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, WALL, Orientation
 from anl_ti.errors import AnlError
 from anl_ti.maze import GENERATORS, random_design
-from anl_ti.textures import TextureBank
+from anl_ti.world.textures import TextureBank
 from kernels.raycast import LIGHT_FIELDS, Scenes
 
 LANDMARK_COUNTS = (0, 5, 10)

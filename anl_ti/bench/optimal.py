@@ -8,7 +8,7 @@ play the same episodes (the shipped test mazes, from the first observation),
 re-planning every step with memos shared across the episode, and both must
 reach the same accuracy and the same start values.
 
-The planner (anl_ti.optimal_batch) plays a chunk's episodes in lockstep, one
+The planner (anl_ti.methods.optimal_batch) plays a chunk's episodes in lockstep, one
 batch per step; its timing counts everything it does, the depth maps
 included. Its kernels are compiled (or loaded from Taichi's cache) once
 before any timing, and those seconds are reported apart.
@@ -22,8 +22,8 @@ from anl_ti.conventions import NUM_ORIENTATIONS, Action
 from anl_ti.datasets import load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
-from anl_ti.optimal import depth_map, successor_array
-from anl_ti.optimal_batch import BatchOptimalPlanner
+from anl_ti.methods.optimal import depth_map, successor_array
+from anl_ti.methods.optimal_batch import BatchOptimalPlanner
 from anl_ti.runtime import init_taichi
 
 MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))

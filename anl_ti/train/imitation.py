@@ -23,9 +23,9 @@ import torch.nn.functional as F
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.models import HISTORY, Policy2D, push_history, start_history
-from anl_ti.optimal_batch import BatchOptimalPlanner, teacher_labels
-from anl_ti.training_mazes import TrainingMazes
+from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
+from anl_ti.models.policy2d import HISTORY, Policy2D, push_history, start_history
+from anl_ti.train.mazes import TrainingMazes
 
 
 @dataclass(frozen=True)

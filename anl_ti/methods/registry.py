@@ -1,11 +1,12 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
 from dataclasses import dataclass, replace
 
-from anl_ti.agent import PolicyAgent
-from anl_ti.baselines import AML_FAST, AML_SLOW, ActiveMarkovLocalization, MarkovLocalization
-from anl_ti.checkpoint import default_checkpoint_path, load_policy
 from anl_ti.errors import AnlError
-from anl_ti.optimal_batch import OptimalConfig, OptimalLocalization
+from anl_ti.methods.aml import AML_FAST, AML_SLOW, ActiveMarkovLocalization
+from anl_ti.methods.anl import PolicyAgent
+from anl_ti.methods.markov import MarkovLocalization
+from anl_ti.methods.optimal_batch import OptimalConfig, OptimalLocalization
+from anl_ti.models.checkpoint import default_checkpoint_path, load_policy
 
 
 @dataclass(frozen=True)

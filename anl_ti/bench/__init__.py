@@ -1,0 +1,1 @@
+"""`anl bench ...`: each speed figure measured against a reference run side by side."""

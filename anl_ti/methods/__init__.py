@@ -1,0 +1,1 @@
+"""Localization methods by name: markov, aml, optimal, anl (the trained agent), and their registry."""

@@ -1,0 +1,1 @@
+"""Neural models (policies, the perceptual model) and the checkpoint format."""

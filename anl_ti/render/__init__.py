@@ -1,0 +1,1 @@
+"""Pictures: the NumPy reference renderer and the render sheet."""

@@ -1,0 +1,1 @@
+"""Training: the shared-memory A3C trainer, imitation of the exact planner, training and validation mazes."""
