@@ -153,6 +153,20 @@ def render(env, seed, landmarks, unseen_textures, output):
     click.echo(f"{env} seed={seed} landmarks={landmarks} textures={textures} -> {output}")
 
 
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=str)
+@click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def plot(logs, output, as_json):
+    """Training curves of one or more CSV logs of `anl train` on one figure (needs the plots extra)."""
+    from anl_ti.render.curves import write_curves
+
+    result = write_curves(list(logs), output)
+    best = " ".join(f"{run['log']}: best_val={run['best_validation_acc']:.3f}" for run in result["runs"])
+    _print_result(result, as_json, f"{best} -> {output}")
+
+
 def _format_progress(figures: dict) -> str:
     return (
         f"steps={figures['steps']} steps/s={figures['steps_per_second']:.0f} "
