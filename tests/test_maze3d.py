@@ -7,9 +7,11 @@ import torch
 from click.testing import CliRunner
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
+from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, disc_hits_wall, sweep
 from anl_ti.errors import AnlError
 from anl_ti.world.maze_world import landmark_grid_cells
+from anl_ti.world.test_worlds import test_episodes, test_worlds
 from cli import main
 
 CONFIG = Maze3DConfig()
@@ -104,15 +106,90 @@ def test_same_seed_same_episode():
     assert not torch.equal(other.reset(seed=8)[0], episodes[0][0][0])
 
 
-def test_landmark_textures_are_drawn_again_every_episode():
+def test_textures_are_drawn_again_every_episode_from_the_split():
     env = Maze3D(Maze3DConfig(landmarks=10, textures="unseen"), batch_size=2)
     env.reset(seed=0)
     designs = np.stack([world.design for world in env.worlds])
-    first = [[lm.texture for lm in w.landmarks] for w in env.worlds]
+    first = env.worlds
     env.reset(designs=designs)
-    second = [[lm.texture for lm in w.landmarks] for w in env.worlds]
-    assert first != second
-    assert set(np.ravel(first + second)) <= set(env.bank.unseen.tolist())
+    second = env.worlds
+    for before, after in zip(first, second):
+        assert np.array_equal(before.occupancy, after.occupancy)
+        assert [lm.texture for lm in before.landmarks] != [lm.texture for lm in after.landmarks]
+    for world in first + second:
+        assert {lm.texture for lm in world.landmarks} <= set(env.bank.pool("landmark", "unseen").tolist())
+        assert world.wall_texture in env.bank.pool("wall", "unseen")
+        assert set(np.unique(world.floor_texture)) <= set(env.bank.pool("floor", "unseen").tolist())
+        assert set(np.unique(world.ceiling_texture)) <= set(env.bank.pool("ceiling", "unseen").tolist())
+    surfaces = {(w.wall_texture, int(w.floor_texture[0, 0]), int(w.ceiling_texture[0, 0])) for w in first + second}
+    assert len(surfaces) > 1
+
+
+def test_training_mode_draws_the_shipped_training_designs():
+    env = Maze3D(CONFIG, batch_size=8)
+    env.reset(seed=9)
+    training = {design.tobytes() for design in load_maze3d_designs("train").designs}
+    assert all(world.design.tobytes() in training for world in env.worlds)
+    assert len({world.design.tobytes() for world in env.worlds}) > 1
+    random_pool = Maze3D(Maze3DConfig(design_pool="random"), batch_size=2)
+    random_pool.reset(seed=9)
+    assert not any(world.design.tobytes() in training for world in random_pool.worlds)
+    with pytest.raises(AnlError, match="design pool"):
+        Maze3DConfig(design_pool="test")
+
+
+def test_true_states_and_maps(env):
+    _, info = env.reset(seed=10)
+    states = env.true_states()
+    assert states.dtype == torch.int64 and states.shape == (4, 3)
+    assert torch.equal(states, info["cell"])
+    maps = env.maps
+    assert maps.dtype == torch.uint8 and maps.shape == (4, 70, 70)
+    for b, world in enumerate(env.worlds):
+        assert np.array_equal(maps[b].numpy(), world.occupancy)
+        assert maps[b, states[b, 0], states[b, 1]] == FREE
+    env.step(np.full(4, Action.FORWARD))
+    assert torch.equal(env.true_states()[:, :2], torch.from_numpy(np.floor(env.positions).astype(np.int64)))
+
+
+def test_explicit_worlds_and_starts(env):
+    worlds = test_worlds("unseen", 5)[:4]
+    starts = test_episodes(worlds, count=4).starts
+    env.reset(seed=0, worlds=worlds, starts=starts)
+    assert env.worlds == worlds
+    assert np.array_equal(env.positions, starts[:, :2]) and np.array_equal(env.orientations, starts[:, 2])
+    env.reset(seed=0, worlds=worlds)  # without starts: drawn where the disc fits
+    assert not disc_hits_wall(env.scenes.occupancy, np.arange(4), env.positions, RADIUS).any()
+    inside_wall = starts.copy()
+    inside_wall[0, :2] = np.argwhere(worlds[0].occupancy == 1)[0] + 0.5
+    for bad, message in [(inside_wall, "wall"), (starts[:3], "start poses"), (starts + [0, 0, 0.5], "orientation")]:
+        with pytest.raises(AnlError, match=message):
+            env.reset(worlds=worlds, starts=bad)
+    with pytest.raises(AnlError, match="worlds"):
+        env.reset(worlds=worlds[:3])
+    with pytest.raises(AnlError, match="seed"):
+        env.reset(worlds=worlds, episode_ids=[0, 1, 2, 3])
+
+
+def test_an_episode_does_not_depend_on_its_batch():
+    """Episode 3 of a batch of 4 and episode 3 alone: same world, start, noise, frames."""
+    worlds = test_worlds("seen", 10)[:4]
+    actions = np.random.default_rng(1).integers(len(Action), size=(8, 4))
+    batch = Maze3D(CONFIG, batch_size=4)
+    alone = Maze3D(CONFIG, batch_size=1)
+    frames_batch = [batch.reset(seed=11, worlds=worlds)[0][3]]
+    frames_alone = [alone.reset(seed=11, worlds=worlds[3:], episode_ids=[3])[0][0]]
+    for step in actions:
+        frames_batch.append(batch.step(step)[0][3])
+        frames_alone.append(alone.step(step[3:])[0][0])
+    assert np.array_equal(batch.positions[3], alone.positions[0])
+    assert torch.equal(torch.stack(frames_batch), torch.stack(frames_alone))
+    training_batch, training_alone = Maze3D(CONFIG, batch_size=4), Maze3D(CONFIG, batch_size=1)
+    training_batch.reset(seed=12)
+    training_alone.reset(seed=12, episode_ids=[2])
+    assert training_batch.worlds[2].design.tobytes() == training_alone.worlds[0].design.tobytes()
+    assert np.array_equal(training_batch.worlds[2].face_texture, training_alone.worlds[0].face_texture)
+    assert np.array_equal(training_batch.positions[2], training_alone.positions[0])
 
 
 def test_memory_images_are_about_six_percent_of_the_states_and_match_their_poses(env):
@@ -189,7 +266,7 @@ def test_every_landmark_is_seen_from_the_corridor_in_front_of_it(env):
         poses.append((middle_row, middle_col, ((landmark.face + 2) % NUM_ORIENTATIONS) * QUARTER_TURN))
     world_index = np.zeros(len(poses), dtype=np.int32)
     with_landmarks = env.renderer.render(poses, env.scenes, world_index)
-    plain = env.scenes._replace(face_texture=np.full_like(env.scenes.face_texture, env.bank.wall))
+    plain = env.scenes._replace(face_texture=np.full_like(env.scenes.face_texture, world.wall_texture))
     without = env.renderer.render(poses, plain, world_index)
     centre = slice(CAMERA_ROWS // 3, 2 * CAMERA_ROWS // 3), slice(CAMERA_COLUMNS // 3, 2 * CAMERA_COLUMNS // 3)
     for seen, unseen in zip(with_landmarks, without):

@@ -7,7 +7,7 @@ import torch
 from anl_ti.envs.maze3d import random_start, shared_ray_caster
 from anl_ti.render.reference import render_reference
 from anl_ti.world.maze_world import Lighting, WorldConfig, random_world, stack_worlds
-from anl_ti.world.textures import make_texture_bank
+from anl_ti.world.textures import SPLITS, make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster, Scenes, mip_chain
 
 CAMERA = CameraConfig()
@@ -19,10 +19,10 @@ RED, GREEN, BLUE = 0, 1, 2
 
 
 def _random_frames(count, seed):
-    """Poses at any angle in several worlds, one of them lit by two point lights."""
+    """Poses at any angle in several worlds of both texture splits, one of them lit by two point lights."""
     rng = np.random.default_rng(seed)
     bank = make_texture_bank(0)
-    worlds = [random_world(WorldConfig(), bank, 10, "seen", rng) for _ in range(4)]
+    worlds = [random_world(WorldConfig(), bank, 10, SPLITS[k % len(SPLITS)], rng) for k in range(4)]
     lights = np.array([[20, 20, 5, 2.0, 6.0], [40, 50, 1, 1.5, 10.0]], dtype=np.float32)
     worlds.append(dataclasses.replace(worlds[0], lighting=Lighting(0.3, lights)))
     world_index = np.arange(count, dtype=np.int32) % len(worlds)

@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
 
+from anl_ti.errors import AnlError
 from anl_ti.world.textures import (
-    BASE_TEXTURES,
     MIN_BLOCK_DIFFERENCE,
+    SPLITS,
+    SURFACE_FAMILIES,
+    SURFACES,
     TEXTURE_SIZE,
     block_differences,
     make_texture_bank,
@@ -14,16 +17,26 @@ def test_bank_shape_and_size():
     bank = make_texture_bank(0)
     assert bank.images.dtype == np.uint8
     assert bank.images.shape[1:] == (TEXTURE_SIZE, TEXTURE_SIZE, 3)
-    assert len(bank.seen) + len(bank.unseen) >= 200
+    assert len(bank.pool("landmark", "seen")) + len(bank.pool("landmark", "unseen")) >= 200
+    for surface in ("wall", "floor", "ceiling"):
+        assert 16 <= len(bank.pool(surface, "seen")) + len(bank.pool(surface, "unseen")) <= 40
 
 
-def test_seen_and_unseen_are_disjoint_halves_of_the_landmark_textures():
+def test_every_surface_is_split_into_disjoint_halves_that_cover_every_family():
     bank = make_texture_bank(0)
-    seen, unseen = set(bank.seen.tolist()), set(bank.unseen.tolist())
-    assert not seen & unseen
-    assert len(seen) == len(unseen)
-    assert seen | unseen == set(range(BASE_TEXTURES, len(bank.images)))
-    assert not {bank.wall, bank.floor, bank.ceiling} & (seen | unseen)
+    covered = set()
+    for surface in SURFACES:
+        seen, unseen = set(bank.pool(surface, "seen").tolist()), set(bank.pool(surface, "unseen").tolist())
+        assert not seen & unseen and len(seen) == len(unseen) > 0
+        assert not (seen | unseen) & covered  # a texture belongs to one surface
+        covered |= seen | unseen
+        family_names = {f"{surface}/{name}" for name, _ in SURFACE_FAMILIES[surface]}
+        for pool in (seen, unseen):
+            assert {bank.families[k] for k in pool} == family_names
+        # The k-th textures of the two splits are of the same family.
+        pairs = zip(bank.pool(surface, "seen"), bank.pool(surface, "unseen"))
+        assert all(bank.families[a] == bank.families[b] for a, b in pairs)
+    assert covered == set(range(len(bank.images)))
 
 
 def test_every_texture_is_distinct_from_every_other():
@@ -37,15 +50,21 @@ def test_every_texture_is_distinct_from_every_other():
     assert block_differences(images[1:], images[0]).min() == pytest.approx(pairwise[0].min())
 
 
-def test_seen_textures_differ_from_unseen_ones_in_content():
-    bank = make_texture_bank(0)
-    seen = bank.images[bank.seen]
-    for index in bank.unseen[:20]:
-        assert block_differences(seen, bank.images[index]).min() >= MIN_BLOCK_DIFFERENCE
-
-
 def test_bank_is_seeded():
     assert np.array_equal(make_texture_bank(0).images, make_texture_bank(0).images)
-    other = make_texture_bank(1, landmark_textures=20).images
-    assert np.array_equal(other[:BASE_TEXTURES], make_texture_bank(0).images[:BASE_TEXTURES])
-    assert not np.array_equal(other[BASE_TEXTURES:], make_texture_bank(0).images[BASE_TEXTURES:BASE_TEXTURES + 20])
+    other = make_texture_bank(1, landmark_textures=20)
+    assert len(other.pool("landmark", "seen")) == len(other.pool("landmark", "unseen")) == 10
+    for surface in ("wall", "floor", "ceiling"):
+        for split in SPLITS:
+            assert not np.array_equal(other.images[other.pool(surface, split)],
+                                      make_texture_bank(0).images[make_texture_bank(0).pool(surface, split)])
+
+
+def test_bad_names_and_counts_are_clear_errors():
+    bank = make_texture_bank(0)
+    with pytest.raises(AnlError, match="split"):
+        bank.pool("wall", "train")
+    with pytest.raises(AnlError, match="surface"):
+        bank.pool("door", "seen")
+    with pytest.raises(AnlError, match="multiple"):
+        make_texture_bank(0, landmark_textures=15)

@@ -6,6 +6,7 @@ from anl_ti.errors import AnlError
 from anl_ti.world.textures import make_texture_bank
 from anl_ti.world.maze_world import (
     WorldConfig,
+    build_world,
     design_spans,
     landmark_candidates,
     landmark_grid_cells,
@@ -55,8 +56,8 @@ def test_landmarks_are_single_faces_visible_from_a_corridor_with_their_own_textu
         assert len(world.landmarks) == count
         textures = [landmark.texture for landmark in world.landmarks]
         assert len(set(textures)) == count
-        assert set(textures) <= set(bank.unseen.tolist())
-        special = world.face_texture != bank.wall
+        assert set(textures) <= set(bank.pool("landmark", "unseen").tolist())
+        special = world.face_texture != world.wall_texture
         assert special.sum() == count * config.corridor_cells
         for landmark in world.landmarks:
             rows, cols = landmark_grid_cells(landmark, config)
@@ -89,3 +90,60 @@ def test_stack_worlds_gives_the_renderer_its_arrays():
     assert scenes.occupancy.shape == (3, 70, 70) and scenes.face_texture.shape == (3, 70, 70, 4)
     assert scenes.lights.shape[:2] == (3, 1) and np.all(scenes.light_count == 0)
     assert np.all(scenes.ambient == 1.0)
+
+
+def _surface_textures(world):
+    """The textures of every surface of a maze world: wall, floor, ceiling (one each) and landmarks."""
+    landmark_textures = {landmark.texture for landmark in world.landmarks}
+    walls = set(np.unique(world.face_texture).tolist()) - landmark_textures
+    return {
+        "wall": walls,
+        "floor": set(np.unique(world.floor_texture).tolist()),
+        "ceiling": set(np.unique(world.ceiling_texture).tolist()),
+        "landmark": landmark_textures,
+    }
+
+
+@pytest.mark.parametrize("split", ["seen", "unseen"])
+def test_every_surface_takes_its_texture_from_the_split(split):
+    bank = make_texture_bank(0)
+    for seed in range(4):
+        world = random_world(WorldConfig(), bank, 10, split, np.random.default_rng(seed))
+        surfaces = _surface_textures(world)
+        assert surfaces["wall"] == {world.wall_texture}
+        for surface, textures in surfaces.items():
+            assert len(textures) == (10 if surface == "landmark" else 1)
+            assert textures <= set(bank.pool(surface, split).tolist()), surface
+
+
+def test_the_split_changes_every_surface_but_not_the_placement():
+    """One rng state, two splits: the same landmark faces, different textures on every surface,
+    of the same families."""
+    bank = make_texture_bank(0)
+    design = random_world(WorldConfig(), bank, 0, "seen", np.random.default_rng(0)).design
+    seen, unseen = (build_world(design, WorldConfig(), bank, 10, split, np.random.default_rng(5))
+                    for split in ("seen", "unseen"))
+    assert [(lm.design_row, lm.design_col, lm.face) for lm in seen.landmarks] == \
+        [(lm.design_row, lm.design_col, lm.face) for lm in unseen.landmarks]
+    seen_surfaces, unseen_surfaces = _surface_textures(seen), _surface_textures(unseen)
+    for surface in seen_surfaces:
+        assert not seen_surfaces[surface] & unseen_surfaces[surface], surface
+    pairs = [(seen.wall_texture, unseen.wall_texture), (seen.floor_texture[0, 0], unseen.floor_texture[0, 0]),
+             (seen.ceiling_texture[0, 0], unseen.ceiling_texture[0, 0])]
+    pairs += [(a.texture, b.texture) for a, b in zip(seen.landmarks, unseen.landmarks)]
+    assert all(bank.families[a] == bank.families[b] for a, b in pairs)
+
+
+def test_textures_are_drawn_again_for_every_world():
+    bank = make_texture_bank(0)
+    design = random_world(WorldConfig(), bank, 0, "seen", np.random.default_rng(0)).design
+    worlds = [build_world(design, WorldConfig(), bank, 5, "seen", np.random.default_rng(seed)) for seed in range(8)]
+    for surface in ("wall", "floor", "ceiling"):
+        assert len(set().union(*(_surface_textures(w)[surface] for w in worlds))) > 2, surface
+
+
+def test_unknown_split_is_a_clear_error():
+    bank = make_texture_bank(0)
+    design = random_world(WorldConfig(), bank, 0, "seen", np.random.default_rng(0)).design
+    with pytest.raises(AnlError, match="split"):
+        build_world(design, WorldConfig(), bank, 5, "train", np.random.default_rng(0))

@@ -8,6 +8,15 @@ of the two directions (along and across), and stops where the agent, a disc of
 `agent_radius`, first touches a wall. The belief cell of a pose is its grid
 cell and orientation.
 
+Training mode (`reset()` without worlds): every episode takes a design from the
+design pool (the 40 shipped training designs, or a fresh random design) and
+draws its wall, floor, ceiling and landmark textures and its landmark placement
+again from the configured split (domain randomisation). Evaluation passes fixed
+worlds (`anl_ti/world/test_worlds.py`) and, optionally, start poses. Each
+environment slot has its own generator, the child `episode_id` of the seed's
+SeedSequence, so an episode's draws (design, textures, start, motion noise)
+depend only on (seed, episode id), never on the batch it runs in.
+
 Memory images are first-person frames at the centre of every free cell whose
 row and column are multiples of `memory_stride`, in all 4 orientations, all
 environments in one render launch (about 1/16 of the states for a stride of 4).
@@ -20,7 +29,7 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
-from anl_ti.envs.maze2d import episode_rngs
+from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
 from anl_ti.maze import random_design
 from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
@@ -32,6 +41,7 @@ QUARTER_TURN = math.pi / 2
 # a corner; bisection then finds the contact point to CONTACT_TOLERANCE.
 SUB_STEP = 0.05
 CONTACT_TOLERANCE = 1e-4
+DESIGN_POOLS = ("train", "random")  # the shipped training designs, or a fresh design every episode
 
 
 @dataclass(frozen=True)
@@ -39,7 +49,8 @@ class Maze3DConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     landmarks: int = 10  # K landmark faces per maze
-    textures: str = "seen"  # the split landmark textures are drawn from
+    textures: str = "seen"  # the split every texture of a training world is drawn from
+    design_pool: str = "train"  # where training-mode episodes take their designs (DESIGN_POOLS)
     texture_seed: int = 0  # the texture bank
     episode_length: int = 30
     step_length: float = 1.0  # cells per FORWARD
@@ -53,6 +64,11 @@ class Maze3DConfig:
             raise AnlError(f"landmarks must be one of {LANDMARK_COUNTS}, got {self.landmarks}")
         if self.textures not in SPLITS:
             raise AnlError(f"unknown texture split '{self.textures}' (choose from {', '.join(SPLITS)})")
+        if self.design_pool not in DESIGN_POOLS:
+            raise AnlError(f"unknown design pool '{self.design_pool}' (choose from {', '.join(DESIGN_POOLS)})")
+        if self.design_pool == "train" and self.world.design_size != MAZE3D_DESIGN_SIZE:
+            raise AnlError(f"the shipped training designs are {MAZE3D_DESIGN_SIZE}x{MAZE3D_DESIGN_SIZE}; "
+                           f"use design_pool='random' for {self.world.design_size}x{self.world.design_size} designs")
         if not 0 < self.agent_radius < 0.5:
             raise AnlError(f"agent radius must be in (0, 0.5) cells, got {self.agent_radius}")
         if self.episode_length < 1 or self.memory_stride < 1:
@@ -119,6 +135,12 @@ def sweep(occupancy: np.ndarray, start: np.ndarray, displacement: np.ndarray, ra
     return start + free_share[:, None] * displacement
 
 
+def slot_rngs(seed: int | None, episode_ids: np.ndarray) -> list[np.random.Generator]:
+    """Episode k's generator: the k-th child of the seed's SeedSequence (as `spawn` numbers them)."""
+    entropy = np.random.SeedSequence(seed).entropy
+    return [np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(int(k),))) for k in episode_ids]
+
+
 def random_start(world: World, radius: float, rng: np.random.Generator) -> tuple[np.ndarray, int]:
     """A uniformly random position where a disc of `radius` is free, and an orientation."""
     free = world.free_cells()
@@ -144,29 +166,85 @@ class Maze3D:
         self.positions = np.zeros((batch_size, 2))  # (B, 2) float64 row, col
         self.orientations = np.zeros(batch_size, dtype=np.int64)  # (B,)
         self.step_count = 0
-        self._rngs = episode_rngs(None, batch_size)
+        self._rngs = slot_rngs(None, np.arange(batch_size))
+        self._maps = None
+        self._training_designs = None  # (P, m, m) loaded on the first training-mode reset
 
-    def reset(self, seed: int | None = None, designs: np.ndarray | None = None):
-        """Start B episodes on the given (B, m, m) designs or on fresh ones; new landmarks
-        and landmark textures every episode. Returns (frames, info)."""
+    def reset(
+        self,
+        seed: int | None = None,
+        worlds: list[World] | None = None,
+        starts=None,
+        designs: np.ndarray | None = None,
+        episode_ids=None,
+    ):
+        """Start B episodes. Returns (frames, info).
+
+        worlds: B fixed worlds (e.g. test worlds), or None for training mode: a design per
+        environment (the given (B, m, m) `designs`, else one from the design pool), textured
+        and landmarked afresh from the configured split. starts: optional (B, 3) row, col,
+        orientation (in the worlds' free space); else uniform where the agent's disc fits,
+        orientation uniform. seed (with optional (B,) `episode_ids`, default 0..B-1) reseeds
+        the environments' generators; without a seed they continue."""
         if seed is not None:
-            self._rngs = episode_rngs(seed, self.batch_size)
+            ids = np.arange(self.batch_size) if episode_ids is None else np.asarray(episode_ids, dtype=np.int64)
+            if ids.shape != (self.batch_size,):
+                raise AnlError(f"expected {self.batch_size} episode ids, got shape {ids.shape}")
+            self._rngs = slot_rngs(seed, ids)
+        elif episode_ids is not None:
+            raise AnlError("episode ids select generators of a seed: pass seed= too")
+        if worlds is not None and designs is not None:
+            raise AnlError("pass worlds or designs, not both")
+        self.worlds = self._training_worlds(designs) if worlds is None else self._checked_worlds(worlds)
+        self.scenes = stack_worlds(self.worlds)
+        self._maps = torch.from_numpy(self.scenes.occupancy)  # (B, H, W) uint8
+        if starts is None:
+            for b, rng in enumerate(self._rngs):
+                self.positions[b], self.orientations[b] = random_start(self.worlds[b], self.config.agent_radius, rng)
+        else:
+            self.positions[:], self.orientations[:] = self._checked_starts(starts)
+        self.step_count = 0
+        return self.render(), self._info()
+
+    def _training_worlds(self, designs: np.ndarray | None) -> list[World]:
         world_config = self.config.world
         if designs is not None and len(designs) != self.batch_size:
             raise AnlError(f"expected {self.batch_size} designs, got {len(designs)}")
-        pool = self.bank.split(self.config.textures)
-        self.worlds = []
+        if designs is None and self.config.design_pool == "train" and self._training_designs is None:
+            self._training_designs = load_maze3d_designs("train").designs
+        worlds = []
         for b, rng in enumerate(self._rngs):
             if designs is not None:
                 design = np.asarray(designs[b])
+            elif self.config.design_pool == "train":
+                design = self._training_designs[rng.integers(len(self._training_designs))]
             else:
                 design = random_design(world_config.design_size, world_config.generator, rng)
-            self.worlds.append(build_world(design, world_config, self.bank, self.config.landmarks, pool, rng))
-        self.scenes = stack_worlds(self.worlds)
-        for b, rng in enumerate(self._rngs):
-            self.positions[b], self.orientations[b] = random_start(self.worlds[b], self.config.agent_radius, rng)
-        self.step_count = 0
-        return self.render(), self._info()
+            worlds.append(
+                build_world(design, world_config, self.bank, self.config.landmarks, self.config.textures, rng))
+        return worlds
+
+    def _checked_worlds(self, worlds: list[World]) -> list[World]:
+        worlds = list(worlds)
+        if len(worlds) != self.batch_size:
+            raise AnlError(f"expected {self.batch_size} worlds, got {len(worlds)}")
+        grid = (self.config.world.grid_size, self.config.world.grid_size)
+        if any(world.occupancy.shape != grid for world in worlds):
+            raise AnlError(f"every world must be on the {grid[0]}x{grid[1]} grid of the configuration")
+        return worlds
+
+    def _checked_starts(self, starts) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 2) positions and (B,) orientations from (B, 3) start poses, refused if infeasible."""
+        starts = np.asarray(starts, dtype=np.float64)
+        if starts.shape != (self.batch_size, 3):
+            raise AnlError(f"expected {self.batch_size} start poses (row, col, orientation), got shape {starts.shape}")
+        positions, orientations = starts[:, :2].copy(), starts[:, 2]
+        outside = (orientations < 0) | (orientations >= NUM_ORIENTATIONS)
+        if np.any(orientations != np.round(orientations)) or np.any(outside):
+            raise AnlError(f"start orientations must be integers in 0..{NUM_ORIENTATIONS - 1}")
+        if disc_hits_wall(self.scenes.occupancy, np.arange(self.batch_size), positions, self.config.agent_radius).any():
+            raise AnlError("a start pose puts the agent's disc inside a wall")
+        return positions, orientations.astype(np.int64)
 
     def step(self, actions):
         """Apply (B,) actions. Returns (frames, done, info)."""
@@ -225,6 +303,17 @@ class Maze3D:
     def belief_cells(self) -> np.ndarray:
         """(B, 3) int64 belief cell of every environment: row, col, orientation."""
         return np.column_stack([np.floor(self.positions).astype(np.int64), self.orientations])
+
+    def true_states(self) -> torch.Tensor:
+        """(B, 3) int64 belief cell of every environment: row, col, orientation."""
+        return torch.from_numpy(self.belief_cells())
+
+    @property
+    def maps(self) -> torch.Tensor:
+        """(B, H, W) uint8 occupancy of the current worlds, 1 = wall."""
+        if self._maps is None:
+            raise AnlError("call reset() before reading the maps")
+        return self._maps
 
     @staticmethod
     def _render_poses(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:

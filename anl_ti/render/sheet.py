@@ -1,4 +1,5 @@
 """`anl render maze3d`: a sheet with the top-down map and first-person frames at a few poses."""
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,18 +49,29 @@ def _longest_view(world, row: float, col: float) -> int:
     return max(range(NUM_ORIENTATIONS), key=lambda o: _free_run(world, row, col, o, limit))
 
 
+def _cells_in_front(world, face_row: float, face_col: float, face: int, limit: int) -> int:
+    """Free cells in a line out from a point on a wall face along its normal, at most `limit`."""
+    d_row, d_col = ORIENTATION_STEP[face]
+    run = 0
+    while run < limit and world.occupancy[math.floor(face_row + (run + 0.5) * d_row),
+                                          math.floor(face_col + (run + 0.5) * d_col)] == FREE:
+        run += 1
+    return run
+
+
 def _landmark_poses(env: Maze3D, count: int) -> list[tuple[float, float, int]]:
-    """Poses facing the first landmarks from as far back as the corridor allows (up to MAX_VIEW_DISTANCE)."""
+    """Poses facing the first landmarks from as far back as the corridor allows (up to MAX_VIEW_DISTANCE),
+    at the centre of the farthest free cell."""
     world = env.worlds[0]
     poses = []
     for landmark in world.landmarks[:count]:
         rows, cols = landmark_grid_cells(landmark, env.config.world)
         d_row, d_col = ORIENTATION_STEP[landmark.face]  # the face's normal points to the viewer
-        # The middle of the face, then back along its normal into the corridor.
+        # The middle of the face, on its edge, then back along its normal into the corridor.
         face_row = (rows.start + rows.stop) / 2 + d_row * 0.5
         face_col = (cols.start + cols.stop) / 2 + d_col * 0.5
-        distance = _free_run(world, face_row, face_col, landmark.face, MAX_VIEW_DISTANCE)
-        poses.append((face_row + d_row * (distance + 0.5), face_col + d_col * (distance + 0.5),
+        distance = _cells_in_front(world, face_row, face_col, landmark.face, MAX_VIEW_DISTANCE)
+        poses.append((face_row + d_row * (distance - 0.5), face_col + d_col * (distance - 0.5),
                       (landmark.face + 2) % NUM_ORIENTATIONS))
     return poses
 
@@ -135,7 +147,11 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
     design = env.config.world.design_size
     title = (f"maze3d seed {config.seed}, {config.landmarks} landmarks ({config.textures}), "
              f"{design}x{design} design, {grid}x{grid} grid")
-    map_block = _label(_draw_map(env, poses), title)
+    world = env.worlds[0]
+    surfaces = ", ".join(f"{surface}: {env.bank.families[texture].split('/')[1]}" for surface, texture in
+                         (("wall", world.wall_texture), ("floor", world.floor_texture[0, 0]),
+                          ("ceiling", world.ceiling_texture[0, 0])))
+    map_block = _label(_label(_draw_map(env, poses), surfaces), title)
     height = max(map_block.shape[0], frame_block.shape[0])
     sheet = np.concatenate(
         [_pad(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), 255, np.uint8),

@@ -16,7 +16,9 @@ memory grid (every 4th cell) puts one or two memory rows across every corridor.
 Every wall face of every grid cell has a texture index into a `TextureBank`
 (faces indexed by the orientation of their outward normal: 0 east, 1 north,
 2 west, 3 south); floor and ceiling have one texture index per grid cell, so an
-office can give each room its own floor. Lighting is per world: an ambient level
+office can give each room its own floor. A maze world takes all of its textures
+(common wall, floor, ceiling, landmarks) from one split of the bank, so the
+`unseen` split changes the look of the whole maze. Lighting is per world: an ambient level
 plus a list of point lights (row, col, height, intensity, radius), so "lights
 off" is a parameter of the world, not of the renderer.
 """
@@ -31,6 +33,7 @@ from anl_ti.world.textures import TextureBank
 from kernels.raycast import LIGHT_FIELDS, Scenes
 
 LANDMARK_COUNTS = (0, 5, 10)
+BASE_SURFACES = ("wall", "floor", "ceiling")  # one texture each per maze world
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,7 @@ class World:
     ceiling_texture: np.ndarray  # (G, G) int32
     landmarks: tuple[Landmark, ...]
     lighting: Lighting
+    wall_texture: int  # the common wall texture: every face that is no landmark
 
     def free_cells(self) -> np.ndarray:
         """(F, 2) int64 (row, col) of every free grid cell."""
@@ -170,15 +174,22 @@ def build_world(
     config: WorldConfig,
     bank: TextureBank,
     landmark_count: int,
-    landmark_pool: np.ndarray,
+    texture_split: str,
     rng: np.random.Generator,
     lighting: Lighting | None = None,
 ) -> World:
-    """A textured world: common wall texture, `landmark_count` landmarks drawn from `landmark_pool`."""
+    """A textured world, every texture drawn from the named split: one common wall, one floor
+    and one ceiling texture, and `landmark_count` landmark faces with textures of their own.
+
+    The draws depend on the split only through the pools' contents, and the two splits'
+    pools have equal sizes, so one rng state gives both splits the same landmark
+    placement and textures at the same pool positions (same families)."""
     config.validate()
     occupancy = design_to_occupancy(design, config)
     shape = occupancy.shape
-    face_texture = np.full(shape + (NUM_ORIENTATIONS,), bank.wall, dtype=np.int32)
+    wall, floor, ceiling = (int(rng.choice(bank.pool(surface, texture_split))) for surface in BASE_SURFACES)
+    face_texture = np.full(shape + (NUM_ORIENTATIONS,), wall, dtype=np.int32)
+    landmark_pool = bank.pool("landmark", texture_split)
     candidates = landmark_candidates(design)
     if not 0 <= landmark_count <= min(len(candidates), len(landmark_pool)):
         raise AnlError(
@@ -198,10 +209,11 @@ def build_world(
         design=design.astype(np.uint8),
         occupancy=occupancy,
         face_texture=face_texture,
-        floor_texture=np.full(shape, bank.floor, dtype=np.int32),
-        ceiling_texture=np.full(shape, bank.ceiling, dtype=np.int32),
+        floor_texture=np.full(shape, floor, dtype=np.int32),
+        ceiling_texture=np.full(shape, ceiling, dtype=np.int32),
         landmarks=tuple(landmarks),
         lighting=lighting if lighting is not None else Lighting(),
+        wall_texture=wall,
     )
 
 
@@ -212,9 +224,9 @@ def random_world(
     texture_split: str,
     rng: np.random.Generator,
 ) -> World:
-    """A world on a fresh random design, landmarks textured from the named split."""
+    """A world on a fresh random design, every texture from the named split."""
     design = random_design(config.design_size, config.generator, rng)
-    return build_world(design, config, bank, landmark_count, bank.split(texture_split), rng)
+    return build_world(design, config, bank, landmark_count, texture_split, rng)
 
 
 def stack_worlds(worlds: list[World]) -> Scenes:
