@@ -141,7 +141,8 @@ def table(env, episodes, methods, seed, output):
 @click.argument("env", type=click.Choice(["maze3d"]))
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--landmarks", type=int, default=10, show_default=True, help="0, 5 or 10")
-@click.option("--unseen-textures", is_flag=True, help="landmark textures from the unseen split")
+@click.option("--unseen-textures", is_flag=True,
+              help="every texture (wall, floor, ceiling, landmarks) from the unseen split")
 @click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
 @_fails_cleanly
 def render(env, seed, landmarks, unseen_textures, output):

@@ -228,6 +228,18 @@ def test_cli_render_writes_a_sheet(tmp_path):
     assert list(tmp_path.iterdir()) == [output]  # written atomically: no temporary left behind
 
 
+def test_cli_unseen_textures_change_the_sheet_without_landmarks(tmp_path):
+    sheets = []
+    for flags in ([], ["--unseen-textures"]):
+        output = tmp_path / f"sheet{len(sheets)}.png"
+        result = CliRunner().invoke(main, ["render", "maze3d", "--seed", "2", "--landmarks", "0", *flags,
+                                           "-o", str(output)])
+        assert result.exit_code == 0, result.output
+        sheets.append(cv2.imread(str(output)).astype(int))
+    assert sheets[0].shape == sheets[1].shape
+    assert (np.abs(sheets[0] - sheets[1]).max(axis=-1) > 8).mean() > 0.1  # the frames, not only the title
+
+
 @pytest.mark.parametrize("arguments", [["--landmarks", "3"], ["-o", "/no/such/dir/x.png"], ["-o", "sheet.jpg"]])
 def test_cli_render_bad_input_is_one_line_and_exit_2(arguments):
     arguments = arguments if "-o" in arguments else arguments + ["-o", "x.png"]
