@@ -31,7 +31,7 @@ import torch
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
-from anl_ti.maze import random_design
+from anl_ti.maze import POSE_COLUMNS, random_design
 from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
 from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster
@@ -195,14 +195,16 @@ class Maze3D:
             raise AnlError("episode ids select generators of a seed: pass seed= too")
         if worlds is not None and designs is not None:
             raise AnlError("pass worlds or designs, not both")
-        self.worlds = self._training_worlds(designs) if worlds is None else self._checked_worlds(worlds)
-        self.scenes = stack_worlds(self.worlds)
-        self._maps = torch.from_numpy(self.scenes.occupancy)  # (B, H, W) uint8
-        if starts is None:
+        worlds = self._training_worlds(designs) if worlds is None else self._checked_worlds(worlds)
+        scenes = stack_worlds(worlds)
+        given_starts = None if starts is None else self._checked_starts(starts, scenes.occupancy)
+        self.worlds, self.scenes = worlds, scenes
+        self._maps = torch.from_numpy(scenes.occupancy)  # (B, H, W) uint8
+        if given_starts is None:
             for b, rng in enumerate(self._rngs):
-                self.positions[b], self.orientations[b] = random_start(self.worlds[b], self.config.agent_radius, rng)
+                self.positions[b], self.orientations[b] = random_start(worlds[b], self.config.agent_radius, rng)
         else:
-            self.positions[:], self.orientations[:] = self._checked_starts(starts)
+            self.positions[:], self.orientations[:] = given_starts
         self.step_count = 0
         return self.render(), self._info()
 
@@ -233,16 +235,16 @@ class Maze3D:
             raise AnlError(f"every world must be on the {grid[0]}x{grid[1]} grid of the configuration")
         return worlds
 
-    def _checked_starts(self, starts) -> tuple[np.ndarray, np.ndarray]:
+    def _checked_starts(self, starts, occupancy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 2) positions and (B,) orientations from (B, 3) start poses, refused if infeasible."""
         starts = np.asarray(starts, dtype=np.float64)
-        if starts.shape != (self.batch_size, 3):
+        if starts.shape != (self.batch_size, POSE_COLUMNS):
             raise AnlError(f"expected {self.batch_size} start poses (row, col, orientation), got shape {starts.shape}")
         positions, orientations = starts[:, :2].copy(), starts[:, 2]
         outside = (orientations < 0) | (orientations >= NUM_ORIENTATIONS)
         if np.any(orientations != np.round(orientations)) or np.any(outside):
             raise AnlError(f"start orientations must be integers in 0..{NUM_ORIENTATIONS - 1}")
-        if disc_hits_wall(self.scenes.occupancy, np.arange(self.batch_size), positions, self.config.agent_radius).any():
+        if disc_hits_wall(occupancy, np.arange(self.batch_size), positions, self.config.agent_radius).any():
             raise AnlError("a start pose puts the agent's disc inside a wall")
         return positions, orientations.astype(np.int64)
 

@@ -23,6 +23,7 @@ import numpy as np
 from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import Maze3DConfig, random_start
 from anl_ti.errors import AnlError
+from anl_ti.maze import POSE_COLUMNS
 from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world
 from anl_ti.world.textures import SPLITS, make_texture_bank
 
@@ -30,7 +31,6 @@ TEST_WORLD_SEED = 13_000_013
 TEST_START_SEED = 13_000_050
 EPISODES_PER_WORLD = 50
 TEST_EPISODES = 1000  # 50 starts in each of the 20 shipped test worlds
-POSE_COLUMNS = 3  # row, col, orientation
 
 
 @dataclass(frozen=True)
