@@ -1,0 +1,50 @@
+"""The Perception interface every perceptual model implements, and what they all read from an env.
+
+A perceptual model turns B first-person frames into a likelihood over every state:
+  begin(env)                  after each reset that brings new worlds: what is per world
+                              (memory features, interpolation weights, rendered views);
+  likelihood(frames, env)     frames (B, H, W, 3) uint8 -> (B, 4, H_grid, W_grid) float32,
+                              >= 0, 0 on wall cells.
+"""
+from abc import ABC, abstractmethod
+
+import numpy as np
+import torch
+
+from anl_ti.errors import AnlError
+
+RGB = 3
+
+
+def env_occupancy(env) -> np.ndarray:
+    """(B, H, W) uint8 map of every environment, 1 = wall (the one place that knows where the env keeps it)."""
+    return env.scenes.occupancy
+
+
+def check_frames(frames, env) -> torch.Tensor:
+    """frames as a (B, H, W, 3) uint8 tensor of the env's camera, else a one-line AnlError."""
+    camera = env.config.camera
+    expected = (env.batch_size, camera.height, camera.width, RGB)
+    if not isinstance(frames, torch.Tensor):
+        frames = torch.as_tensor(np.asarray(frames))
+    if tuple(frames.shape) != expected or frames.dtype != torch.uint8:
+        raise AnlError(f"frames must be uint8 {expected}, got {frames.dtype} {tuple(frames.shape)}".replace("torch.", ""))
+    return frames.contiguous()
+
+
+class Perception(ABC):
+    """A perceptual model behind the pipeline's interface (module docstring)."""
+
+    name: str
+
+    @abstractmethod
+    def begin(self, env) -> None:
+        """Compute what is per world for the env's current worlds."""
+
+    @abstractmethod
+    def likelihood(self, frames, env) -> torch.Tensor:
+        """(B, 4, H, W) float32 >= 0, 0 on walls, for frames (B, h, w, 3) uint8."""
+
+    def _require_begun(self, ready: bool) -> None:
+        if not ready:
+            raise AnlError(f"perception '{self.name}': call begin(env) after reset before likelihood()")

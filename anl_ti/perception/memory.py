@@ -1,0 +1,85 @@
+"""The memory-image path shared by the feature-based models: features of the memory images on the
+stride-s memory grid, cosine similarity with a frame's feature, interpolation to every state.
+
+Memory image m (from `Maze3D.memory_images()`) of environment b at cell (i s, j s) and
+orientation o sits in slot o * Hm * Wm + i * Wm + j of b's memory grid (B, 4, Hm * Wm);
+missing points (walls) keep likelihood 0. Features are stored padded per environment,
+(B, P, F) with P the largest count of memory images in one environment, so that one
+batched matrix product gives every cosine; padding rows go to a spare slot that is dropped.
+"""
+from dataclasses import dataclass
+
+import torch
+
+from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.models.perception3d import similarity_likelihood
+from anl_ti.perception.base import env_occupancy
+from anl_ti.perception.interpolation import InterpolationWeights, build_interpolation, interpolate_memory
+
+
+@dataclass(frozen=True)
+class MemoryLayout:
+    """Where each environment's memory images go: padded rows and their memory-grid slots."""
+
+    image_index: torch.Tensor  # (B, P) int64 row of memory_images() (0 on padding)
+    slot: torch.Tensor  # (B, P) int64 slot in the (4 * Hm * Wm) grid; `slots` (the spare) on padding
+    valid: torch.Tensor  # (B, P) bool
+    slots: int  # 4 * Hm * Wm
+
+
+def memory_layout(memory, batch_size: int, memory_shape: tuple[int, int]) -> MemoryLayout:
+    rows, cols = memory_shape
+    slots = NUM_ORIENTATIONS * rows * cols
+    stride = memory.stride
+    counts = torch.bincount(memory.env, minlength=batch_size)  # (B,)
+    width = int(counts.max()) if len(memory.env) else 0
+    order = torch.argsort(memory.env, stable=True)  # images grouped by environment
+    starts = torch.cumsum(counts, 0) - counts  # (B,)
+    position = torch.arange(len(order)) - starts[memory.env[order]]  # rank within its environment
+    image_index = torch.zeros(batch_size, width, dtype=torch.int64)
+    slot = torch.full((batch_size, width), slots, dtype=torch.int64)
+    valid = torch.zeros(batch_size, width, dtype=torch.bool)
+    env = memory.env[order]
+    cells = memory.cells[order]  # (M, 3) row, col, orientation
+    image_index[env, position] = order
+    slot[env, position] = cells[:, 2] * rows * cols + (cells[:, 0] // stride) * cols + cells[:, 1] // stride
+    valid[env, position] = True
+    return MemoryLayout(image_index, slot, valid, slots)
+
+
+def unit(features: torch.Tensor) -> torch.Tensor:
+    """Rows scaled to unit length (a zero row stays zero), so that dot products are cosines."""
+    return torch.nn.functional.normalize(features, dim=-1)
+
+
+def padded(features: torch.Tensor, layout: MemoryLayout) -> torch.Tensor:
+    """(M, F) features of the memory images -> (B, P, F), zeros on padding."""
+    return features[layout.image_index] * layout.valid[..., None]
+
+
+def memory_cosine_likelihood(
+    frame_features: torch.Tensor, memory_features: torch.Tensor, layout: MemoryLayout, sharpness
+) -> torch.Tensor:
+    """frame (B, F) and padded memory (B, P, F) unit features -> (B, 4, Hm * Wm) likelihood, 0 at missing points."""
+    cosine = torch.bmm(memory_features, frame_features.unsqueeze(-1)).squeeze(-1)  # (B, P)
+    values = similarity_likelihood(cosine, sharpness) * layout.valid
+    batch = values.shape[0]
+    grid = torch.zeros(batch, layout.slots + 1, dtype=values.dtype).scatter_add(1, layout.slot, values)
+    return grid[:, : layout.slots].view(batch, NUM_ORIENTATIONS, -1)
+
+
+class MemoryGrid:
+    """Per-world state of a feature-based model: layout, unit memory features, interpolation weights."""
+
+    def __init__(self, env, memory_features_of):
+        """`memory_features_of(images (M, H, W, 3) uint8) -> (M, F)`; called once on all memory images."""
+        occupancy = env_occupancy(env)
+        memory = env.memory_images()
+        self.interpolation: InterpolationWeights = build_interpolation(occupancy, memory.stride)
+        self.layout = memory_layout(memory, env.batch_size, self.interpolation.memory_shape)
+        self.features = padded(unit(memory_features_of(memory.images)), self.layout)  # (B, P, F)
+
+    def likelihood(self, frame_features: torch.Tensor, sharpness) -> torch.Tensor:
+        """(B, F) frame features -> (B, 4, H, W) likelihood at every state."""
+        at_memory = memory_cosine_likelihood(unit(frame_features), self.features, self.layout, sharpness)
+        return interpolate_memory(at_memory, self.interpolation.index, self.interpolation.weight)
