@@ -1,0 +1,145 @@
+"""Perceptual models on a tiny Maze3D world: shapes, non-negativity, zero on walls, gradients, bad input."""
+import numpy as np
+import pytest
+import torch
+
+from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
+from anl_ti.errors import AnlError
+from anl_ti.models.perception3d import FEATURE_SIZE, PerceptionCNN, similarity_likelihood
+from anl_ti.perception.hog import hog_descriptors
+from anl_ti.perception.learned import LearnedPerception
+from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
+from anl_ti.perception.registry import PERCEPTIONS, build_perception
+from anl_ti.world.maze_world import WorldConfig
+
+# 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
+TINY = Maze3DConfig(world=WorldConfig(grid_size=12, design_size=5, corridor_cells=3), landmarks=0)
+BATCH = 2
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = Maze3D(TINY, BATCH)
+    env.reset(seed=3)
+    return env
+
+
+@pytest.fixture(scope="module")
+def frames(env):
+    return env.render()
+
+
+def walls(env) -> torch.Tensor:
+    return torch.from_numpy(env.scenes.occupancy == 1)  # (B, H, W)
+
+
+def check_likelihood(likelihood, env):
+    assert likelihood.shape == (BATCH, NUM_ORIENTATIONS, 12, 12) and likelihood.dtype == torch.float32
+    by_cell = likelihood.detach().permute(0, 2, 3, 1)  # (B, H, W, 4)
+    assert torch.all(by_cell[walls(env)] == 0)
+    assert torch.all(by_cell[~walls(env)] > 0)
+    assert torch.isfinite(likelihood).all()
+
+
+@pytest.mark.parametrize("name", sorted(PERCEPTIONS))
+def test_every_model_gives_a_likelihood_over_every_state(name, env, frames):
+    perception = build_perception(name)
+    perception.begin(env)
+    likelihood = perception.likelihood(frames, env)
+    check_likelihood(likelihood, env)
+    torch.testing.assert_close(perception.likelihood(frames, env), likelihood)  # same input, same output
+
+
+def test_cnn_features_and_bf16(frames):
+    model = PerceptionCNN()
+    features = model(frames)
+    assert features.shape == (BATCH, FEATURE_SIZE) and features.dtype == torch.float32
+    fast = PerceptionCNN(bf16=True)
+    fast.load_state_dict(model.state_dict())
+    assert torch.nn.functional.cosine_similarity(fast(frames), features).min() > 0.99
+
+
+def test_memory_cosine_likelihood_matches_a_loop(env):
+    memory = env.memory_images()
+    rows, cols = 3, 3
+    layout = memory_layout(memory, BATCH, (rows, cols))
+    torch.manual_seed(0)
+    features = torch.randn(len(memory.env), 7)
+    frame = torch.randn(BATCH, 7)
+    got = memory_cosine_likelihood(unit(frame), padded(unit(features), layout), layout, 5.0)  # (B, 4, 9)
+    expected = torch.zeros(BATCH, NUM_ORIENTATIONS, rows * cols)
+    for m, (row, col, orientation) in enumerate(memory.cells.tolist()):
+        b = int(memory.env[m])
+        cosine = torch.nn.functional.cosine_similarity(frame[b], features[m], dim=0)
+        expected[b, orientation, (row // 4) * cols + col // 4] = similarity_likelihood(cosine, 5.0)
+    torch.testing.assert_close(got, expected)
+
+
+def test_gradients_reach_the_cnn_through_frames_and_memory_images(env, frames):
+    perception = LearnedPerception()
+    perception.begin(env)
+    captured = []
+    hook = perception.model.register_forward_hook(lambda module, args, output: captured.append(output))
+    likelihood = perception.likelihood(frames, env)
+    hook.remove()
+    loss = (likelihood * torch.rand_like(likelihood)).sum()
+    frame_grad, memory_grad = torch.autograd.grad(loss, [captured[0], perception.memory.features], retain_graph=True)
+    assert frame_grad.abs().sum() > 0 and memory_grad.abs().sum() > 0
+    loss.backward()
+    for name, parameter in perception.model.named_parameters():
+        assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
+
+
+def test_render_finds_a_state_from_its_own_view(env):
+    perception = build_perception("render")
+    perception.begin(env)
+    # A frame at the centre of a free cell of each world (no landmarks: other states may see the same view).
+    states = [(*map(int, np.argwhere(env.scenes.occupancy[b] == 0)[5 + 7 * b]), b + 2) for b in range(BATCH)]
+    poses = env._render_poses(np.array([[r + 0.5, c + 0.5] for r, c, _ in states]), np.array([o for *_, o in states]))
+    frames = torch.from_numpy(env.renderer.render(poses, env.scenes))
+    likelihood = perception.likelihood(frames, env)
+    for b, (row, col, orientation) in enumerate(states):
+        assert likelihood[b, orientation, row, col] == pytest.approx(1.0, abs=1e-4)
+        assert likelihood[b, orientation, row, col] == likelihood[b].max()
+
+
+def test_hog_peaks_at_a_memory_image_of_the_same_view(env):
+    perception = build_perception("hog")
+    perception.begin(env)
+    memory = env.memory_images()
+    first = [int(torch.nonzero(memory.env == b)[0]) for b in range(BATCH)]
+    likelihood = perception.likelihood(memory.images[first], env)
+    for b, m in enumerate(first):
+        row, col, orientation = memory.cells[m].tolist()
+        assert likelihood[b, orientation, row, col] == pytest.approx(1.0, abs=1e-4)
+        assert likelihood[b, orientation, row, col] == likelihood[b].max()
+
+
+def test_hog_of_a_vertical_edge_votes_for_horizontal_gradients():
+    frame = torch.zeros(1, 60, 108, 3, dtype=torch.uint8)
+    frame[:, :, 54:] = 200
+    assert torch.all(hog_descriptors(torch.zeros_like(frame)) == 0)
+    # 4 x 8 blocks of (9 bins, 2 x 2 cells): a block's 36 entries are the cells' histograms.
+    votes = hog_descriptors(frame).reshape(4, 8, 9, 2, 2).sum(dim=(0, 1, 3, 4))  # (9,) per orientation bin
+    # A gradient along +col has angle 0: it splits between the bins centred at pi/18 and pi - pi/18.
+    assert votes[0] == pytest.approx(votes[8]) and votes[0] > 0 and torch.all(votes[1:8] == 0)
+
+
+@pytest.mark.parametrize("bad", [torch.zeros(BATCH, 60, 108, dtype=torch.uint8), torch.zeros(BATCH + 1, 60, 108, 3,
+                                 dtype=torch.uint8), torch.zeros(BATCH, 60, 108, 3)])
+def test_wrong_frames_are_one_line_errors(env, bad):
+    perception = build_perception("hog")
+    perception.begin(env)
+    with pytest.raises(AnlError, match="frames must be uint8") as error:
+        perception.likelihood(bad, env)
+    assert "\n" not in str(error.value)
+
+
+def test_unknown_perception_and_likelihood_before_begin_are_one_line_errors(env, frames):
+    with pytest.raises(AnlError, match="unknown perception 'resnet'"):
+        build_perception("resnet")
+    with pytest.raises(AnlError, match="perception 'hog'"):
+        build_perception("hog", colour=True)
+    with pytest.raises(AnlError, match="call begin"):
+        build_perception("render").likelihood(frames, env)
