@@ -27,9 +27,9 @@ class LearnedPerception(Perception):
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """(M, 60, 108, 3) uint8 -> (M, 512) features, in chunks."""
-        return torch.cat([self.model(chunk) for chunk in images.split(ENCODE_CHUNK)]) if len(images) else (
-            torch.zeros(0, self.model.fc.out_features)
-        )
+        if not len(images):
+            return torch.zeros(0, self.model.fc.out_features)
+        return torch.cat([self.model(chunk) for chunk in images.split(ENCODE_CHUNK)])
 
     def begin(self, env) -> None:
         self.memory = MemoryGrid(env, self.encode)
