@@ -14,7 +14,7 @@ from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.world.maze_world import WorldConfig
 
 # 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
-TINY = Maze3DConfig(world=WorldConfig(grid_size=12, design_size=5, corridor_cells=3), landmarks=0)
+TINY = Maze3DConfig(world=WorldConfig(grid_size=12, design_size=5, corridor_cells=3), landmarks=0, design_pool="random")
 BATCH = 2
 
 

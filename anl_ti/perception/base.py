@@ -18,7 +18,7 @@ RGB = 3
 
 def env_occupancy(env) -> np.ndarray:
     """(B, H, W) uint8 map of every environment, 1 = wall (the one place that knows where the env keeps it)."""
-    return env.scenes.occupancy
+    return env.maps.numpy()
 
 
 def check_frames(frames, env) -> torch.Tensor:
