@@ -152,13 +152,13 @@ def interpolation_weights(
 
 @ti.kernel
 def interpolate(
-    values: FLAT, index: FLAT_I32, weight: FLAT, out: FLAT,
+    values: FLAT, index: FLAT_I32, weight: FLAT, world: FLAT_I32, out: FLAT,
     batch: ti.i32, cells: ti.i32, points: ti.i32,
 ):
-    """out[b, o, cell] = sum_k weight[b, cell, k] * values[b, o, index[b, cell, k]]; a cell's
-    weights are read once for its 4 orientations."""
+    """out[b, o, cell] = sum_k weight[w, cell, k] * values[b, o, index[w, cell, k]] with w = world[b]
+    (environments in one world share its weights); a cell's weights are read once for its 4 orientations."""
     for b, cell in ti.ndrange(batch, cells):
-        base = (b * cells + cell) * CORNERS
+        base = (world[b] * cells + cell) * CORNERS
         for o in ti.static(range(NUM_ORIENTATIONS)):
             source = (b * NUM_ORIENTATIONS + o) * points
             total = weight[base] * values[source + index[base]]  # a local of the arrays' float type
@@ -169,7 +169,7 @@ def interpolate(
 
 @ti.kernel
 def interpolate_adjoint(
-    grad_out: FLAT, index: FLAT_I32, weight: FLAT, grad_values: FLAT,
+    grad_out: FLAT, index: FLAT_I32, weight: FLAT, world: FLAT_I32, grad_values: FLAT,
     batch: ti.i32, cells: ti.i32, points: ti.i32,
 ):
     """The transpose of `interpolate`: grad_values[b, o, index] += weight * grad_out[b, o, cell].
@@ -177,7 +177,7 @@ def interpolate_adjoint(
     read-add-write (`a = a + x`; `a += x` on an array would be an atomic add) in a fixed order."""
     for b in range(batch):
         for cell in range(cells):
-            base = (b * cells + cell) * CORNERS
+            base = (world[b] * cells + cell) * CORNERS
             for o in ti.static(range(NUM_ORIENTATIONS)):
                 gradient = grad_out[(b * NUM_ORIENTATIONS + o) * cells + cell]
                 target = (b * NUM_ORIENTATIONS + o) * points

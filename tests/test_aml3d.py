@@ -45,6 +45,10 @@ def unit_features(worlds, states, size, rng):
     return features / features.norm(dim=2, keepdim=True)
 
 
+def identity_rows(worlds, states):
+    return torch.arange(states).repeat(worlds, 1)
+
+
 def brute_expected_entropy(occupancy, features, states, weights, sequence):
     """Each true hypothesis, each hypothesis' path, the posterior by plain products; same final states merged."""
     paths = []
@@ -82,7 +86,8 @@ def test_expected_entropies_match_brute_force():
     rng = np.random.default_rng(1)
     maps = random_maps(2, 5, rng)
     states_count = NUM_ORIENTATIONS * 25
-    features = StateFeatures(unit_features(2, states_count, 4, rng), torch.tensor([1, 0]), log_likelihood)
+    features = StateFeatures(unit_features(2, states_count, 4, rng), identity_rows(2, states_count), torch.tensor([1, 0]),
+                             log_likelihood)
     successors = grid_successors(torch.from_numpy(maps))
     states = torch.from_numpy(rng.choice(states_count, size=(2, 4), replace=False)).long()
     states[0, 3] = states[0, 2]  # two hypotheses on one state
@@ -108,7 +113,7 @@ def test_plan_turns_towards_the_only_view_that_tells_two_hypotheses_apart():
     pose_a, pose_b = (2, 1), (2, 3)
     north_of_b = Orientation.NORTH * cells + pose_b[0] * size + pose_b[1]
     features[north_of_b] = torch.tensor([0.0, 1.0])
-    state_features = StateFeatures(features.unsqueeze(0), torch.tensor([0]), log_likelihood)
+    state_features = StateFeatures(features.unsqueeze(0), identity_rows(1, len(features)), torch.tensor([0]), log_likelihood)
     belief = torch.zeros(1, NUM_ORIENTATIONS * cells)
     for row, col in (pose_a, pose_b):
         belief[0, Orientation.EAST * cells + row * size + col] = 0.5
@@ -133,7 +138,8 @@ def test_the_method_plans_valid_actions_and_same_seed_same_actions():
 
     def run(seed):
         method = ActiveMarkovLocalization3D(AMLConfig(lookahead=2, greedy=2, max_states=4),
-                                            lambda env: StateFeatures(features, torch.arange(3), log_likelihood))
+                                            lambda env: StateFeatures(features, identity_rows(3, features.shape[1]), torch.arange(3),
+                                                                          log_likelihood))
         method.begin(env, np.arange(3), seed)
         taken = []
         for step in range(length):

@@ -173,6 +173,21 @@ def test_gradcheck_in_float64():
     assert torch.autograd.gradcheck(lambda v: interpolate_memory(v, weights.index, weights.weight), (values,))
 
 
+def test_environments_sharing_a_world_read_its_weights():
+    """world = [1, 0, 1] over two worlds' weights equals each environment with its own copy of them."""
+    occupancy = random_walls(4, (2, 13, 11))
+    weights = build_interpolation(occupancy, STRIDE)
+    points = weights.memory_shape[0] * weights.memory_shape[1]
+    world = torch.tensor([1, 0, 1])
+    values = torch.rand(3, NUM_ORIENTATIONS, points, dtype=torch.float64, requires_grad=True)
+    shared = interpolate_memory(values, weights.index, weights.weight, world)
+    own = reference_interpolate(values, weights.index[world], weights.weight[world])
+    torch.testing.assert_close(shared, own)
+    assert torch.autograd.gradcheck(lambda v: interpolate_memory(v, weights.index, weights.weight, world), (values,))
+    with pytest.raises(AnlError, match="world indices"):
+        interpolate_memory(values, weights.index, weights.weight, torch.tensor([0, 2, 1]))
+
+
 def test_bad_shapes_are_one_line_errors():
     index, weight = interpolation_weights(random_walls(3, (1, 9, 9)), STRIDE)
     with pytest.raises(AnlError, match="memory values"):

@@ -1,10 +1,12 @@
 """Perceptual models on a tiny Maze3D world: shapes, non-negativity, zero on walls, gradients, bad input."""
+import copy
+
 import numpy as np
 import pytest
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS
-from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.models.perception3d import FEATURE_SIZE, PerceptionCNN, similarity_likelihood
 from anl_ti.perception.hog import hog_descriptors
@@ -60,6 +62,30 @@ def test_cnn_features_and_bf16(frames):
     assert torch.nn.functional.cosine_similarity(fast(frames), features).min() > 0.99
 
 
+@pytest.mark.parametrize("name", sorted(PERCEPTIONS))
+def test_environments_sharing_a_world_get_what_separate_copies_of_it_get(name, env):
+    """Per-world work is done once per distinct world object, and changes no figure."""
+    first, second = env.worlds
+    shared, separate = Maze3D(TINY, 3), Maze3D(TINY, 3)
+    rng = np.random.default_rng(4)
+    starts = np.array([[*position, orientation] for position, orientation in
+                       (random_start(world, TINY.agent_radius, rng) for world in (first, second, first))])
+    shared.reset(worlds=[first, second, first], starts=starts)
+    separate.reset(worlds=[first, second, copy.deepcopy(first)], starts=starts)
+    torch.manual_seed(0)
+    model = build_perception(name)
+    rendered = []
+    original = Maze3D.memory_images
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(Maze3D, "memory_images", lambda self, envs=None: rendered.append(list(envs)) or original(self, envs))
+        model.begin(shared)
+        from_shared = model.likelihood(shared.render(), shared).detach()
+    if name != "render":
+        assert rendered == [[0, 1]]
+    model.begin(separate)
+    torch.testing.assert_close(from_shared, model.likelihood(separate.render(), separate).detach())
+
+
 def test_memory_cosine_likelihood_matches_a_loop(env):
     memory = env.memory_images()
     rows, cols = 3, 3
@@ -67,7 +93,7 @@ def test_memory_cosine_likelihood_matches_a_loop(env):
     torch.manual_seed(0)
     features = torch.randn(len(memory.env), 7)
     frame = torch.randn(BATCH, 7)
-    got = memory_cosine_likelihood(unit(frame), padded(unit(features), layout), layout, 5.0)  # (B, 4, 9)
+    got = memory_cosine_likelihood(unit(frame), padded(unit(features), layout), layout, torch.arange(BATCH), 5.0)
     expected = torch.zeros(BATCH, NUM_ORIENTATIONS, rows * cols)
     for m, (row, col, orientation) in enumerate(memory.cells.tolist()):
         b = int(memory.env[m])

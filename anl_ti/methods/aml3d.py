@@ -41,9 +41,15 @@ _TIE_STREAM = 1  # the same stream as Maze2D AML's tie-breaks
 class StateFeatures:
     """What a perceptual model predicts every state of every world looks like."""
 
-    features: torch.Tensor  # (W, S, D) float32, unit rows; S = O*H*W flat states o*H*W + row*W + col
-    world: torch.Tensor  # (B,) int64: the row of `features` each environment is in
+    features: torch.Tensor  # (W, R, D) float32 unit rows: the views of world w
+    row: torch.Tensor  # (W, S) int64: the row of `features` of every flat state o*H*W + row*W + col
+    world: torch.Tensor  # (B,) int64: the world each environment is in
     log_likelihood: Callable[[torch.Tensor], torch.Tensor]  # cosine similarity -> log likelihood, elementwise
+
+    def of_states(self, env_rows: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        """(P,) environments, (P, X) flat states -> (P, X, D) their features."""
+        world = self.world[env_rows].unsqueeze(1)  # (P, 1)
+        return self.features[world, self.row[world, states]]
 
 
 def grid_successors(maps: torch.Tensor) -> torch.Tensor:
@@ -84,7 +90,6 @@ def expected_entropies(
     of masses `weights` (P, K)."""
     rows, count = states.shape
     table = successors[env_rows]  # (P, S, A)
-    state_features = features.features[features.world[env_rows]]  # (P, S, D)
     current = states.reshape(rows, 1, count)  # (P, N=1, K)
     log_likelihood = torch.zeros(rows, 1, count, count, dtype=torch.float64)  # (P, N, K true, K hypothesis)
     for _ in range(horizon):
@@ -94,8 +99,7 @@ def expected_entropies(
         child = torch.stack([table[..., a].gather(1, flat).reshape(rows, nodes, count) for a in range(NUM_ACTIONS)],
                             dim=2)  # (P, N, A, K)
         current = child.reshape(rows, nodes * NUM_ACTIONS, count)  # (P, N*A, K)
-        seen = state_features.gather(1, current.reshape(rows, -1, 1).expand(-1, -1, state_features.shape[2]))
-        seen = seen.reshape(rows, nodes * NUM_ACTIONS, count, -1)  # (P, N*A, K, D)
+        seen = features.of_states(env_rows, current.reshape(rows, -1)).reshape(rows, nodes * NUM_ACTIONS, count, -1)
         cosine = seen @ seen.transpose(2, 3)  # (P, N*A, K, K)
         log_likelihood = log_likelihood.repeat_interleave(NUM_ACTIONS, dim=1) + features.log_likelihood(cosine).double()
     log_weights = torch.log(weights.clamp(min=torch.finfo(torch.float64).tiny))  # (P, K)

@@ -21,6 +21,22 @@ def env_occupancy(env) -> np.ndarray:
     return env.maps.numpy()
 
 
+def unique_worlds(env) -> tuple[list[int], torch.Tensor]:
+    """The environments that stand for the distinct worlds of the batch (one each, first
+    occurrence; worlds are the same when they are the same object, as the B environments of
+    an evaluation batch or of a training rollout share theirs), and the (B,) int64 index of
+    each environment's world among them. What is per world is computed once per world."""
+    first: dict[int, int] = {}  # id(world) -> its index among the distinct worlds
+    representatives: list[int] = []
+    world = torch.empty(env.batch_size, dtype=torch.int64)
+    for b, item in enumerate(env.worlds):
+        if id(item) not in first:
+            first[id(item)] = len(representatives)
+            representatives.append(b)
+        world[b] = first[id(item)]
+    return representatives, world
+
+
 def check_frames(frames, env) -> torch.Tensor:
     """frames as a (B, H, W, 3) uint8 tensor of the env's camera, else a one-line AnlError."""
     camera = env.config.camera

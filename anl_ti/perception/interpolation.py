@@ -70,38 +70,52 @@ def build_interpolation(occupancy: np.ndarray, stride: int) -> InterpolationWeig
 
 class _InterpolateMemory(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-        batch, height, width, _ = index.shape
+    def forward(ctx, values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor, world: torch.Tensor) -> torch.Tensor:
+        batch = values.shape[0]
+        _, height, width, _ = index.shape
         values = values.contiguous()
         weight = weight.to(values.dtype).contiguous()
         out = torch.empty(batch, NUM_ORIENTATIONS, height, width, dtype=values.dtype)
         interp3d.interpolate(
-            values.view(-1), index.view(-1), weight.view(-1), out.view(-1), batch, height * width, values.shape[-1],
+            values.view(-1), index.view(-1), weight.view(-1), world, out.view(-1), batch, height * width,
+            values.shape[-1],
         )
-        ctx.save_for_backward(index, weight)
+        ctx.save_for_backward(index, weight, world)
         ctx.points = values.shape[-1]
         return out
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
-        index, weight = ctx.saved_tensors
-        batch, height, width, _ = index.shape
+        index, weight, world = ctx.saved_tensors
+        _, height, width, _ = index.shape
+        batch = grad_out.shape[0]
         grad_out = grad_out.contiguous()
         grad_values = torch.zeros(batch, NUM_ORIENTATIONS, ctx.points, dtype=grad_out.dtype)
         interp3d.interpolate_adjoint(
-            grad_out.view(-1), index.view(-1), weight.to(grad_out.dtype).contiguous().view(-1), grad_values.view(-1),
-            batch, height * width, ctx.points,
+            grad_out.view(-1), index.view(-1), weight.to(grad_out.dtype).contiguous().view(-1), world,
+            grad_values.view(-1), batch, height * width, ctx.points,
         )
-        return grad_values, None, None
+        return grad_values, None, None, None
 
 
-def interpolate_memory(values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """(B, 4, Hm * Wm) memory values -> (B, 4, H, W) at every cell (0 on walls); differentiable in values."""
-    batch = index.shape[0]
-    if values.ndim != 3 or values.shape[:2] != (batch, NUM_ORIENTATIONS):
-        raise AnlError(f"memory values must be ({batch}, {NUM_ORIENTATIONS}, points), got {tuple(values.shape)}")
+def interpolate_memory(
+    values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor, world: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """(B, 4, Hm * Wm) memory values -> (B, 4, H, W) at every cell (0 on walls); differentiable in values.
+
+    index and weight are (W, H, W, 4) for W worlds; `world` (B,) says which world's weights environment
+    b reads (default: world b, so W = B), so environments that share a world share its weights."""
+    batch = values.shape[0]
+    if world is None:
+        world = torch.arange(batch, dtype=torch.int32)
+    world = world.to(torch.int32).contiguous()
+    if values.ndim != 3 or values.shape[1] != NUM_ORIENTATIONS or world.shape != (batch,):
+        raise AnlError(f"memory values must be (B, {NUM_ORIENTATIONS}, points) with one world per row, "
+                       f"got {tuple(values.shape)} and {tuple(world.shape)} worlds")
     if index.shape != weight.shape or index.ndim != 4 or index.shape[-1] != CORNERS:
-        raise AnlError(f"index and weight must both be (B, H, W, {CORNERS})")
+        raise AnlError(f"index and weight must both be (W, H, W, {CORNERS})")
+    if batch and (int(world.min()) < 0 or int(world.max()) >= index.shape[0]):
+        raise AnlError(f"world indices must be in 0..{index.shape[0] - 1}")
     if index.numel() and int(index.max()) >= values.shape[-1]:
         raise AnlError(f"the weights index {int(index.max()) + 1} memory points, the values have {values.shape[-1]}")
-    return _InterpolateMemory.apply(values, index.contiguous(), weight)
+    return _InterpolateMemory.apply(values, index.contiguous(), weight, world)

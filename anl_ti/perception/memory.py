@@ -7,13 +7,13 @@ missing points (walls) keep likelihood 0. Features are stored padded per environ
 (B, P, F) with P the largest count of memory images in one environment, so that one
 batched matrix product gives every cosine; padding rows go to a spare slot that is dropped.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
-from anl_ti.perception.base import env_occupancy
+from anl_ti.perception.base import env_occupancy, unique_worlds
 from anl_ti.perception.interpolation import InterpolationWeights, build_interpolation, interpolate_memory
 
 
@@ -58,28 +58,35 @@ def padded(features: torch.Tensor, layout: MemoryLayout) -> torch.Tensor:
 
 
 def memory_cosine_likelihood(
-    frame_features: torch.Tensor, memory_features: torch.Tensor, layout: MemoryLayout, sharpness
+    frame_features: torch.Tensor, memory_features: torch.Tensor, layout: MemoryLayout, world: torch.Tensor, sharpness
 ) -> torch.Tensor:
-    """frame (B, F) and padded memory (B, P, F) unit features -> (B, 4, Hm * Wm) likelihood, 0 at missing points."""
-    cosine = torch.bmm(memory_features, frame_features.unsqueeze(-1)).squeeze(-1)  # (B, P)
-    values = similarity_likelihood(cosine, sharpness) * layout.valid
-    batch = values.shape[0]
-    grid = torch.zeros(batch, layout.slots + 1, dtype=values.dtype).scatter_add(1, layout.slot, values)
+    """frame (B, F) and padded memory (U, P, F) unit features, `world` (B,) the memory world of each
+    frame -> (B, 4, Hm * Wm) likelihood, 0 at missing points."""
+    batch = frame_features.shape[0]
+    cosine = torch.empty(batch, memory_features.shape[1], dtype=frame_features.dtype)  # (B, P)
+    for index in range(memory_features.shape[0]):  # one product per world, not a (B, P, F) copy
+        rows = (world == index).nonzero().squeeze(1)
+        cosine[rows] = frame_features[rows] @ memory_features[index].T
+    values = similarity_likelihood(cosine, sharpness) * layout.valid[world]
+    grid = torch.zeros(batch, layout.slots + 1, dtype=values.dtype).scatter_add(1, layout.slot[world], values)
     return grid[:, : layout.slots].view(batch, NUM_ORIENTATIONS, -1)
 
 
 class MemoryGrid:
-    """Per-world state of a feature-based model: layout, unit memory features, interpolation weights."""
+    """Per-world state of a feature-based model: layout, unit memory features, interpolation weights,
+    computed once for each distinct world of the batch (`unique_worlds`)."""
 
     def __init__(self, env, memory_features_of):
         """`memory_features_of(images (M, H, W, 3) uint8) -> (M, F)`; called once on all memory images."""
-        occupancy = env_occupancy(env)
-        memory = env.memory_images()
+        representatives, self.world = unique_worlds(env)  # U environments, (B,) world of each
+        occupancy = env_occupancy(env)[representatives]  # (U, H, W)
+        memory = env.memory_images(envs=representatives)
+        memory = replace(memory, env=self.world[memory.env])  # rows by world, not by environment
         self.interpolation: InterpolationWeights = build_interpolation(occupancy, memory.stride)
-        self.layout = memory_layout(memory, env.batch_size, self.interpolation.memory_shape)
-        self.features = padded(unit(memory_features_of(memory.images)), self.layout)  # (B, P, F)
+        self.layout = memory_layout(memory, len(representatives), self.interpolation.memory_shape)
+        self.features = padded(unit(memory_features_of(memory.images)), self.layout)  # (U, P, F)
 
     def likelihood(self, frame_features: torch.Tensor, sharpness) -> torch.Tensor:
-        """(B, F) frame features -> (B, 4, H, W) likelihood at every state."""
-        at_memory = memory_cosine_likelihood(unit(frame_features), self.features, self.layout, sharpness)
-        return interpolate_memory(at_memory, self.interpolation.index, self.interpolation.weight)
+        """(B, F) frame features -> (B, 4, H, W) likelihood at every state, each against its own world."""
+        at_memory = memory_cosine_likelihood(unit(frame_features), self.features, self.layout, self.world, sharpness)
+        return interpolate_memory(at_memory, self.interpolation.index, self.interpolation.weight, self.world)

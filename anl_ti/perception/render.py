@@ -12,12 +12,14 @@ textures gives, so it bounds what a perceptual model can reach from one view.
 Memory: 405 floats per state, about 22 MB per world; rendering runs in chunks of
 RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
-from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
-from anl_ti.perception.base import Perception, check_frames, env_occupancy
+from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
 from anl_ti.perception.hog import GREY_WEIGHTS
 from anl_ti.perception.memory import unit
 
@@ -37,44 +39,70 @@ def thumbnails(frames: torch.Tensor) -> torch.Tensor:
     return unit(pooled - pooled.mean(dim=1, keepdim=True))
 
 
+@dataclass(frozen=True)
+class StateViews:
+    """A description of the view at every free state of each distinct world of a batch."""
+
+    views: torch.Tensor  # (U, R + 1, D): row r of world u; the last row is zero (no state)
+    state: torch.Tensor  # (U, R) int64 flat state o * H * W + row * W + col of each row; S (spare) on padding
+    row: torch.Tensor  # (U, S) int64 the row of every flat state; R (the zero row) on walls
+    world: torch.Tensor  # (B,) int64 world of each environment
+
+
+def state_views(env, describe) -> StateViews:
+    """Render the centre of every free cell in all 4 orientations, once per distinct world, and
+    describe each frame: `describe(frames (N, h, w, 3) uint8) -> (N, D)`."""
+    representatives, world = unique_worlds(env)
+    occupancy = env_occupancy(env)[representatives]  # (U, H, W)
+    _, height, width = occupancy.shape
+    camera = env.config.camera
+    states = NUM_ORIENTATIONS * height * width
+    free = [np.argwhere(grid == FREE) for grid in occupancy]  # (F_u, 2) each
+    per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
+    described = []
+    state = torch.full((len(free), per_world), states, dtype=torch.int64)
+    for u, (b, cells) in enumerate(zip(representatives, free)):
+        cells = np.repeat(cells, NUM_ORIENTATIONS, axis=0)  # (4 F, 2): each cell in 4 orientations
+        orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
+        state[u, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
+        parts = []
+        for start in range(0, len(cells), RENDER_CHUNK):
+            stop = min(start + RENDER_CHUNK, len(cells))
+            poses = env._render_poses(cells[start:stop] + 0.5, orientations[start:stop])
+            frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
+            env.renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
+            parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
+        described.append(torch.cat(parts))
+    views = torch.zeros(len(free), per_world + 1, described[0].shape[1])
+    row = torch.full((len(free), states + 1), per_world, dtype=torch.int64)
+    for u, rows in enumerate(described):
+        views[u, : len(rows)] = rows
+        row[u].scatter_(0, state[u], torch.arange(per_world))
+    return StateViews(views, state, row[:, :states].contiguous(), world)
+
+
 class RenderPerception(Perception):
     name = "render"
 
     def __init__(self, sharpness: float = RENDER_SHARPNESS):
         self.sharpness = sharpness
-        self.views: torch.Tensor | None = None  # (B, S, D) thumbnails of every free state, zero padding
-        self.state: torch.Tensor | None = None  # (B, S) int64 flat state o * H * W + row * W + col; spare on padding
-        self.states = 0  # 4 * H * W
-        self.grid_shape = (0, 0)
+        self.views: StateViews | None = None
 
     def begin(self, env) -> None:
-        occupancy = env_occupancy(env)
-        batch, height, width = occupancy.shape
-        camera = env.config.camera
-        free = [np.argwhere(grid == 0) for grid in occupancy]  # (F_b, 2) each
-        per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
-        self.states = NUM_ORIENTATIONS * height * width
-        self.grid_shape = (height, width)
-        dims = (camera.height // THUMBNAIL_POOL) * (camera.width // THUMBNAIL_POOL)
-        self.views = torch.zeros(batch, per_world, dims)
-        self.state = torch.full((batch, per_world), self.states, dtype=torch.int64)
-        for b, cells in enumerate(free):
-            cells = np.repeat(cells, NUM_ORIENTATIONS, axis=0)  # (4 F, 2): each cell in 4 orientations
-            orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
-            self.state[b, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
-            for start in range(0, len(cells), RENDER_CHUNK):
-                stop = min(start + RENDER_CHUNK, len(cells))
-                poses = env._render_poses(cells[start:stop] + 0.5, orientations[start:stop])
-                frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
-                env.renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
-                self.views[b, start:stop] = torch.cat([thumbnails(chunk) for chunk in frames.split(POOL_CHUNK)])
+        with torch.no_grad():
+            self.views = state_views(env, thumbnails)
 
     def likelihood(self, frames, env) -> torch.Tensor:
-        self._require_begun(self.views is not None and self.views.shape[0] == env.batch_size)
+        self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
         frames = check_frames(frames, env)
+        views = self.views
+        states = views.row.shape[1]
         with torch.no_grad():
-            cosine = torch.bmm(self.views, thumbnails(frames).unsqueeze(-1)).squeeze(-1)  # (B, S)
-            values = similarity_likelihood(cosine, self.sharpness) * (self.state < self.states)
-            batch = values.shape[0]
-            flat = torch.zeros(batch, self.states + 1).scatter_add_(1, self.state, values)
-            return flat[:, : self.states].view(batch, NUM_ORIENTATIONS, *self.grid_shape)
+            seen = thumbnails(frames)  # (B, D)
+            values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
+            for world in range(views.views.shape[0]):  # one product per world
+                rows = (views.world == world).nonzero().squeeze(1)
+                values[rows] = similarity_likelihood(seen[rows] @ views.views[world, :-1].T, self.sharpness)
+            state = views.state[views.world]  # (B, R)
+            flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
+            return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
