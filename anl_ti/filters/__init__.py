@@ -1,0 +1,1 @@
+"""Bayes filters behind the Filter interface: reset(env, likelihood) -> belief, step(belief, actions, likelihood, env) -> belief."""

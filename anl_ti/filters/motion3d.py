@@ -1,0 +1,156 @@
+"""The Maze3D motion model as per-cell transition stencils (see kernels/filter3d.py for the taps).
+
+FORWARD in `anl_ti.envs.maze3d.Maze3D.step`: a step of `step_length` cells along
+the orientation plus Gaussian noise of sd `step_noise` of the step along and
+across, from a position uniform over the part of the cell where the agent's disc
+fits (`random_start`), swept to its first wall contact (`sweep`: no sliding).
+Where a cell's mass ends depends only on the walls of its 3 x 4 neighbourhood in
+the frame of the motion, its pattern (2^11 of them), so stencils are computed
+per pattern by quadrature (`kernels.filter3d.motion_stencils`) and cached for
+the process: a batch of new worlds only computes the patterns never seen before.
+
+Quadrature (`Quadrature`): a start_points^2 midpoint grid over the cell (points where the disc
+does not fit are dropped) times noise_nodes^2 nodes over the two noise components, each at the
+midpoints of noise_nodes equal-probability bins (Gauss-Hermite does worse: the
+tap is a step function of the noise). Its error against the closed form in the
+open is about 1e-3 per tap or less (tests/test_filter3d.py); the sampled-move
+test bounds it near walls.
+"""
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+import torch
+
+from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL
+from anl_ti.errors import AnlError
+from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS, NEIGHBOURHOOD, TAPS, motion_stencils
+
+# Noise beyond this many sd (probability < 1e-8) may leave the 3x3 stencil window.
+NOISE_SPAN = 6.0
+# Row 0 of every stencil table: a state that does not move (a wall cell).
+NO_MOVE = 0
+# Pattern codes fit int16 indices: 2^11 patterns plus the no-move row.
+INDEX_DTYPE = torch.int16
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    """Resolution of the stencil quadrature: start points per cell side, noise nodes per component."""
+    start_points: int = 40
+    noise_nodes: int = 16
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    step_length: float = 1.0  # cells per FORWARD
+    step_noise: float = 0.05  # sd of each displacement component, as a share of the step
+    agent_radius: float = 0.25  # cells
+    quadrature: Quadrature = Quadrature()
+
+    def __post_init__(self):
+        reach = self.step_length * (1.0 + NOISE_SPAN * self.step_noise)
+        drift = self.step_length * NOISE_SPAN * self.step_noise
+        if not (0 < self.agent_radius < 0.5 and self.step_noise >= 0
+                and self.step_length * (1.0 - NOISE_SPAN * self.step_noise) > 0
+                and reach + self.agent_radius < max(ALONG_TAPS) and drift + self.agent_radius < max(ACROSS_TAPS)):
+            raise AnlError(
+                f"the 3x3 motion stencil needs a step of about one cell with small noise and a radius in (0, 0.5); "
+                f"got step {self.step_length}, noise {self.step_noise}, radius {self.agent_radius}"
+            )
+
+    @classmethod
+    def of_env(cls, env) -> "MotionModel":
+        """The motion model of an env's config (a Maze3DConfig), or the default one if it has none."""
+        config = getattr(env, "config", None)
+        if config is None or not hasattr(config, "step_noise"):
+            return cls()
+        return cls(config.step_length, config.step_noise, config.agent_radius)
+
+
+_stencil_cache: dict[tuple[MotionModel, int], np.ndarray] = {}
+
+
+def noise_nodes(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(G,) standard normal quantiles at the midpoints of G equal-probability bins, and their weights."""
+    normal = NormalDist()
+    nodes = np.array([normal.inv_cdf((k + 0.5) / count) for k in range(count)])
+    return nodes, np.full(count, 1.0 / count)
+
+
+def pattern_stencils(patterns: np.ndarray, model: MotionModel) -> np.ndarray:
+    """(P, 9) float64 tap probabilities of the given (P,) pattern codes (cached per model and pattern)."""
+    patterns = np.asarray(patterns, dtype=np.int64).reshape(-1)
+    missing = np.array(sorted({int(p) for p in patterns if (model, int(p)) not in _stencil_cache}), dtype=np.int32)
+    if len(missing):
+        nodes, weights = noise_nodes(model.quadrature.noise_nodes)
+        starts = model.quadrature.start_points ** 2
+        tap_mass = np.zeros(len(missing) * starts * TAPS)
+        fits = np.zeros(len(missing) * starts)
+        motion_stencils(
+            missing, nodes, weights, tap_mass, fits,
+            model.quadrature.start_points, model.step_length, model.step_noise, model.agent_radius,
+        )
+        tap_mass = tap_mass.reshape(len(missing), starts, TAPS).sum(axis=1)
+        fitted = fits.reshape(len(missing), starts).sum(axis=1)
+        stencils = tap_mass / fitted[:, None]
+        stencils /= stencils.sum(axis=1, keepdims=True)  # quadrature weights sum to 1 up to rounding
+        for code, stencil in zip(missing, stencils):
+            _stencil_cache[(model, int(code))] = stencil
+    return np.stack([_stencil_cache[(model, int(p))] for p in patterns]) if len(patterns) else np.zeros((0, TAPS))
+
+
+def tap_offsets(orientation: int) -> list[tuple[int, int]]:
+    """(d_row, d_col) of the 9 taps for one orientation, in tap order."""
+    a_row, a_col = ORIENTATION_STEP[orientation]
+    p_row, p_col = ORIENTATION_STEP[(orientation - 1) % NUM_ORIENTATIONS]  # to the right of the motion
+    return [(i * p_row + j * a_row, i * p_col + j * a_col) for i in ACROSS_TAPS for j in ALONG_TAPS]
+
+
+def neighbourhood_offsets(orientation: int) -> list[tuple[int, int]]:
+    """(d_row, d_col) of the pattern's cells for one orientation, in bit order."""
+    a_row, a_col = ORIENTATION_STEP[orientation]
+    p_row, p_col = ORIENTATION_STEP[(orientation - 1) % NUM_ORIENTATIONS]
+    return [(i * p_row + j * a_row, i * p_col + j * a_col) for i, j in NEIGHBOURHOOD]
+
+
+def pattern_codes(occupancy: np.ndarray) -> np.ndarray:
+    """(B, 4, H, W) int32 pattern code of every state (cells outside the map count as walls)."""
+    count, height, width = occupancy.shape
+    pad = max(max(abs(v) for v in ACROSS_TAPS), max(ALONG_TAPS))
+    walls = np.pad(occupancy == WALL, ((0, 0), (pad, pad), (pad, pad)), constant_values=True)
+    codes = np.zeros((count, NUM_ORIENTATIONS, height, width), dtype=np.int32)
+    for o in range(NUM_ORIENTATIONS):
+        for bit, (d_row, d_col) in enumerate(neighbourhood_offsets(o)):
+            shifted = walls[:, pad + d_row: pad + d_row + height, pad + d_col: pad + d_col + width]
+            codes[:, o] |= shifted.astype(np.int32) << bit
+    return codes
+
+
+@dataclass(frozen=True)
+class MotionStencil:
+    """The FORWARD transition of B worlds: a stencil table and every state's row in it."""
+    pattern_index: torch.Tensor  # (B, 4, H, W) int16, NO_MOVE on walls
+    stencils: torch.Tensor  # (P + 1, 9) float32, row NO_MOVE all zero
+    stencils64: torch.Tensor  # (P + 1, 9) float64, the same table for float64 beliefs
+
+    def table(self, dtype: torch.dtype) -> torch.Tensor:
+        return self.stencils64 if dtype == torch.float64 else self.stencils
+
+    def dense(self, b: int) -> np.ndarray:
+        """(4, H, W, 9) float64 tap weights of every state of environment b (for references and tests)."""
+        return self.stencils64.numpy()[self.pattern_index[b].numpy().astype(np.int64)]
+
+
+def build_motion_stencil(occupancy: np.ndarray, model: MotionModel) -> MotionStencil:
+    """The stencil of every state of (B, H, W) uint8 worlds."""
+    occupancy = np.asarray(occupancy)
+    codes = pattern_codes(occupancy)  # (B, 4, H, W)
+    free = np.broadcast_to((occupancy != WALL)[:, None], codes.shape)
+    unique, inverse = np.unique(codes[free], return_inverse=True)
+    index = np.full(codes.shape, NO_MOVE, dtype=np.int16)
+    index[free] = inverse.reshape(-1) + 1
+    table = np.zeros((len(unique) + 1, TAPS))
+    table[1:] = pattern_stencils(unique, model)
+    table64 = torch.from_numpy(table)
+    return MotionStencil(torch.from_numpy(index), table64.float(), table64)
