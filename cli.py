@@ -254,6 +254,27 @@ def bench_filter(episodes, as_json):
     _print_result(result, as_json, _format_filter_bench(result))
 
 
+def _format_filter3d_bench(result: dict) -> str:
+    return "\n".join(
+        f"filter3d B={row['batch']}: FORWARD {row['forward_ms']:.2f} ms, mixed actions {row['mixed_ms']:.2f} ms, "
+        f"torch copy {row['copy_ms']:.2f} ms: x{row['forward_ratio_to_copy']:.1f} / x{row['mixed_ratio_to_copy']:.1f} "
+        f"the floor; prepare {row['prepare_seconds_per_world'] * 1e3:.1f} ms/world"
+        for row in result["filter3d"]
+    )
+
+
+@bench.command(name="filter3d")
+@click.option("--batch", "batches", type=int, multiple=True, help="environments per step (repeatable; default 64, 256)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_filter3d(batches, as_json):
+    """The fused Maze3D filter step against a torch memory copy of the belief."""
+    from anl_ti.bench.filter3d import DEFAULT_BATCHES, Filter3DBenchConfig, bench_filter3d as run_bench
+
+    result = run_bench(Filter3DBenchConfig(batches=tuple(batches) or DEFAULT_BATCHES))
+    _print_result(result, as_json, _format_filter3d_bench(result))
+
+
 def _format_render_bench(result: dict) -> str:
     return "\n".join(
         f"render B={row['batch']}: taichi {row['taichi_frames_per_second']:.0f} frames/s, "

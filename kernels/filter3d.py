@@ -61,14 +61,6 @@ def step_of(orientation):
 
 
 @ti.func
-def tap_offset(orientation, across, along):
-    """(d_row, d_col) of a tap: `along` cells ahead, `across` cells to the right of the motion."""
-    a_row, a_col = step_of(orientation)
-    p_row, p_col = step_of((orientation + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS)
-    return across * p_row + along * a_row, across * p_col + along * a_col
-
-
-@ti.func
 def source_orientation(orientation, action):
     """The orientation plane whose mass a turn brings into `orientation`."""
     result = orientation
@@ -201,16 +193,15 @@ def motion_stencils(
 
 @ti.func
 def moved_in(belief: ti.template(), pattern_index: ti.template(), stencils: ti.template(),
-             base, o, row, col, height, width, zero: ti.template()):
-    """Mass FORWARD brings into (o, row, col): each tap's source cell times its weight for that tap."""
-    plane = height * width
+             plane_base, row, col, height, width, a_row, a_col, p_row, p_col, zero: ti.template()):
+    """Mass FORWARD brings into (row, col) of the plane at plane_base whose motion is (a_row, a_col)
+    and whose right is (p_row, p_col): each tap's source cell times its weight for that tap."""
     value = zero
     for across, along in ti.static(ti.ndrange(ACROSS_COUNT, ALONG_COUNT)):
-        d_row, d_col = tap_offset(o, across - 1, along)
-        source_row = row - d_row
-        source_col = col - d_col
+        source_row = row - (across - 1) * p_row - along * a_row
+        source_col = col - (across - 1) * p_col - along * a_col
         if 0 <= source_row < height and 0 <= source_col < width:
-            source = base + o * plane + source_row * width + source_col
+            source = plane_base + source_row * width + source_col
             pattern = ti.cast(pattern_index[source], ti.i32)
             value += belief[source] * stencils[pattern * TAPS + across * ALONG_COUNT + along]
     return value
@@ -227,14 +218,21 @@ def transition(
     for b in actions:
         action = actions[b]
         base = b * states
-        for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, width):
-            cell = row * width + col
-            value = ti.cast(0.0, dtype)
-            if action == TURN_LEFT or action == TURN_RIGHT:
-                value = belief[base + source_orientation(o, action) * plane + cell]
-            else:
-                value = moved_in(belief, pattern_index, stencils, base, o, row, col, height, width, ti.cast(0.0, dtype))
-            belief_bar[base + o * plane + cell] = value
+        for o in range(NUM_ORIENTATIONS):
+            plane_base = base + o * plane
+            source_base = base + source_orientation(o, action) * plane
+            a_row, a_col = step_of(o)
+            p_row, p_col = step_of((o + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS)
+            for row in range(height):
+                for col in range(width):
+                    cell = row * width + col
+                    value = ti.cast(0.0, dtype)
+                    if action == TURN_LEFT or action == TURN_RIGHT:
+                        value = belief[source_base + cell]
+                    else:
+                        value = moved_in(belief, pattern_index, stencils, plane_base, row, col, height, width,
+                                         a_row, a_col, p_row, p_col, ti.cast(0.0, dtype))
+                    belief_bar[plane_base + cell] = value
 
 
 @ti.kernel
@@ -249,21 +247,26 @@ def transition_adjoint(
     for b in actions:
         action = actions[b]
         base = b * states
-        for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, width):
-            cell = row * width + col
-            value = ti.cast(0.0, dtype)
-            if action == TURN_LEFT or action == TURN_RIGHT:
-                value = grad_bar[base + turned(o, action) * plane + cell]
-            else:
-                pattern = ti.cast(pattern_index[base + o * plane + cell], ti.i32)
-                for across, along in ti.static(ti.ndrange(ACROSS_COUNT, ALONG_COUNT)):
-                    d_row, d_col = tap_offset(o, across - 1, along)
-                    target_row = row + d_row
-                    target_col = col + d_col
-                    if 0 <= target_row < height and 0 <= target_col < width:
-                        weight = stencils[pattern * TAPS + across * ALONG_COUNT + along]
-                        value += weight * grad_bar[base + o * plane + target_row * width + target_col]
-            grad_belief[base + o * plane + cell] = value
+        for o in range(NUM_ORIENTATIONS):
+            plane_base = base + o * plane
+            target_base = base + turned(o, action) * plane
+            a_row, a_col = step_of(o)
+            p_row, p_col = step_of((o + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS)
+            for row in range(height):
+                for col in range(width):
+                    cell = row * width + col
+                    value = ti.cast(0.0, dtype)
+                    if action == TURN_LEFT or action == TURN_RIGHT:
+                        value = grad_bar[target_base + cell]
+                    else:
+                        pattern = ti.cast(pattern_index[plane_base + cell], ti.i32)
+                        for across, along in ti.static(ti.ndrange(ACROSS_COUNT, ALONG_COUNT)):
+                            target_row = row + (across - 1) * p_row + along * a_row
+                            target_col = col + (across - 1) * p_col + along * a_col
+                            if 0 <= target_row < height and 0 <= target_col < width:
+                                weight = stencils[pattern * TAPS + across * ALONG_COUNT + along]
+                                value += weight * grad_bar[plane_base + target_row * width + target_col]
+                    grad_belief[plane_base + cell] = value
 
 
 # ---------------------------------------------------------------- fused step
@@ -288,17 +291,24 @@ def filter_step(
         base = b * states
         map_base = b * plane
         total = 0.0
-        for o, row, col in ti.ndrange(NUM_ORIENTATIONS, height, width):
-            cell = row * width + col
-            value = 0.0
-            if occupancy[map_base + cell] != WALL:
-                if action == TURN_LEFT or action == TURN_RIGHT:
-                    value = belief[base + source_orientation(o, action) * plane + cell]
-                else:
-                    value = moved_in(belief, pattern_index, stencils, base, o, row, col, height, width, 0.0)
-                value *= likelihood[base + o * plane + cell]
-            new_belief[base + o * plane + cell] = value
-            total += value
+        for o in range(NUM_ORIENTATIONS):
+            plane_base = base + o * plane
+            source_base = base + source_orientation(o, action) * plane
+            a_row, a_col = step_of(o)
+            p_row, p_col = step_of((o + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS)
+            for row in range(height):
+                for col in range(width):
+                    cell = row * width + col
+                    value = 0.0
+                    if occupancy[map_base + cell] != WALL:
+                        if action == TURN_LEFT or action == TURN_RIGHT:
+                            value = belief[source_base + cell]
+                        else:
+                            value = moved_in(belief, pattern_index, stencils, plane_base, row, col, height, width,
+                                             a_row, a_col, p_row, p_col, 0.0)
+                        value *= likelihood[plane_base + cell]
+                    new_belief[plane_base + cell] = value
+                    total += value
         if total <= 0.0:
             for i in range(states):
                 value = 0.0

@@ -1,15 +1,18 @@
+import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 import torch
+from click.testing import CliRunner
 
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.envs.maze3d import disc_hits_wall, sweep
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D, MotionTransition, correct
 from anl_ti.filters.motion3d import MotionModel, Quadrature, pattern_stencils, tap_offsets
+from cli import main
 from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS
 
 MODEL = MotionModel()
@@ -298,3 +301,10 @@ def test_bad_input_is_one_line():
         filt.step(torch.zeros(1, 4, 3, 3), [3], torch.zeros(1, 4, 3, 3))
     with pytest.raises(AnlError):
         filt.step(torch.zeros(2, 4, 3, 3), [0, 0], torch.zeros(2, 4, 3, 3))
+
+
+def test_bench_cli_prints_one_json_object():
+    result = CliRunner().invoke(main, ["bench", "filter3d", "--batch", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    (row,) = json.loads(result.output)["filter3d"]
+    assert row["batch"] == 1 and row["forward_ratio_to_copy"] > 0 and row["copy_ms"] > 0
