@@ -5,15 +5,113 @@ stdout as one line (or one JSON object with --json); errors go to stderr as one
 line with exit code 2.
 """
 import contextlib
+import errno
 import functools
-import json
+import math
+import os
 import sys
+from pathlib import Path
 
 import click
 
+from anl_ti import limits
+from anl_ti.datasets import TEST_SET_SIZE
 from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
+CLOSED_PIPE = 1  # what click returns for a closed stdout; nothing is printed
+
+
+class _FiniteFloat(click.FloatRange):
+    """A FloatRange that also refuses nan (which passes every comparison with a bound)."""
+
+    name = "finite float"
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return number
+
+
+class _OddSize(click.IntRange):
+    """A map size: odd, in a range."""
+
+    name = "odd integer"
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if number % 2 == 0:
+            self.fail(f"{number} is even; maze sizes are odd", param, ctx)
+        return number
+
+
+SEED = click.IntRange(0, limits.SEED_MAX)
+MAZE_SIZE = _OddSize(limits.MAZE_SIZE_MIN, limits.MAZE_SIZE_MAX)
+TRAIN_SIZE = _OddSize(limits.TRAIN_SIZE_MIN, limits.MAZE_SIZE_MAX)
+EPISODE_LENGTH = click.IntRange(1, limits.EPISODE_LENGTH_MAX)
+TEST_EPISODES = click.IntRange(1, TEST_SET_SIZE)  # episodes drawn from a shipped test set
+POSITIVE = click.IntRange(min=1)
+MINUTES = _FiniteFloat(0, limits.MINUTES_MAX, min_open=True)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _release_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of a dead stdout stays silent."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # not a real file (CliRunner's stream)
+        pass
+
+
+def _output_failed(exc: OSError) -> int:
+    """stdout could not be written: silent for a closed pipe (as Unix tools are), one line otherwise."""
+    _release_stdout()
+    if exc.errno == errno.EPIPE:
+        return CLOSED_PIPE
+    where = f"{exc.filename}: " if exc.filename else ""
+    click.echo(f"anl: error: {where}cannot write the output ({exc.strerror or exc})", err=True)
+    return USAGE_ERROR
+
+
+class _Anl(click.Group):
+    """The `anl` group: every error is one line on stderr with exit code 2, click's usage errors
+    included; a full device is one line too, and a closed pipe ends silently."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+            code = code if isinstance(code, int) else 0  # click.Exit gives its code, a command None
+        except click.UsageError as exc:
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+            click.echo(f"anl: error: {_one_line(exc.format_message())}{hint}", err=True)
+            code = USAGE_ERROR
+        except click.ClickException as exc:
+            click.echo(f"anl: error: {_one_line(exc.format_message())}", err=True)
+            code = USAGE_ERROR
+        except click.Abort:
+            click.echo("Aborted!", err=True)
+            code = 1
+        except SystemExit as exc:
+            code = exc.code
+        except OSError as exc:
+            code = _output_failed(exc)
+        try:
+            sys.stdout.flush()
+        except OSError as exc:
+            code = _output_failed(exc)
+        except ValueError:  # stdout already closed
+            pass
+        sys.exit(code)
 
 
 def _fails_cleanly(command):
@@ -31,7 +129,14 @@ def _fails_cleanly(command):
 
 
 def _print_result(result: dict, as_json: bool, line: str) -> None:
-    click.echo(json.dumps(result) if as_json else line)
+    click.echo(limits.to_json(result) if as_json else line)
+
+
+def _figure(value, spec: str) -> str:
+    """A figure for the one-line output; `-` where it does not exist (None, NaN)."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return format(value, spec)
 
 
 @contextlib.contextmanager
@@ -44,21 +149,24 @@ def _progress_bar(length: int, label: str, as_json: bool):
         yield bar.update
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=_Anl, context_settings={"help_option_names": ["-h", "--help"]})
 def main():
     """Active Neural Localization: simulators, baselines, training, evaluation."""
 
 
 @main.command()
 @click.argument("env", type=click.Choice(["maze2d"]))
-@click.option("-m", "size", type=int, default=7, show_default=True, help="map size (odd)")
-@click.option("-n", "count", type=int, default=1000, show_default=True, help="number of mazes")
+@click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
+@click.option("-n", "count", type=POSITIVE, default=1000, show_default=True,
+              help="number of mazes (as many as fit in the available memory)")
 @click.option("--generator", type=click.Choice(["eller", "kruskal"]), default="eller", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .npy file")
 @_fails_cleanly
 def mazes(env, size, count, generator, seed, output):
     """Write a set of seeded mazes in the original release's format."""
+    limits.check_memory(limits.maze_set_bytes(size, count), f"{count} mazes of {size}x{size}")
+    limits.check_output_path(output, "maze file")
     from anl_ti.maze import generate_maze_set, save_maze_set
 
     maze_set = generate_maze_set(size, count, generator, seed)
@@ -67,34 +175,38 @@ def mazes(env, size, count, generator, seed, output):
 
 
 def _format_eval_line(result: dict) -> str:
-    ceiling = f" ceiling={result['ceiling']:.4f}" if "ceiling" in result else ""
+    ceiling = f" ceiling={_figure(result['ceiling'], '.4f')}" if "ceiling" in result else ""
     return (
         f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "
         f"episodes={result['episodes']} acc={result['acc']:.3f} acc_argmax={result['acc_argmax']:.3f} "
-        f"steps={result['mean_steps']:.2f} time={result['seconds']:.2f}s{ceiling}"
+        f"steps={_figure(result['mean_steps'], '.2f')} time={result['seconds']:.2f}s{ceiling}"
     )
 
 
 @main.command(name="eval")
 @click.argument("env", type=click.Choice(["maze2d"]))
-@click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
-@click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
+@click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
 @click.option("--method", default="anl", show_default=True,
               help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal")
 @click.option("--mazes", "mazes_file", type=str, default=None, help="maze file (default: the shipped test set)")
 @click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
-@click.option("--lookahead", type=int, default=None, help="AML n_l: planned sequence length (--method aml)")
-@click.option("--greedy", type=int, default=None, help="AML n_g: actions taken per plan (--method aml)")
-@click.option("--max-states", type=int, default=None, help="AML n_m: plan once at most this many states (--method aml)")
+@click.option("--lookahead", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_l: planned sequence length (--method aml)")
+@click.option("--greedy", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_g: actions taken per plan (--method aml)")
+@click.option("--max-states", type=click.IntRange(1, limits.MAX_STATES_MAX), default=None, help="AML n_m: plan once at most this many states (--method aml)")
 @click.option("--ties", type=click.Choice(["lookahead", "random"]), default=None,
               help="AML tie-break: one action further, then random (default), or random only (--method aml)")
-@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-n", "episodes", type=POSITIVE, default=1000, show_default=True, help="episodes (at most the maze set's)")
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahead, greedy, max_states, ties, episodes,
              seed, as_json):
     """Evaluate a localization method on a maze set."""
+    memory = limits.eval_bytes(size, episode_length, episodes)
+    if method == "aml":
+        memory += limits.aml_plan_bytes(lookahead or 1, max_states or 1, size)
+    limits.check_memory(memory, f"eval m={size} l={episode_length}")
     from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
 
     request = Maze2DEvalRequest(
@@ -107,9 +219,10 @@ def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahea
 
 @main.command()
 @click.argument("env", type=click.Choice(["maze2d"]))
-@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per cell")
-@click.option("--methods", type=str, default=None, help="comma-separated rows (default: all this checkout can run)")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True, help="episodes per cell")
+@click.option("--methods", type=str, default=None,
+              help="comma-separated rows, each once (default: all this checkout can run)")
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--out", "output", type=click.Path(dir_okay=False), default="maze2d-table.md", show_default=True,
               help="Markdown file; the CSV goes beside it")
 @_fails_cleanly
@@ -139,13 +252,16 @@ def table(env, episodes, methods, seed, output):
 
 @main.command()
 @click.argument("env", type=click.Choice(["maze3d"]))
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--landmarks", type=int, default=10, show_default=True, help="0, 5 or 10")
 @click.option("--unseen-textures", is_flag=True, help="landmark textures from the unseen split")
 @click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
 @_fails_cleanly
 def render(env, seed, landmarks, unseen_textures, output):
     """Write a sheet: the top-down map and first-person frames at a few poses."""
+    if Path(output).suffix.lower() != ".png":
+        raise AnlError(f"{output}: the sheet is written as PNG; give a .png file name")
+    limits.check_output_path(output, "sheet")
     from anl_ti.render.sheet import SheetConfig, write_sheet
 
     textures = "unseen" if unseen_textures else "seen"
@@ -155,8 +271,8 @@ def render(env, seed, landmarks, unseen_textures, output):
 
 def _format_progress(figures: dict) -> str:
     return (
-        f"steps={figures['steps']} steps/s={figures['steps_per_second']:.0f} "
-        f"train_acc={figures['train_acc']:.3f} best_val={figures['best_validation_acc']:.3f} "
+        f"steps={figures['steps']} steps/s={_figure(figures['steps_per_second'], '.0f')} "
+        f"train_acc={_figure(figures['train_acc'], '.3f')} best_val={_figure(figures['best_validation_acc'], '.3f')} "
         f"elapsed={figures['seconds'] / 60:.1f}min"
     )
 
@@ -172,7 +288,8 @@ def _training_reporter():
             click.echo(
                 ("\n" if on_terminal else "")
                 + f"validation acc={figures['validation_acc']:.3f} best={figures['best_validation_acc']:.3f} "
-                f"steps={figures['steps']} steps/s={figures['steps_per_second']:.0f} elapsed={figures['seconds'] / 60:.1f}min",
+                f"steps={figures['steps']} steps/s={_figure(figures['steps_per_second'], '.0f')} "
+                f"elapsed={figures['seconds'] / 60:.1f}min",
                 err=True,
             )
 
@@ -181,41 +298,60 @@ def _training_reporter():
 
 @main.command()
 @click.argument("env", type=click.Choice(["maze2d"]))
-@click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
-@click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
-@click.option("-j", "workers", type=int, default=2, show_default=True, help="worker processes")
-@click.option("--envs", "envs_per_worker", type=int, default=32, show_default=True, help="environments per worker")
-@click.option("--minutes", type=float, default=None, help="wall-clock budget")
-@click.option("--steps", type=int, default=None, help="environment-step budget")
-@click.option("--lr", "learning_rate", type=float, default=1e-3, show_default=True, help="Adam learning rate")
+@click.option("-m", "size", type=TRAIN_SIZE, default=7, show_default=True,
+              help="map size (odd; 5x5 has too few designs to hold out a validation set)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
+@click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
+              help="worker processes")
+@click.option("--envs", "envs_per_worker", type=POSITIVE, default=32, show_default=True,
+              help="environments per worker (as many as fit in the available memory)")
+@click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget")
+@click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
+@click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=1e-3,
+              show_default=True, help="Adam learning rate")
 @click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
-@click.option("--teacher-minutes", type=float, default=10.0, show_default=True, help="minutes of imitation before A3C")
+@click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
-@click.option("--eval-every", "eval_every_seconds", type=float, default=60.0, show_default=True, help="seconds between validations")
-@click.option("--validation", "validation_episodes", type=int, default=500, show_default=True, help="validation episodes")
-@click.option("-o", "output", type=click.Path(dir_okay=False), default=None, help="checkpoint (default: checkpoints/maze2d-mM-lL.pt)")
+@click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
+              default=60.0, show_default=True, help="seconds between validations")
+@click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=500,
+              show_default=True, help="validation episodes")
+@click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
+              help="checkpoint (default: maze2d-mM-lL.pt in the current directory); its log goes beside it as .csv")
 @click.option("--resume", is_flag=True, help="continue the run saved in -o")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, teacher, teacher_minutes,
           bf16, eval_every_seconds,
           validation_episodes, output, resume, seed, as_json):
     """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
+    if steps is None and minutes is None:
+        raise AnlError("give a budget: --minutes T or --steps N")
+    limits.check_memory(limits.training_bytes(size, episode_length, workers, envs_per_worker),
+                        f"training m={size} with {workers} workers of {envs_per_worker} environments")
+    limits.check_memory(limits.eval_bytes(size, episode_length, validation_episodes),
+                        f"{validation_episodes} validation episodes")
     from anl_ti.train.a3c import TrainConfig, train as run_training
-    from anl_ti.models.checkpoint import default_checkpoint_path
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR
 
+    if output is None:
+        output = f"maze2d-m{size}-l{episode_length}.pt"
+        if Path(output).resolve().parent == CHECKPOINT_DIR:
+            raise AnlError(f"{output} is a shipped checkpoint's name in {CHECKPOINT_DIR}; "
+                           "name it with -o to write there")
     config = TrainConfig(
-        size=size, episode_length=episode_length, output=output or str(default_checkpoint_path(size, episode_length)),
+        size=size, episode_length=episode_length, output=output,
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
         teacher=teacher, teacher_minutes=teacher_minutes, bf16=bf16, eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
     )
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
-    cpu_rate = "-" if result.steps_per_cpu_second is None else f"{result.steps_per_cpu_second:.0f}"
+    measured = "" if result.best_validation_episodes is None else f" (on {result.best_validation_episodes} validation episodes)"
     line = (
-        f"{env} m={size} l={episode_length} steps={result.steps} steps/s={result.steps_per_second:.0f} "
-        f"steps/cpu-s/worker={cpu_rate} best_val_acc={result.best_validation_acc:.3f} "
+        f"{env} m={size} l={episode_length} steps={result.steps} steps/s={_figure(result.steps_per_second, '.0f')} "
+        f"steps/cpu-s/worker={_figure(result.steps_per_cpu_second, '.0f')} "
+        f"best_val_acc={_figure(result.best_validation_acc, '.3f')}{measured} "
         f"time={result.seconds / 60:.1f}min -> {result.output}"
     )
     _print_result(figures, as_json, line)
@@ -243,7 +379,7 @@ def _format_filter_bench(result: dict) -> str:
 
 
 @bench.command(name="filter")
-@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per setting")
+@click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True, help="episodes per setting")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def bench_filter(episodes, as_json):
@@ -264,11 +400,14 @@ def _format_render_bench(result: dict) -> str:
 
 
 @bench.command(name="render")
-@click.option("--batch", "batches", type=int, multiple=True, help="frames per launch (repeatable; default 1, 64, 1024)")
+@click.option("--batch", "batches", type=click.IntRange(1, limits.RENDER_BATCH_MAX), multiple=True,
+              help="frames per launch (repeatable; default 1, 64, 1024)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def bench_render(batches, as_json):
     """Frames/s of the Taichi ray caster and of the NumPy reference, side by side."""
+    for batch in batches:
+        limits.check_memory(limits.frames_bytes(batch), f"a batch of {batch} frames")
     from anl_ti.bench.render import DEFAULT_BATCHES, RenderBenchConfig, bench_render as run_bench
 
     result = run_bench(RenderBenchConfig(batches=tuple(batches) or DEFAULT_BATCHES))
@@ -289,8 +428,9 @@ def _format_optimal_bench(result: dict) -> str:
 
 
 @bench.command(name="optimal")
-@click.option("-n", "episodes", type=int, default=1000, show_default=True, help="episodes per setting")
-@click.option("--setting", "settings", type=(int, int), multiple=True, help="M L (repeatable; default all six)")
+@click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True, help="episodes per setting")
+@click.option("--setting", "settings", type=(int, EPISODE_LENGTH), multiple=True,
+              help="M L: a shipped test set's size (7, 15, 21) and an episode length (repeatable; default all six)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def bench_optimal(episodes, settings, as_json):

@@ -12,7 +12,7 @@ import numpy as np
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, WALL
 from anl_ti.errors import AnlError
-from anl_ti.fileio import atomic_write
+from anl_ti.fileio import atomic_write, check_input_file
 
 GENERATORS = ("kruskal", "eller")
 
@@ -21,6 +21,8 @@ ELLER_JOIN_RIGHT = 2.0 / 3.0
 ELLER_OPEN_DOWN = 1.0 / 3.0
 
 POSE_COLUMNS = 3  # row, col, orientation after the flattened design
+NPY_MAGIC = b"\x93NUMPY"  # how every .npy file begins
+ZIP_MAGIC = b"PK\x03\x04"  # an .npz archive (or a torch checkpoint)
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,7 @@ class MazeSet:
 
 
 def _check_size(m: int) -> None:
-    if m < 5 or m % 2 == 0:
+    if not isinstance(m, (int, np.integer)) or m < 5 or m % 2 == 0:
         raise AnlError(f"maze size must be odd and at least 5, got {m}")
 
 
@@ -145,6 +147,9 @@ def generate_maze_set(m: int, count: int, generator: str, seed: int) -> MazeSet:
     """`count` seeded (design, start pose) pairs."""
     if count < 1:
         raise AnlError(f"the number of mazes must be positive, got {count}")
+    _check_size(m)
+    if generator not in GENERATORS:
+        raise AnlError(f"unknown maze generator '{generator}' (choose from {', '.join(GENERATORS)})")
     rng = np.random.default_rng(seed)
     designs = np.empty((count, m, m), dtype=np.uint8)
     starts = np.empty((count, POSE_COLUMNS), dtype=np.int64)
@@ -173,6 +178,24 @@ def has_wall_border(designs: np.ndarray) -> bool:
     )
 
 
+def reachable_cells(designs: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """(B, H, W) bool: the free cells connected to each map's cell (B, 2) (row, col) by moves between
+    neighbouring free cells, that is the cells an agent there can reach (and could have started from)."""
+    free = np.asarray(designs) == FREE  # (B, H, W)
+    reach = np.zeros_like(free)
+    reach[np.arange(len(free)), cells[:, 0], cells[:, 1]] = True
+    while True:
+        grown = reach.copy()
+        grown[:, 1:, :] |= reach[:, :-1, :]
+        grown[:, :-1, :] |= reach[:, 1:, :]
+        grown[:, :, 1:] |= reach[:, :, :-1]
+        grown[:, :, :-1] |= reach[:, :, 1:]
+        grown &= free
+        if np.array_equal(grown, reach):
+            return reach
+        reach = grown
+
+
 def _validate_row(path: str, k: int, design: np.ndarray, pose: np.ndarray) -> None:
     where = f"{path}: row {k}"
     m = design.shape[0]
@@ -191,7 +214,9 @@ def _validate_row(path: str, k: int, design: np.ndarray, pose: np.ndarray) -> No
 
 def maze_set_from_array(array: np.ndarray, source: str = "<array>") -> MazeSet:
     """Validate an array of the original layout; errors name the source and row."""
-    if array.ndim != 2 or array.shape[0] < 1:
+    if array.ndim == 2 and array.shape[0] == 0:
+        raise AnlError(f"{source}: holds no mazes (0 rows)")
+    if array.ndim != 2:
         raise AnlError(f"{source}: expected a 2-D array (K, m*m + 3), got shape {array.shape}")
     cells = array.shape[1] - POSE_COLUMNS
     m = int(round(np.sqrt(max(cells, 0))))
@@ -214,17 +239,32 @@ def maze_set_from_array(array: np.ndarray, source: str = "<array>") -> MazeSet:
     return MazeSet(designs, poses.astype(np.int64))
 
 
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def load_maze_set(path: str | Path, expected_size: int | None = None) -> MazeSet:
     """Read and validate a maze file; every problem is one AnlError line."""
     source = str(path)
-    if not Path(path).is_file():
-        raise AnlError(f"{source}: no such maze file")
+    check_input_file(path, "maze file")
+    with open(path, "rb") as f:
+        head = f.read(len(NPY_MAGIC))
+    if head.startswith(ZIP_MAGIC):
+        raise AnlError(f"{source}: a zip archive (.npz or a checkpoint); a maze file is one .npy array")
+    if not head.startswith(NPY_MAGIC):
+        kind = "it is empty" if not head else "no NumPy header: a text file or another format"
+        raise AnlError(f"{source}: not a readable .npy file ({kind}); a maze file is a NumPy .npy array")
     try:
         array = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise AnlError(f"{source}: not a readable .npy file ({exc})") from None
-    if not np.issubdtype(array.dtype, np.number):
-        raise AnlError(f"{source}: expected a numeric array, got {array.dtype}")
+    except ValueError as exc:
+        if "pickled" in str(exc):
+            raise AnlError(f"{source}: contains pickled (object) data; a maze file is a numeric array") from None
+        raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
+    except (OSError, EOFError) as exc:
+        raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
+    if array.dtype.kind not in "biuf":
+        raise AnlError(f"{source}: expected a real (integer or float) array, got {array.dtype}")
     mazes = maze_set_from_array(np.asarray(array, dtype=np.float64), source)
     if expected_size is not None and mazes.size != expected_size:
         raise AnlError(f"{source}: mazes are {mazes.size}x{mazes.size}, but -m {expected_size} was given")

@@ -8,7 +8,8 @@ from typing import Callable
 
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
-from anl_ti.fileio import atomic_write
+from anl_ti.fileio import write_together
+from anl_ti.limits import check_output_path
 from anl_ti.methods.registry import BUILDERS
 from anl_ti.models.checkpoint import default_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, MAZE2D_SETTINGS, MAZE2D_TABLE
@@ -56,6 +57,9 @@ def check_methods(methods: tuple[str, ...]) -> None:
     unknown = [name for name in methods if name not in BUILDERS and name != CHECKPOINT_METHOD]
     if unknown:
         raise AnlError(f"unknown method '{unknown[0]}' (choose from {', '.join(sorted(set(BUILDERS) | {CHECKPOINT_METHOD}))})")
+    repeated = [name for k, name in enumerate(methods) if name in methods[:k]]
+    if repeated:
+        raise AnlError(f"method '{repeated[0]}' is given twice; each row once")
 
 
 def _skip_reason(method: str, size: int, length: int) -> str | None:
@@ -164,18 +168,12 @@ def csv_path_for(markdown_path: str | Path) -> Path:
 
 def check_output(markdown_path: str | Path) -> None:
     """Fail before any work when the table could not be written there."""
-    path = Path(markdown_path)
-    csv_path_for(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise AnlError(f"{path}: directory {directory} does not exist")
+    check_output_path(markdown_path, "table")
+    check_output_path(csv_path_for(markdown_path), "table's CSV")
 
 
 def write_table(cells: list[Cell], config: TableConfig, markdown_path: str | Path) -> Path:
-    """Write the Markdown table and its CSV beside it, each atomically; returns the CSV's path."""
+    """Write the Markdown table and its CSV beside it, both whole or neither; returns the CSV's path."""
     csv_path = csv_path_for(markdown_path)
-    markdown = format_markdown(cells, config).encode()
-    atomic_write(markdown_path, lambda f: f.write(markdown))
-    table = format_csv(cells).encode()
-    atomic_write(csv_path, lambda f: f.write(table))
+    write_together([(markdown_path, format_markdown(cells, config).encode()), (csv_path, format_csv(cells).encode())])
     return csv_path

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.conventions import NUM_ORIENTATIONS, Action
-from anl_ti.datasets import load_test_set
+from anl_ti.datasets import TEST_SET_SEEDS, TEST_SET_SIZE, load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
 from anl_ti.methods.optimal import depth_map, successor_array
@@ -141,6 +141,20 @@ def run_planner(mazes: MazeSet, length: int, planner: BatchOptimalPlanner) -> tu
     return float(localised.mean()), float(start_values.mean()), time.perf_counter() - start
 
 
+def check_settings(config: OptimalBenchConfig) -> None:
+    """Every setting on a shipped test set with a positive length, and the episodes within it, before any work."""
+    if not config.settings:
+        raise AnlError("no settings given")
+    for size, length in config.settings:
+        if size not in TEST_SET_SEEDS:
+            raise AnlError(f"--setting {size} {length}: no shipped test set for m={size} "
+                           f"(shipped: {', '.join(map(str, TEST_SET_SEEDS))})")
+        if length < 1:
+            raise AnlError(f"--setting {size} {length}: the episode length must be positive")
+    if not 1 <= config.episodes <= TEST_SET_SIZE:
+        raise AnlError(f"episodes must be between 1 and {TEST_SET_SIZE}, got {config.episodes}")
+
+
 def warm_up(config: OptimalBenchConfig) -> float:
     """Seconds to compile (or load from Taichi's cache) the planner's kernels, on one episode."""
     init_taichi()
@@ -153,6 +167,7 @@ def warm_up(config: OptimalBenchConfig) -> float:
 def bench_optimal(config: OptimalBenchConfig) -> dict:
     """Per setting: both searches on the same episodes, in alternating chunks; seconds and their ratio
     (the planner's kernels compiled first, their seconds reported apart)."""
+    check_settings(config)
     compile_seconds = warm_up(config)
     rows = []
     for size, length in config.settings:

@@ -23,6 +23,7 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
+from anl_ti.maze import reachable_cells
 from anl_ti.methods.optimal import PlannerCache, exact_supports, successor_array
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
@@ -64,6 +65,13 @@ class BatchOptimalPlanner:
             height, width = designs.shape[1:]
             self._successors = successor_array(self._kernel.depths.reshape(-1, NUM_ORIENTATIONS, height, width))
         self._designs = designs.copy()
+
+    @property
+    def designs(self) -> np.ndarray:
+        """(B, H, W) the design each slot holds."""
+        if self._designs is None:
+            raise AnlError("load designs before planning")
+        return self._designs
 
     @property
     def depths(self) -> np.ndarray:
@@ -219,10 +227,27 @@ class OptimalConfig:
     cache_capacity: int = 1000
 
 
-class OptimalLocalization:
-    """The exact optimal policy as a Maze2D method; `summary` reports the ceiling (mean start value).
+def start_region_values(planner: BatchOptimalPlanner, beliefs: np.ndarray, poses: np.ndarray, values: np.ndarray,
+                        steps_left: np.ndarray) -> np.ndarray:
+    """The ceiling's (B,) start values: each first belief (B, O, H, W) restricted to the poses its episode can
+    start from, the free cells connected to its start (B, 3); a map with an unreachable pocket would otherwise
+    count the pocket's hypotheses, which no episode starting outside it meets. `values` are the plans' own
+    values, kept where the restriction changes nothing (every connected map)."""
+    supports = exact_supports(beliefs)  # (B, N)
+    reachable = reachable_cells(planner.designs, poses[:, :2].astype(np.int64))  # (B, H, W)
+    restricted = supports & np.repeat(reachable[:, None], NUM_ORIENTATIONS, axis=1).reshape(supports.shape)
+    if np.array_equal(restricted, supports):
+        return values
+    rows, states = np.nonzero(restricted)
+    return planner.plan(rows, states, steps_left).values
 
-    It reads only the designs and the belief (never the true pose).
+
+class OptimalLocalization:
+    """The exact optimal policy as a Maze2D method; `summary` reports the ceiling (mean start value over
+    the poses each episode can start from, `start_region_values`).
+
+    Its actions read only the designs and the belief (never the true pose); the ceiling reads the start's
+    cell, to know which part of the map the episode is in.
     """
 
     name = "optimal"
@@ -239,7 +264,8 @@ class OptimalLocalization:
         steps_left = np.full(env.batch_size, env.config.episode_length - env.step_count)
         plans = self._planner.plan_beliefs(belief.numpy(), steps_left)
         if env.step_count == 0:
-            self._start_values.update(zip(self._episode_ids.tolist(), plans.values.tolist()))
+            values = start_region_values(self._planner, belief.numpy(), env.poses.numpy(), plans.values, steps_left)
+            self._start_values.update(zip(self._episode_ids.tolist(), values.tolist()))
         return torch.from_numpy(plans.actions.astype(np.int32))
 
     def summary(self) -> dict:

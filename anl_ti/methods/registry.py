@@ -61,6 +61,7 @@ BUILDERS = {
 }
 # The one method whose parameters the command line sets; the presets fix theirs.
 FREE_AML = "aml"
+CHECKPOINT_METHOD = "anl"  # the one method that reads a checkpoint
 
 
 def method_names() -> list[str]:
@@ -72,4 +73,6 @@ def build_method(spec: MethodSpec):
         raise AnlError(f"unknown method '{spec.name}' (choose from {', '.join(BUILDERS)})")
     if spec.aml_parameters() and spec.name != FREE_AML:
         raise AnlError(f"--lookahead, --greedy, --max-states and --ties are for --method {FREE_AML}, not '{spec.name}'")
+    if spec.checkpoint is not None and spec.name != CHECKPOINT_METHOD:
+        raise AnlError(f"--checkpoint is for --method {CHECKPOINT_METHOD}, not '{spec.name}'")
     return BUILDERS[spec.name](spec)

@@ -6,12 +6,13 @@ This project's file is a dict (read with `torch.load(weights_only=True)`):
   training    {steps, seconds, best_validation_acc, ...} figures,
   latest      {model, optimizer, steps, seconds}: where training stopped, for --resume.
 """
+import io
 from pathlib import Path
 
 import torch
 
 from anl_ti.errors import AnlError
-from anl_ti.fileio import atomic_write
+from anl_ti.fileio import atomic_write, check_input_file
 from anl_ti.models.policy2d import Policy2D
 
 FORMAT = "anl-ti/policy2d"
@@ -29,14 +30,44 @@ def default_checkpoint_path(size: int, episode_length: int) -> Path:
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:
-    atomic_write(path, lambda f: torch.save({"format": FORMAT, "version": VERSION, **payload}, f))
+    atomic_write(path, lambda f: f.write(checkpoint_bytes(payload)))
+
+
+def checkpoint_bytes(payload: dict) -> bytes:
+    """The file's bytes, for writing it together with another file (`anl_ti.fileio.write_together`)."""
+    buffer = io.BytesIO()
+    torch.save({"format": FORMAT, "version": VERSION, **payload}, buffer)
+    return buffer.getvalue()
+
+
+# How the files torch.load reads begin: a zip archive (torch.save since 1.6) or a bare pickle (older).
+_ZIP_MAGIC = b"PK\x03\x04"
+_PICKLE_PROTOCOL = 0x80
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+def _check_kind(source: str, head: bytes) -> None:
+    if head.startswith(_NPY_MAGIC):
+        raise AnlError(f"{source}: a NumPy .npy array, not a checkpoint (a maze file goes to --mazes)")
+    if not (head.startswith(_ZIP_MAGIC) or head[:1] == bytes([_PICKLE_PROTOCOL])):
+        kind = "it is empty" if not head else "not a PyTorch file: a text file or another format"
+        raise AnlError(f"{source}: not a readable checkpoint ({kind}); a checkpoint is written by torch.save")
+
+
+def _check_finite(source: str, state: dict) -> None:
+    for key, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise AnlError(f"{source}: weight {key} is a {type(value).__name__}, not a tensor")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise AnlError(f"{source}: weight {key} has non-finite values (NaN or infinity)")
 
 
 def read_checkpoint(path: str | Path) -> dict:
     """The file as a dict; a bare original state dict is wrapped in this format."""
     source = str(path)
-    if not Path(path).is_file():
-        raise AnlError(f"{source}: no such checkpoint")
+    check_input_file(path, "checkpoint")
+    with open(path, "rb") as f:
+        _check_kind(source, f.read(len(_NPY_MAGIC)))
     try:
         content = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch.load raises many types on a damaged file; all mean "unreadable"
@@ -45,11 +76,15 @@ def read_checkpoint(path: str | Path) -> dict:
     if not isinstance(content, dict):
         raise AnlError(f"{source}: not a checkpoint (a {type(content).__name__}, expected a dict)")
     if content.get("format") == FORMAT:
-        if content.get("version") != VERSION or not isinstance(content.get("model"), dict):
+        if content.get("version") != VERSION:
             raise AnlError(f"{source}: unsupported checkpoint version {content.get('version')}")
+        if not isinstance(content.get("model"), dict):
+            raise AnlError(f"{source}: has no 'model' (the policy's weights)")
+        _check_finite(source, content["model"])
         return content
     if all(key in content for key in POLICY_KEYS):
         model = {key: content[key] for key in POLICY_KEYS}
+        _check_finite(source, model)
         size = model["depth_emb_layer.weight"].shape[0]
         episode_length = model["time_emb_layer.weight"].shape[0] - 1
         return {"format": FORMAT, "version": VERSION, "size": size, "episode_length": episode_length, "model": model}

@@ -7,10 +7,12 @@ gradient norm and hands the gradients to the shared model for one step of the
 shared Adam (whose state tensors live in shared memory, step counts included).
 The main process watches the workers, prints progress, evaluates the shared
 model on held-out validation mazes, and writes the checkpoint (atomically) on
-every improvement, on Ctrl-C and at the end, plus a CSV log beside it.
+every improvement, on Ctrl-C and at the end, together with a CSV log beside it
+(both renamed into place at once: a run that saved nothing leaves no file).
 """
 import copy
 import csv
+import io
 import math
 import os
 import queue
@@ -29,8 +31,10 @@ import torch.nn.functional as F
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.fileio import write_together
+from anl_ti.limits import check_output_path
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.models.checkpoint import policy_from_state, read_checkpoint, save_checkpoint
+from anl_ti.models.checkpoint import checkpoint_bytes, policy_from_state, read_checkpoint
 from anl_ti.models.policy2d import Policy2D, push_history, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
@@ -84,9 +88,10 @@ class TrainConfig:
 class TrainResult:
     steps: int
     seconds: float
-    steps_per_second: float  # all workers together, wall clock
+    steps_per_second: float | None  # all workers together, wall clock; None before the workers' first step
     steps_per_cpu_second: float | None  # per worker: its steps over its own CPU time (A3C phase, after warm-up)
-    best_validation_acc: float
+    best_validation_acc: float | None  # as stored in the checkpoint; None before any validation
+    best_validation_episodes: int | None  # the size of the validation set that measured it
     output: str
 
 
@@ -264,6 +269,10 @@ class _Run:
         self.seconds = 0.0
         self.imitated = False
         self.stop_requested = False  # set by SIGTERM
+        self.rate = None  # steps/s of the phase running (or last run), once its workers have stepped
+        self.validation_episodes = None  # the set that measured best_acc
+        self.log_path = Path(config.output).with_suffix(".csv")
+        self.log_text = ""  # the CSV log, rewritten beside the checkpoint on every save
         if config.resume:
             self._resume()
         self.shared.share_memory()
@@ -279,6 +288,7 @@ class _Run:
         self.shared.load_state_dict(policy_from_state(latest["model"], self.config.size, self.config.episode_length, path).state_dict())
         load_adam_state(self.adam_state, latest["optimizer"])
         self.best_model = content["model"]
+        self.log_text = self.log_path.read_text() if self.log_path.is_file() else ""
         self.best_acc = float(content.get("training", {}).get("best_validation_acc", -1.0))
         self.best_mean_steps = float(content.get("training", {}).get("best_validation_mean_steps", math.inf))
         self.steps = int(latest["steps"])
@@ -286,14 +296,15 @@ class _Run:
         self.imitated = bool(latest.get("imitated", False))
 
     def save(self) -> None:
+        """The checkpoint and its log, both whole or neither."""
         model = self.best_model if self.best_model is not None else self.shared.state_dict()
-        save_checkpoint(self.config.output, {
+        checkpoint = checkpoint_bytes({
             "size": self.config.size,
             "episode_length": self.config.episode_length,
             "model": {k: v.clone() for k, v in model.items()},
             "training": {
                 "steps": self.steps, "seconds": self.seconds, "best_validation_acc": self.best_acc,
-                "best_validation_mean_steps": self.best_mean_steps,
+                "best_validation_mean_steps": self.best_mean_steps, "best_validation_episodes": self.validation_episodes,
                 "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.config).items()},
             },
             "latest": {
@@ -304,20 +315,23 @@ class _Run:
                 "imitated": self.imitated,
             },
         })
+        write_together([(self.config.output, checkpoint), (self.log_path, self.log_text.encode())])
 
 
 class _Validator:
     """Evaluates the shared policy on held-out mazes, keeps the best, saves, logs, reports."""
 
-    def __init__(self, run: _Run, log_file, report):
+    def __init__(self, run: _Run, report):
         self.run = run
         self.validation = validation_set(run.config.size, run.config.validation_episodes)
-        self.log_file = log_file
-        self.log = csv.DictWriter(log_file, fieldnames=CSV_FIELDS)
         self.report = report
+        if not run.log_text:
+            run.log_text = ",".join(CSV_FIELDS) + "\n"
 
-    def write_header(self) -> None:
-        self.log.writeheader()
+    def _log(self, row: dict) -> None:
+        line = io.StringIO()
+        csv.DictWriter(line, fieldnames=CSV_FIELDS).writerow(row)
+        self.run.log_text += line.getvalue()
 
     def _score(self, model: Policy2D):
         snapshot = copy.deepcopy(model)
@@ -331,6 +345,7 @@ class _Validator:
         if run.best_model is not None:
             result = self._score(policy_from_state(run.best_model, run.config.size, run.config.episode_length, run.config.output))
             run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
+            run.validation_episodes = len(self.validation)
 
     def __call__(self, phase: str, train_acc: float, rate: float) -> None:
         run = self.run
@@ -339,14 +354,14 @@ class _Validator:
         if (result.acc, -result.mean_steps) > (run.best_acc, -run.best_mean_steps):
             run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
             run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
-        run.save()
+            run.validation_episodes = len(self.validation)
         row = {
             "phase": phase, "seconds": round(run.seconds, 1), "steps": run.steps, "steps_per_second": round(rate, 1),
             "train_acc": round(train_acc, 4), "validation_acc": result.acc,
             "validation_acc_argmax": result.acc_argmax, "best_validation_acc": run.best_acc,
         }
-        self.log.writerow(row)
-        self.log_file.flush()
+        self._log(row)
+        run.save()
         if self.report is not None:
             self.report("validation", row)
 
@@ -407,6 +422,7 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
                 first_step_time, first_steps = time.perf_counter(), run.steps
             if first_step_time is not None and time.perf_counter() > first_step_time:
                 rate = (run.steps - first_steps) / (time.perf_counter() - first_step_time)
+                run.rate = rate
             episodes = totals[STATS_EPISODES] - last_counts[STATS_EPISODES]
             accurate = totals[STATS_ACCURATE] - last_counts[STATS_ACCURATE]
             train_acc = float(accurate / episodes) if episodes > 0 else math.nan
@@ -448,36 +464,38 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     if config.teacher not in TEACHERS:
         raise AnlError(f"unknown teacher '{config.teacher}' (choose from {', '.join(t for t in TEACHERS if t)})")
     output = Path(config.output)
-    if not output.parent.is_dir():
-        raise AnlError(f"{output}: directory {output.parent} does not exist")
+    if output.with_suffix(".csv") == output:
+        raise AnlError(f"{output}: the log goes beside the checkpoint as .csv; give the checkpoint another suffix (.pt)")
     if output.exists() and not config.resume:
         raise AnlError(f"{output} exists: pass --resume to continue it, or choose another -o")
+    check_output_path(output, "checkpoint")
+    check_output_path(output.with_suffix(".csv"), "training log")
     init_taichi()
     torch.set_num_threads(1)  # workers and imitation alike: extra torch threads only spin on 2 shared cores
     run = _Run(config)
-    log_path = output.with_suffix(".csv")
-    new_log = not (config.resume and log_path.exists())
-    rate, cpu_rate = 0.0, None
-    with open(log_path, "w" if new_log else "a", newline="") as log_file:
-        validate = _Validator(run, log_file, report)
-        if new_log:
-            validate.write_header()
-        validate.rescore_best()
+    if config.resume and _budget_done(config, run.steps, run.seconds):
+        raise AnlError(f"{output}: its run has {run.steps} steps and {run.seconds / 60:.1f} minutes, "
+                       "the budget given is spent; give a larger --steps or --minutes")
+    cpu_rate = None
+    validate = _Validator(run, report)
+    validate.rescore_best()
 
-        def request_stop(signum, frame) -> None:  # `kill` saves and stops the workers as Ctrl-C does
-            run.stop_requested = True
+    def request_stop(signum, frame) -> None:  # `kill` saves and stops the workers as Ctrl-C does
+        run.stop_requested = True
 
-        previous_handler = signal.signal(signal.SIGTERM, request_stop)
-        try:
-            if config.teacher is not None and not run.imitated:
-                rate, _ = _workers_phase(run, validate, report, IMITATION_PHASE)
-            if not _budget_done(config, run.steps, run.seconds):
-                rate, cpu_rate = _workers_phase(run, validate, report, A3C_PHASE)
-        except KeyboardInterrupt:
-            run.save()
-        finally:
-            signal.signal(signal.SIGTERM, previous_handler)
+    previous_handler = signal.signal(signal.SIGTERM, request_stop)
+    try:
+        if config.teacher is not None and not run.imitated:
+            _workers_phase(run, validate, report, IMITATION_PHASE)
+        if not _budget_done(config, run.steps, run.seconds):
+            _, cpu_rate = _workers_phase(run, validate, report, A3C_PHASE)
+    except KeyboardInterrupt:
+        run.save()
+    finally:
+        signal.signal(signal.SIGTERM, previous_handler)
+    measured = run.validation_episodes is not None
     return TrainResult(
-        steps=run.steps, seconds=run.seconds, steps_per_second=rate, steps_per_cpu_second=cpu_rate,
-        best_validation_acc=run.best_acc, output=str(output),
+        steps=run.steps, seconds=run.seconds, steps_per_second=run.rate, steps_per_cpu_second=cpu_rate,
+        best_validation_acc=run.best_acc if measured else None,
+        best_validation_episodes=run.validation_episodes, output=str(output),
     )

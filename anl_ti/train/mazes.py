@@ -4,17 +4,22 @@ DESIGN: no (design, start pose) pair of a test set is used for training, and
 for m >= 15 no design of a test set is (7x7 has only a few hundred designs, so
 there designs repeat and only the pairs are held out).
 """
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
+from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.datasets import TEST_SET_SEEDS, load_test_set
+from anl_ti.errors import AnlError
 from anl_ti.maze import GENERATORS, MazeSet, generate_maze_set, random_design, random_start
 
 # From this size on, whole designs of the held-out sets are excluded.
 DESIGN_EXCLUSION_SIZE = 15
 VALIDATION_SEED_OFFSET = 1  # the validation set's seed: the test set's plus this
 VALIDATION_GENERATOR = "eller"
+# Designs drawn per pool slot before the pool is declared impossible (every design held out).
+POOL_DRAWS_PER_DESIGN = 100
 
 
 @dataclass(frozen=True)
@@ -65,11 +70,18 @@ class TrainingMazes:
     def __init__(self, size: int, pool_size: int, held_out: HeldOut, rng: np.random.Generator):
         self.held_out = held_out
         self.rng = rng
+        held_starts = Counter(design for design, _ in held_out.pairs)  # design bytes -> its held-out starts
         designs = []
-        while len(designs) < pool_size:
+        for _ in range(POOL_DRAWS_PER_DESIGN * pool_size):
+            if len(designs) == pool_size:
+                break
             design = random_design(size, GENERATORS[len(designs) % len(GENERATORS)], rng)
-            if not held_out.excludes_design(design):
+            # A design whose every start pose is held out could never be drawn with a start.
+            every_start_held = held_starts[design.tobytes()] >= NUM_ORIENTATIONS * int(np.sum(design == FREE))
+            if not held_out.excludes_design(design) and not every_start_held:
                 designs.append(design)
+        if len(designs) < pool_size:
+            raise AnlError(f"the held-out mazes leave no training design of size {size}")
         self.designs = np.stack(designs)  # (P, m, m)
 
     def draw(self, count: int) -> MazeSet:
