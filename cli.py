@@ -105,12 +105,13 @@ class _Anl(click.Group):
             code = exc.code
         except OSError as exc:
             code = _output_failed(exc)
-        try:
-            sys.stdout.flush()
-        except OSError as exc:
-            code = _output_failed(exc)
-        except ValueError:  # stdout already closed
-            pass
+        for stream in (sys.stdout, sys.__stdout__):  # click may have wrapped the real one after a closed pipe
+            try:
+                stream.flush()
+            except OSError as exc:
+                code = _output_failed(exc)
+            except (ValueError, AttributeError):  # already closed, or none
+                pass
         sys.exit(code)
 
 
@@ -338,8 +339,8 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
     if output is None:
         output = f"maze2d-m{size}-l{episode_length}.pt"
         if Path(output).resolve().parent == CHECKPOINT_DIR:
-            raise AnlError(f"{output} is a shipped checkpoint's name in {CHECKPOINT_DIR}; "
-                           "name it with -o to write there")
+            raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
+                           "name the file with -o to write there")
     config = TrainConfig(
         size=size, episode_length=episode_length, output=output,
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,

@@ -1,4 +1,5 @@
 """Atomic writes: a half-written output never appears under its final name."""
+import errno
 import os
 import stat
 import tempfile
@@ -51,10 +52,14 @@ def write_together(contents: list[tuple[str | Path, bytes]]) -> None:
                 f.flush()
                 os.fsync(f.fileno())
             os.chmod(temporary, _FILE_MODE & ~_current_umask())
+        for path, _ in contents:  # the one failure os.replace can meet here, checked before any rename
+            if Path(path).is_dir():
+                raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
         for (path, _), temporary in zip(contents, temporaries):
             os.replace(temporary, path)
     except OSError as exc:
-        raise AnlError(f"cannot write {', '.join(str(path) for path, _ in contents)} ({exc.strerror})") from None
+        where = exc.filename or ", ".join(str(path) for path, _ in contents)
+        raise AnlError(f"{where}: cannot write ({exc.strerror})") from None
     finally:
         for temporary in temporaries:
             Path(temporary).unlink(missing_ok=True)

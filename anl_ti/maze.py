@@ -258,7 +258,7 @@ def load_maze_set(path: str | Path, expected_size: int | None = None) -> MazeSet
     try:
         array = np.load(path, allow_pickle=False)
     except ValueError as exc:
-        if "pickled" in str(exc):
+        if "pickle" in str(exc):
             raise AnlError(f"{source}: contains pickled (object) data; a maze file is a numeric array") from None
         raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
     except (OSError, EOFError) as exc:

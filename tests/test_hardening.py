@@ -1,0 +1,474 @@
+"""Every command's inputs and outputs (issue 12): each bad input is one `anl: error:` line on stderr with
+exit code 2 and leaves no file; JSON is valid; paired outputs are whole or absent; the inputs that used to
+hang are refused before any work. No test here trains or evaluates at size: refusals come first."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from anl_ti import limits
+from anl_ti.datasets import load_test_set
+from anl_ti.errors import AnlError
+from anl_ti.maze import MazeSet, reachable_cells, save_maze_set
+from anl_ti.models.checkpoint import save_checkpoint
+from anl_ti.models.policy2d import Policy2D
+from anl_ti.train.a3c import adam_state_to_save, new_adam_state
+from anl_ti.train.mazes import HeldOut, TrainingMazes
+from cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+SEED_TOO_BIG = str(2**63)
+SEED_2_64 = "18446744073709551616"
+HANG_GUARD_S = 20  # an in-process command that has not refused by then is hanging
+SUBPROCESS_TIMEOUT_S = 10  # the inputs below used to run for 30 s or never end; refusing takes a fraction of this
+TRAIN = ["train", "maze2d", "-m", "7", "-l", "5", "-j", "1", "--envs", "4", "--validation", "10"]
+
+
+@contextmanager
+def _hang_guard():
+    """Fail (not hang) a test whose command blocks: SIGALRM after HANG_GUARD_S."""
+    def expire(signum, frame):
+        raise TimeoutError("the command did not refuse in time")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(HANG_GUARD_S)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _files(folder: Path) -> set:
+    return {path.relative_to(folder) for path in folder.rglob("*")}
+
+
+def _refused(args, folder: Path, runner=None):
+    """Run `anl ARGS` in `folder`; assert the contract: exit 2, one `anl: error:` line, no stdout, no new file."""
+    runner = runner or CliRunner()
+    before = _files(folder)
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        with _hang_guard():
+            result = runner.invoke(main, args)
+    finally:
+        os.chdir(cwd)
+    assert result.exit_code == 2, (args, result.output, result.exception)
+    assert result.stdout == "", (args, result.stdout)
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("anl: error: "), (args, result.stderr)
+    assert "Traceback" not in result.stderr
+    assert _files(folder) == before, (args, _files(folder) - before)
+    return lines[0]
+
+
+# ------------------------------------------------------------------ numeric ranges
+
+RANGES = [
+    # mazes: sizes, counts, seeds
+    ["mazes", "maze2d", "-m", "-7", "-o", "x.npy"],
+    ["mazes", "maze2d", "-m", "8", "-o", "x.npy"],
+    ["mazes", "maze2d", "-m", "3", "-o", "x.npy"],
+    ["mazes", "maze2d", "-m", "100001", "-o", "x.npy"],
+    ["mazes", "maze2d", "-m", "53", "-o", "x.npy"],
+    ["mazes", "maze2d", "-n", "0", "-o", "x.npy"],
+    ["mazes", "maze2d", "-n", "-5", "-o", "x.npy"],
+    ["mazes", "maze2d", "-m", "51", "-n", "10000000000", "-o", "x.npy"],  # ~400 TB: the memory estimate
+    ["mazes", "maze2d", "--seed", "-1", "-o", "x.npy"],
+    ["mazes", "maze2d", "--seed", SEED_TOO_BIG, "-o", "x.npy"],
+    ["mazes", "maze2d", "--seed", "1.5", "-o", "x.npy"],
+    ["mazes", "maze2d", "-n", "nan", "-o", "x.npy"],
+    # eval
+    ["eval", "maze2d", "-m", "-7", "--method", "markov"],
+    ["eval", "maze2d", "-l", "0", "--method", "markov"],
+    ["eval", "maze2d", "-l", "-3", "--method", "markov"],
+    ["eval", "maze2d", "-l", "1000000000", "--method", "markov"],
+    ["eval", "maze2d", "-n", "-1", "--method", "markov"],
+    ["eval", "maze2d", "--method", "markov", "--seed", "-1"],
+    ["eval", "maze2d", "--method", "anl", "--seed", SEED_2_64],
+    ["eval", "maze2d", "--method", "aml", "--lookahead", "0"],
+    ["eval", "maze2d", "--method", "aml", "--lookahead", "1000"],
+    ["eval", "maze2d", "--method", "aml", "--greedy", "0"],
+    ["eval", "maze2d", "--method", "aml", "--max-states", "0"],
+    ["eval", "maze2d", "--method", "aml", "--max-states", "99999999999999999999"],
+    # table
+    ["table", "maze2d", "-n", "0", "--methods", "markov", "--out", "t.md"],
+    ["table", "maze2d", "-n", "1001", "--methods", "markov", "--out", "t.md"],
+    ["table", "maze2d", "--seed", "-1", "--methods", "markov", "--out", "t.md"],
+    ["table", "maze2d", "--seed", SEED_2_64, "--methods", "markov", "--out", "t.md"],
+    # render
+    ["render", "maze3d", "--seed", "-1", "-o", "x.png"],
+    ["render", "maze3d", "--seed", SEED_TOO_BIG, "-o", "x.png"],
+    # train
+    ["train", "maze2d", "-m", "-7", "--steps", "10"],
+    ["train", "maze2d", "-m", "5", "--steps", "10"],
+    ["train", "maze2d", "-m", "8", "--steps", "10"],
+    ["train", "maze2d", "-l", "0", "--steps", "10"],
+    ["train", "maze2d", "-l", "100000000", "--steps", "10"],
+    ["train", "maze2d", "-j", "0", "--steps", "10"],
+    ["train", "maze2d", "-j", "100000", "--steps", "10"],
+    ["train", "maze2d", "--envs", "0", "--steps", "10"],
+    ["train", "maze2d", "--envs", "100000000", "--steps", "10"],
+    ["train", "maze2d", "--minutes", "nan"],
+    ["train", "maze2d", "--minutes", "inf"],
+    ["train", "maze2d", "--minutes", "0"],
+    ["train", "maze2d", "--minutes", "-1"],
+    ["train", "maze2d", "--steps", "0"],
+    ["train", "maze2d", "--steps", "-10"],
+    ["train", "maze2d"],  # no budget
+    ["train", "maze2d", "--steps", "10", "--lr", "0"],
+    ["train", "maze2d", "--steps", "10", "--lr", "nan"],
+    ["train", "maze2d", "--steps", "10", "--lr", "-1"],
+    ["train", "maze2d", "--steps", "10", "--lr", "1e30"],
+    ["train", "maze2d", "--steps", "10", "--teacher", "optimal", "--teacher-minutes", "-1"],
+    ["train", "maze2d", "--steps", "10", "--teacher", "optimal", "--teacher-minutes", "nan"],
+    ["train", "maze2d", "--steps", "10", "--eval-every", "0"],
+    ["train", "maze2d", "--steps", "10", "--eval-every", "-5"],
+    ["train", "maze2d", "--steps", "10", "--eval-every", "nan"],
+    ["train", "maze2d", "--steps", "10", "--validation", "0"],
+    ["train", "maze2d", "--steps", "10", "--validation", "-3"],
+    ["train", "maze2d", "--steps", "10", "--validation", "100000000"],
+    ["train", "maze2d", "--steps", "10", "--seed", "-1"],
+    ["train", "maze2d", "--steps", "10", "--seed", SEED_2_64],
+    # bench
+    ["bench", "filter", "-n", "0"],
+    ["bench", "filter", "-n", "1001"],
+    ["bench", "render", "--batch", "0"],
+    ["bench", "render", "--batch", "-1"],
+    ["bench", "render", "--batch", "100000000"],
+    ["bench", "optimal", "--setting", "7", "0"],
+    ["bench", "optimal", "--setting", "7", "-1"],
+    ["bench", "optimal", "--setting", "8", "15", "-n", "2"],
+    ["bench", "optimal", "-n", "0"],
+    ["bench", "optimal", "-n", "5000"],
+    # click's own usage errors, one line too
+    ["mazes", "maze2d"],
+    ["eval", "maze3d"],
+    ["nonsense"],
+    ["eval", "maze2d", "--no-such-option"],
+]
+
+
+def _no_work(*args, **kwargs):
+    raise AssertionError("the command started its work before refusing")
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Every command's work replaced by a failure: a refusal must come before it."""
+    import anl_ti.bench.filter as bench_filter
+    import anl_ti.bench.optimal as bench_optimal
+    import anl_ti.bench.render as bench_render
+    import anl_ti.evaluate as evaluate
+    import anl_ti.maze as maze
+    import anl_ti.render.sheet as sheet
+    import anl_ti.table as table
+    import anl_ti.train.a3c as a3c
+
+    for module, name in ((maze, "generate_maze_set"), (evaluate, "evaluate_maze2d"), (table, "run_table"),
+                         (sheet, "render_sheet"), (a3c, "_workers_phase"), (a3c, "_Validator"),
+                         (bench_filter, "bench_filter"), (bench_render, "bench_render"), (bench_optimal, "warm_up")):
+        monkeypatch.setattr(module, name, _no_work)
+
+
+@pytest.mark.parametrize("args", RANGES, ids=[" ".join(a) for a in RANGES])
+def test_out_of_range_options_are_refused_before_any_work(args, tmp_path, no_work):
+    _refused(args, tmp_path)
+
+
+def test_ranges_are_documented_in_help():
+    runner = CliRunner()
+    for command, shown in ((["mazes"], "5<=x<=51"), (["eval"], "1<=x<=1000"), (["train"], "0<x<="),
+                           (["table"], "0<=x<=9223372036854775807"), (["bench", "render"], "1<=x<=65536")):
+        result = runner.invoke(main, [*command, "--help"])
+        assert result.exit_code == 0 and shown in result.stdout, (command, result.stdout)
+
+
+HANGS = [
+    ["eval", "maze2d", "-l", "1000000000", "--method", "markov"],
+    ["train", "maze2d", "-l", "100000000", "--steps", "10"],
+    ["train", "maze2d", "--envs", "100000000", "--steps", "10"],
+    ["train", "maze2d", "-m", "5", "--steps", "10"],
+    ["train", "maze2d", "--minutes", "nan"],
+    ["train", "maze2d", "--steps", "10", "--validation", "100000000"],
+    ["bench", "render", "--batch", "100000000"],
+    ["mazes", "maze2d", "-m", "100001", "-o", "x.npy"],
+]
+
+
+@pytest.mark.parametrize("args", HANGS, ids=[" ".join(a) for a in HANGS])
+def test_inputs_that_hung_are_refused_at_once(args, tmp_path):
+    """In a process of its own: it exits 2 well inside a timeout that the old hangs (30 s or forever) overran."""
+    completed = subprocess.run([sys.executable, "-c", "from cli import main; main()", *args], cwd=tmp_path,
+                               env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True,
+                               timeout=SUBPROCESS_TIMEOUT_S)
+    assert completed.returncode == 2 and completed.stderr.startswith("anl: error: ")
+    assert completed.stderr.count("\n") == 1 and list(tmp_path.iterdir()) == []
+
+
+def test_memory_estimates_above_the_available_memory_are_refused_with_the_estimate(tmp_path, no_work, monkeypatch):
+    monkeypatch.setattr(limits, "available_memory", lambda: 1024)  # 1 KiB
+    for args in (["mazes", "maze2d", "-n", "1000", "-o", "x.npy"],
+                 ["eval", "maze2d", "--method", "aml", "--lookahead", "10", "--max-states", "100"],
+                 ["train", "maze2d", "--steps", "10"],
+                 ["bench", "render", "--batch", "1024"]):
+        line = _refused(args, tmp_path)
+        assert "needs about" in line and "available" in line, line
+
+
+# ---------------------------------------------------------------------- input files
+
+
+def _maze_inputs(folder: Path) -> dict:
+    good = load_test_set(7).subset(3)
+    array = np.concatenate([good.designs.reshape(3, -1), good.starts], axis=1).astype(np.float64)
+    np.savez(folder / "archive.npz", mazes=array)
+    (folder / "folder.npy").mkdir()
+    os.mkfifo(folder / "fifo.npy")
+    np.save(folder / "complex.npy", array.astype(np.complex128))
+    np.save(folder / "empty-rows.npy", np.zeros((0, 52)))
+    (folder / "text.npy").write_text("this is not an array\n")
+    (folder / "empty.npy").write_bytes(b"")
+    np.save(folder / "object.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    np.save(folder / "strings.npy", np.array([["a"] * 52]))
+    np.save(folder / "one-d.npy", np.zeros(52))
+    return {
+        "archive.npz": "zip archive", "folder.npy": "is a directory", "fifo.npy": "FIFO",
+        "complex.npy": "real (integer or float)", "empty-rows.npy": "no mazes (0 rows)", "text.npy": "no NumPy header",
+        "empty.npy": "empty", "object.npy": "pickled", "strings.npy": "real (integer or float)", "one-d.npy": "2-D",
+        "missing.npy": "no such maze file",
+    }
+
+
+def test_bad_maze_files_get_their_own_messages(tmp_path):
+    cases = _maze_inputs(tmp_path)
+    for name, message in cases.items():
+        line = _refused(["eval", "maze2d", "-m", "7", "--method", "markov", "--mazes", name], tmp_path)
+        assert message in line, (name, line)
+
+
+def _policy_state() -> dict:
+    return {key: value.clone() for key, value in Policy2D(7, 5).state_dict().items()}
+
+
+def _checkpoint_inputs(folder: Path) -> dict:
+    (folder / "text.pt").write_text("not a checkpoint\n")
+    np.save(folder / "array.npy", np.zeros(3))
+    (folder / "folder.pt").mkdir()
+    os.mkfifo(folder / "fifo.pt")
+    (folder / "empty.pt").write_bytes(b"")
+    torch.save({"format": "anl-ti/policy2d", "version": 1, "size": 7, "episode_length": 5}, folder / "no-model.pt")
+    for name, bad in (("nan.pt", float("nan")), ("inf.pt", float("inf"))):
+        state = _policy_state()
+        state["actor_linear.weight"][0, 0] = bad
+        save_checkpoint(folder / name, {"size": 7, "episode_length": 5, "model": state})
+    torch.save(torch.zeros(3), folder / "tensor.pt")
+    return {
+        "text.pt": "not a PyTorch file", "array.npy": "NumPy .npy array", "/etc/passwd": "not a PyTorch file",
+        "folder.pt": "is a directory", "fifo.pt": "FIFO", "empty.pt": "empty", "no-model.pt": "no 'model'",
+        "nan.pt": "non-finite", "inf.pt": "non-finite", "tensor.pt": "not a checkpoint", "missing.pt": "no such checkpoint",
+    }
+
+
+def test_bad_checkpoints_get_their_own_messages(tmp_path):
+    for name, message in _checkpoint_inputs(tmp_path).items():
+        line = _refused(["eval", "maze2d", "-m", "7", "-l", "5", "--method", "anl", "--checkpoint", name, "-n", "2"],
+                        tmp_path)
+        assert message in line, (name, line)
+
+
+def test_options_that_do_not_apply_to_the_method_are_refused(tmp_path):
+    save_checkpoint(tmp_path / "policy.pt", {"size": 7, "episode_length": 5, "model": _policy_state()})
+    for args in (["--method", "markov", "--checkpoint", "policy.pt"],
+                 ["--method", "optimal", "--checkpoint", "policy.pt"],
+                 ["--method", "markov", "--lookahead", "2"]):
+        _refused(["eval", "maze2d", "-m", "7", "-l", "5", "-n", "2", *args], tmp_path)
+
+
+# ---------------------------------------------------------------------- output paths
+
+
+def _read_only_file(folder: Path) -> Path:
+    path = folder / "locked.npy"
+    path.write_bytes(b"keep me")
+    path.chmod(0o444)
+    return path
+
+
+UNWRITABLE = "/proc/anl-out"  # a folder no one, root included, can create files in
+
+
+@pytest.mark.parametrize("args", [
+    ["mazes", "maze2d", "-n", "2", "-o", f"{UNWRITABLE}.npy"],
+    ["mazes", "maze2d", "-n", "2", "-o", "locked.npy"],
+    ["mazes", "maze2d", "-n", "2", "-o", "/dev/null"],
+    ["mazes", "maze2d", "-n", "2", "-o", "/dev/full"],
+    ["mazes", "maze2d", "-n", "2", "-o", "sub"],
+    ["mazes", "maze2d", "-n", "2", "-o", "no/such/dir/x.npy"],
+    ["table", "maze2d", "-n", "1", "--methods", "markov", "--out", f"{UNWRITABLE}.md"],
+    ["table", "maze2d", "-n", "1", "--methods", "markov", "--out", "t.md"],  # t.csv is a directory
+    ["table", "maze2d", "-n", "1", "--methods", "markov,markov", "--out", "u.md"],
+    ["render", "maze3d", "-o", f"{UNWRITABLE}.png"],
+    ["render", "maze3d", "-o", "sub"],
+    [*TRAIN, "--steps", "10", "-o", f"{UNWRITABLE}.pt"],
+    [*TRAIN, "--steps", "10", "-o", "x.csv"],  # the log would be the checkpoint
+    [*TRAIN, "--steps", "10", "-o", "log-is-dir.pt"],  # its log path is a directory
+    [*TRAIN, "--steps", "10", "-o", "sub"],
+], ids=lambda a: " ".join(a))
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(args, tmp_path, no_work):
+    (tmp_path / "t.csv").mkdir()
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "log-is-dir.csv").mkdir()
+    locked = _read_only_file(tmp_path)
+    _refused(args, tmp_path)
+    assert locked.read_bytes() == b"keep me"
+    assert Path("/dev/null").is_char_device() and Path("/dev/full").is_char_device()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_folder_is_refused(tmp_path, no_work):
+    locked = tmp_path / "ro"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        for args in (["mazes", "maze2d", "-o", "ro/x.npy"], ["table", "maze2d", "--methods", "markov", "--out", "ro/t.md"],
+                     ["render", "maze3d", "-o", "ro/x.png"], [*TRAIN, "--steps", "10", "-o", "ro/x.pt"]):
+            _refused(args, tmp_path)
+    finally:
+        locked.chmod(0o755)
+
+
+def test_train_default_output_is_in_the_current_directory_and_never_a_shipped_checkpoint(tmp_path, no_work):
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR
+
+    before = {path: path.stat().st_mtime_ns for path in CHECKPOINT_DIR.iterdir()}
+    shipped = ["train", "maze2d", "-m", "7", "-l", "15", "-j", "1", "--steps", "10"]
+    for args in ([*TRAIN, "--steps", "10"], shipped, [*shipped, "--resume"]):  # run from the shipped folder
+        line = _refused(args, CHECKPOINT_DIR)
+        assert "shipped checkpoints folder" in line and "-o" in line
+    assert {path: path.stat().st_mtime_ns for path in CHECKPOINT_DIR.iterdir()} == before
+    # Elsewhere the default is in the current directory: a resume looks for it there.
+    line = _refused([*TRAIN, "--steps", "10", "--resume"], tmp_path)
+    assert "maze2d-m7-l5.pt: no such checkpoint" in line
+
+
+def _spent_checkpoint(path: Path, steps: int) -> None:
+    policy = Policy2D(7, 5)
+    save_checkpoint(path, {
+        "size": 7, "episode_length": 5, "model": _policy_state(),
+        "training": {"steps": steps, "seconds": 1.0, "best_validation_acc": 0.5},
+        "latest": {"model": _policy_state(), "optimizer": adam_state_to_save(new_adam_state(policy)),
+                   "steps": steps, "seconds": 1.0, "imitated": False},
+    })
+
+
+def test_a_resume_whose_budget_is_spent_is_refused_and_claims_no_file(tmp_path, no_work):
+    _spent_checkpoint(tmp_path / "spent.pt", 1000)
+    stored = (tmp_path / "spent.pt").read_bytes()
+    line = _refused([*TRAIN, "--steps", "500", "-o", "spent.pt", "--resume"], tmp_path)
+    assert "budget" in line and "1000 steps" in line
+    assert (tmp_path / "spent.pt").read_bytes() == stored
+
+
+# --------------------------------------------------------------------- JSON and lines
+
+
+def _strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_has_null_for_a_figure_that_does_not_exist_and_the_line_prints_a_dash():
+    runner = CliRunner()
+    args = ["eval", "maze2d", "-m", "7", "-l", "1", "--method", "markov", "-n", "5"]  # never certain after 1 step
+    record = _strict_json(runner.invoke(main, [*args, "--json"]).stdout)
+    assert record["acc"] == 0.0 and record["mean_steps"] is None
+    line = runner.invoke(main, args).stdout
+    assert " steps=- " in line and "nan" not in line
+    assert limits.to_json({"a": float("nan"), "b": [float("inf"), 1.0]}) == '{"a": null, "b": [null, 1.0]}'
+
+
+def test_the_table_writes_its_markdown_and_csv_together(tmp_path):
+    from anl_ti.fileio import write_together
+
+    (tmp_path / "b.csv").mkdir()  # the second rename would fail: neither file may appear
+    with pytest.raises(AnlError):
+        write_together([(tmp_path / "a.md", b"table"), (tmp_path / "b.csv", b"csv")])
+    assert _files(tmp_path) == {Path("b.csv")}
+    write_together([(tmp_path / "a.md", b"table"), (tmp_path / "a.csv", b"csv")])
+    assert (tmp_path / "a.md").read_bytes() == b"table" and (tmp_path / "a.csv").read_bytes() == b"csv"
+
+
+# ------------------------------------------------------------------ semantics fixed
+
+
+def test_optimal_ceiling_counts_only_the_poses_the_episodes_can_start_from(tmp_path):
+    """A dead end walled off into a pocket: its 4 poses see depth 1 everywhere and can never be told apart,
+    but no episode starts there, so they must not pull the ceiling below the accuracy."""
+    design = load_test_set(7).designs[0].copy()
+    design[1, 2] = 1  # closes the dead end (1, 1): a pocket of one cell
+    assert reachable_cells(design[None], np.array([[1, 1]])).sum() == 1
+    starts = np.array([(r, c, o) for r, c in np.argwhere(design == 0) if (r, c) != (1, 1) for o in range(4)])
+    save_maze_set(MazeSet(np.repeat(design[None], len(starts), axis=0), starts), tmp_path / "pocket.npy")
+    result = CliRunner().invoke(main, ["eval", "maze2d", "-m", "7", "-l", "15", "--method", "optimal", "--mazes",
+                                       str(tmp_path / "pocket.npy"), "-n", str(len(starts)), "--json"])
+    record = _strict_json(result.stdout)
+    assert record["acc"] == 1.0 and record["ceiling"] == pytest.approx(1.0)
+
+
+def test_reachable_cells_follow_the_free_cells():
+    design = np.ones((5, 7), dtype=np.uint8)
+    design[1, 1:4] = 0
+    design[3, 1:6] = 0
+    design[2, 5] = 0
+    reach = reachable_cells(np.stack([design, design]), np.array([[1, 1], [3, 1]]))
+    assert reach[0].sum() == 3 and reach[1].sum() == 6 and not (reach & (design == 1)).any()
+
+
+def test_a_pool_whose_every_start_is_held_out_fails_instead_of_looping():
+    rng = np.random.default_rng(0)
+    design = load_test_set(7).designs[0]
+    starts = [(r, c, o) for r, c in np.argwhere(design == 0) for o in range(4)]
+    held = HeldOut(frozenset({design.tobytes()}), frozenset((design.tobytes(), s) for s in starts))
+    pool = TrainingMazes(7, 20, held, rng)  # the one fully held design is skipped, others fill the pool
+    assert not any(np.array_equal(d, design) for d in pool.designs)
+    from anl_ti.maze import random_design
+    every = {random_design(5, g, np.random.default_rng(s)).tobytes() for g in ("eller", "kruskal") for s in range(50)}
+    all_pairs = frozenset((d, (r, c, o)) for d in every for r, c in np.argwhere(np.frombuffer(d, np.uint8).reshape(5, 5) == 0)
+                          for o in range(4))
+    with pytest.raises(AnlError, match="no training design"):
+        TrainingMazes(5, 2, HeldOut(frozenset(), all_pairs), rng)
+
+
+# ------------------------------------------------------------------ full device, closed pipe
+
+
+def _anl(args, **kwargs):
+    return subprocess.Popen([sys.executable, "-c", "from cli import main; main()", *args], cwd=REPO,
+                            stderr=subprocess.PIPE, **kwargs)
+
+
+def test_a_full_device_is_one_line():
+    with open("/dev/full", "w") as full:
+        process = _anl(["mazes", "--help"], stdout=full)
+        _, stderr = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    lines = stderr.decode().splitlines()
+    assert process.returncode == 2 and len(lines) == 1 and "No space left on device" in lines[0], lines
+
+
+def test_a_closed_pipe_ends_silently():
+    process = _anl(["eval", "--help"], stdout=subprocess.PIPE)
+    process.stdout.close()  # before the command writes
+    _, stderr = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    assert stderr == b"" and process.returncode in (0, 1)
