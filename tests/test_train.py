@@ -25,10 +25,14 @@ def test_tiny_training_writes_a_checkpoint_that_eval_loads_and_resume_continues(
     path = tmp_path / "tiny.pt"
     first = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", "300", "-o", str(path), "--json"])
     assert first.exit_code == 0, first.output
-    steps = json.loads(first.stdout)["steps"]
+    first_figures = json.loads(first.stdout)
+    steps = first_figures["steps"]
     assert steps >= 300
     content = torch.load(path, weights_only=True)
     assert content["latest"]["steps"] == steps and content["training"]["steps"] == steps
+    # What is printed is what is stored, with the size of the set that measured it.
+    assert first_figures["best_validation_acc"] == content["training"]["best_validation_acc"]
+    assert first_figures["best_validation_episodes"] == content["training"]["best_validation_episodes"] == 20
     evaluated = runner.invoke(main, ["eval", "maze2d", "-m", "7", "-l", "5", "--method", "anl", "--checkpoint", str(path), "-n", "10"])
     assert evaluated.exit_code == 0, evaluated.output
     again = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", "300", "-o", str(path)])
