@@ -472,3 +472,57 @@ def test_a_closed_pipe_ends_silently():
     process.stdout.close()  # before the command writes
     _, stderr = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)
     assert stderr == b"" and process.returncode in (0, 1)
+
+
+# ------------------------------------------------------------ training runs that fail or stop
+
+
+def _config(path: Path, **changes):
+    from anl_ti.train.a3c import TrainConfig
+
+    return TrainConfig(**{"size": 7, "episode_length": 5, "output": str(path), "workers": 1, "envs_per_worker": 4,
+                          "steps": 5000, "validation_episodes": 10, **changes})
+
+
+def test_a_run_that_fails_before_saving_leaves_no_file(tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def die(*args, **kwargs):
+        raise AnlError("worker 0 died: ValueError")
+
+    monkeypatch.setattr(a3c, "_workers_phase", die)
+    with pytest.raises(AnlError, match="died"):
+        a3c.train(_config(tmp_path / "failed.pt"))
+    assert list(tmp_path.iterdir()) == []  # neither the checkpoint nor a header-only log
+
+
+def test_an_interrupted_resume_prints_what_it_stores_and_which_set_measured_it(tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def interrupted(run, validate, report, phase):
+        run.steps, run.rate = run.steps + 100, 250.0
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(a3c, "_workers_phase", interrupted)
+    path = tmp_path / "resumed.pt"
+    _spent_checkpoint(path, 1000)
+    result = a3c.train(_config(path, resume=True))
+    stored = torch.load(path, weights_only=True)["training"]
+    assert result.steps == stored["steps"] == 1100 and result.steps_per_second == 250.0
+    assert result.best_validation_acc == stored["best_validation_acc"]  # re-measured on this run's set, and stored
+    assert result.best_validation_episodes == stored["best_validation_episodes"] == 10
+    log = path.with_suffix(".csv").read_text().splitlines()
+    assert log == [",".join(a3c.CSV_FIELDS)]  # written with the checkpoint, no row: no validation ran
+
+
+def test_an_interrupt_before_any_step_reports_no_rate_and_no_best(tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def interrupted(run, validate, report, phase):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(a3c, "_workers_phase", interrupted)
+    result = a3c.train(_config(tmp_path / "stopped.pt"))
+    assert result.steps == 0 and result.steps_per_second is None and result.best_validation_acc is None
+    record = _strict_json(limits.to_json(result.__dict__))
+    assert record["best_validation_acc"] is None and record["steps_per_second"] is None
