@@ -254,7 +254,8 @@ def table(env, episodes, methods, seed, output):
 @main.command()
 @click.argument("env", type=click.Choice(["maze3d"]))
 @click.option("--seed", type=SEED, default=0, show_default=True)
-@click.option("--landmarks", type=int, default=10, show_default=True, help="0, 5 or 10")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default="10", show_default=True,
+              help="landmark faces per maze")
 @click.option("--unseen-textures", is_flag=True, help="landmark textures from the unseen split")
 @click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
 @_fails_cleanly
@@ -266,7 +267,7 @@ def render(env, seed, landmarks, unseen_textures, output):
     from anl_ti.render.sheet import SheetConfig, write_sheet
 
     textures = "unseen" if unseen_textures else "seen"
-    write_sheet(SheetConfig(seed=seed, landmarks=landmarks, textures=textures), output)
+    write_sheet(SheetConfig(seed=seed, landmarks=int(landmarks), textures=textures), output)
     click.echo(f"{env} seed={seed} landmarks={landmarks} textures={textures} -> {output}")
 
 

@@ -239,6 +239,26 @@ def maze_set_from_array(array: np.ndarray, source: str = "<array>") -> MazeSet:
     return MazeSet(designs, poses.astype(np.int64))
 
 
+def _check_header(source: str, f) -> None:
+    """The array the header announces must be in the file (a forged shape would otherwise allocate it)."""
+    f.seek(0)
+    readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+    try:
+        version = np.lib.format.read_magic(f)
+        if version not in readers:  # np.load judges the other versions
+            return
+        shape, _, dtype = readers[version](f)
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:
+        raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
+    if dtype.hasobject:
+        raise AnlError(f"{source}: contains pickled (object) data; a maze file is a numeric array")
+    announced = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    held = Path(f.name).stat().st_size - f.tell()
+    if announced > held:
+        raise AnlError(f"{source}: truncated: its header announces shape {tuple(shape)} ({announced} bytes), "
+                       f"the file holds {held}")
+
+
 def _first_line(exc: Exception) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
@@ -250,18 +270,19 @@ def load_maze_set(path: str | Path, expected_size: int | None = None) -> MazeSet
     check_input_file(path, "maze file")
     with open(path, "rb") as f:
         head = f.read(len(NPY_MAGIC))
-    if head.startswith(ZIP_MAGIC):
-        raise AnlError(f"{source}: a zip archive (.npz or a checkpoint); a maze file is one .npy array")
-    if not head.startswith(NPY_MAGIC):
-        kind = "it is empty" if not head else "no NumPy header: a text file or another format"
-        raise AnlError(f"{source}: not a readable .npy file ({kind}); a maze file is a NumPy .npy array")
+        if head.startswith(ZIP_MAGIC):
+            raise AnlError(f"{source}: a zip archive (.npz or a checkpoint); a maze file is one .npy array")
+        if not head.startswith(NPY_MAGIC):
+            kind = "it is empty" if not head else "no NumPy header: a text file or another format"
+            raise AnlError(f"{source}: not a readable .npy file ({kind}); a maze file is a NumPy .npy array")
+        _check_header(source, f)
     try:
         array = np.load(path, allow_pickle=False)
     except ValueError as exc:
         if "pickle" in str(exc):
             raise AnlError(f"{source}: contains pickled (object) data; a maze file is a numeric array") from None
         raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
-    except (OSError, EOFError) as exc:
+    except (OSError, EOFError, MemoryError) as exc:
         raise AnlError(f"{source}: not a readable .npy file ({_first_line(exc)})") from None
     if array.dtype.kind not in "biuf":
         raise AnlError(f"{source}: expected a real (integer or float) array, got {array.dtype}")

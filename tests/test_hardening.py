@@ -241,10 +241,13 @@ def _maze_inputs(folder: Path) -> dict:
     np.save(folder / "object.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
     np.save(folder / "strings.npy", np.array([["a"] * 52]))
     np.save(folder / "one-d.npy", np.zeros(52))
+    with open(folder / "forged.npy", "wb") as f:  # a header that announces 378 TiB
+        np.lib.format.write_array_header_1_0(f, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 52)})
+        f.write(bytes(64))
     return {
         "archive.npz": "zip archive", "folder.npy": "is a directory", "fifo.npy": "FIFO",
         "complex.npy": "real (integer or float)", "empty-rows.npy": "no mazes (0 rows)", "text.npy": "no NumPy header",
-        "empty.npy": "empty", "object.npy": "pickled", "strings.npy": "real (integer or float)", "one-d.npy": "2-D",
+        "empty.npy": "empty", "object.npy": "pickled", "strings.npy": "real (integer or float)", "one-d.npy": "2-D", "forged.npy": "truncated",
         "missing.npy": "no such maze file",
     }
 
