@@ -47,6 +47,12 @@ _PROJECTION = 256
 _ROLLOUT_STEPS = 20  # steps whose activations a worker keeps for one update (TrainConfig.rollout_steps)
 _AML_ELEMENT_BYTES = 32  # per (sequence, candidate) of a planner level: state, observation, masses
 _EVAL_BATCH = 1000  # episodes evaluated together (anl_ti.evaluate.DEFAULT_BATCH)
+_SMALL_LAYER_PARAMETERS = 20_000  # the policy's embeddings and heads, at most
+_EMBEDDING = 8
+# Per environment and cell of a rollout step: the belief planes and design in, their gradients, the filter's buffers.
+_CELL_FLOATS_PER_STEP = 13
+_EVAL_CELL_FLOATS = 6  # per episode and state: two belief buffers, the depths and their index
+_EVAL_STEP_DOUBLES = 4  # per episode and step: the random actions and tie-break draws
 
 
 # ----------------------------------------------------------------------- memory
@@ -89,7 +95,7 @@ def eval_bytes(size: int, episode_length: int, episodes: int) -> int:
     """One batch of Maze2D episodes: beliefs and depth tables, and per-episode random actions over L steps."""
     batch = min(episodes, _EVAL_BATCH)
     states = 4 * size * size
-    return batch * (6 * states * _FLOAT_BYTES + 4 * episode_length * _DOUBLE_BYTES)
+    return batch * (_EVAL_CELL_FLOATS * states * _FLOAT_BYTES + _EVAL_STEP_DOUBLES * episode_length * _DOUBLE_BYTES)
 
 
 def aml_plan_bytes(lookahead: int, max_states: int, size: int) -> int:
@@ -100,14 +106,15 @@ def aml_plan_bytes(lookahead: int, max_states: int, size: int) -> int:
 
 def policy_parameter_count(size: int, episode_length: int) -> int:
     convolved = max(size - 4, 1)
-    return _CONV_CHANNELS * convolved * convolved * _PROJECTION + 8 * (episode_length + size) + 20_000
+    return (_CONV_CHANNELS * convolved * convolved * _PROJECTION + _EMBEDDING * (episode_length + size)
+            + _SMALL_LAYER_PARAMETERS)
 
 
 def training_bytes(size: int, episode_length: int, workers: int, envs_per_worker: int) -> int:
     """A3C: the shared model, Adam's two moments, each worker's copy, gradients and one rollout's activations."""
     parameters = policy_parameter_count(size, episode_length) * _FLOAT_BYTES
     activations_per_env = _FLOAT_BYTES * (
-        13 * size * size + 2 * _CONV_CHANNELS * (size - 2) ** 2 + 2 * _CONV_CHANNELS * (size - 4) ** 2
+        _CELL_FLOATS_PER_STEP * size * size + 2 * _CONV_CHANNELS * (size - 2) ** 2 + 2 * _CONV_CHANNELS * (size - 4) ** 2
     )
     per_worker = _WORKER_BASE_BYTES + 3 * parameters + envs_per_worker * activations_per_env * _ROLLOUT_STEPS
     return 3 * parameters + workers * per_worker
