@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
+import torch
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import Maze3DConfig, disc_hits_wall
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, disc_hits_wall
 from anl_ti.errors import AnlError
-from anl_ti.world.test_worlds import EPISODES_PER_WORLD, TEST_EPISODES, test_episodes, test_worlds
+from anl_ti.world.test_worlds import EPISODES_PER_WORLD, TEST_EPISODES, test_episode_set, test_episodes, test_worlds
 from anl_ti.world.textures import make_texture_bank
 
 RADIUS = Maze3DConfig().agent_radius
@@ -83,3 +84,20 @@ def test_starts_depend_only_on_seed_and_episode():
     assert not np.array_equal(test_episodes(worlds, seed=4).starts, every.starts)
     with pytest.raises(AnlError, match="episode"):
         test_episodes(worlds, count=0)
+
+
+def test_an_episode_set_resets_as_its_episodes_and_slices_without_changing_them():
+    episodes = test_episode_set("seen", 5, count=6, seed=3)
+    assert len(episodes) == 6 and episodes.size == 70
+    whole, part = Maze3D(Maze3DConfig(), 6), Maze3D(Maze3DConfig(), 2)
+    whole.reset(worlds=episodes)
+    part.reset(worlds=episodes[2:4])
+    assert torch.equal(whole.true_states()[2:4], part.true_states())
+    assert whole.worlds[0] is whole.worlds[0] and whole.worlds[0] is episodes.worlds[0]
+    forward = torch.full((6,), 2)
+    whole.step(forward)
+    part.step(forward[:2])
+    # Motion noise is drawn per episode id, so episodes 2 and 3 move alike in either batch.
+    assert np.allclose(whole.positions[2:4], part.positions)
+    with pytest.raises(AnlError, match="episode set"):
+        whole.reset(seed=1, worlds=episodes)

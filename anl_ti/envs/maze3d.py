@@ -23,7 +23,7 @@ environments in one render launch (about 1/16 of the states for a stride of 4).
 """
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -73,6 +73,36 @@ class Maze3DConfig:
             raise AnlError(f"agent radius must be in (0, 0.5) cells, got {self.agent_radius}")
         if self.episode_length < 1 or self.memory_stride < 1:
             raise AnlError("episode length and memory stride must be positive")
+
+
+@dataclass(frozen=True)
+class EpisodeSet:
+    """Episodes on fixed worlds as the evaluator takes them (`len`, slices, `size`): episode k
+    runs in `worlds[world_index[k]]` from `starts[k]`, and its motion noise comes from the
+    generator of (seed, episode_ids[k]), so no figure depends on how episodes are batched.
+    Environments whose episodes share a world share the World object (see
+    anl_ti.perception.base.unique_worlds)."""
+
+    worlds: tuple  # (N,) World
+    episode_ids: np.ndarray  # (E,) int64
+    world_index: np.ndarray  # (E,) int64
+    starts: np.ndarray  # (E, 3) float64 row, col, orientation
+    seed: int = 0
+
+    def __len__(self) -> int:
+        return len(self.episode_ids)
+
+    def __getitem__(self, part: slice) -> "EpisodeSet":
+        return replace(self, episode_ids=self.episode_ids[part], world_index=self.world_index[part],
+                       starts=self.starts[part])
+
+    @property
+    def size(self) -> int:
+        """The side of the worlds' grid."""
+        return self.worlds[0].occupancy.shape[0]
+
+    def episode_worlds(self) -> list:
+        return [self.worlds[index] for index in self.world_index]
 
 
 @dataclass(frozen=True)
@@ -173,7 +203,7 @@ class Maze3D:
     def reset(
         self,
         seed: int | None = None,
-        worlds: list[World] | None = None,
+        worlds: "list[World] | EpisodeSet | None" = None,
         starts=None,
         designs: np.ndarray | None = None,
         episode_ids=None,
@@ -185,7 +215,8 @@ class Maze3D:
         and landmarked afresh from the configured split. starts: optional (B, 3) row, col,
         orientation (in the worlds' free space); else uniform where the agent's disc fits,
         orientation uniform. seed (with optional (B,) `episode_ids`, default 0..B-1) reseeds
-        the environments' generators; without a seed they continue."""
+        the environments' generators; without a seed they continue. An `EpisodeSet` of B
+        episodes brings its worlds, starts, seed and episode ids."""
         if seed is not None:
             ids = np.arange(self.batch_size) if episode_ids is None else np.asarray(episode_ids, dtype=np.int64)
             if ids.shape != (self.batch_size,):
@@ -193,6 +224,11 @@ class Maze3D:
             self._rngs = slot_rngs(seed, ids)
         elif episode_ids is not None:
             raise AnlError("episode ids select generators of a seed: pass seed= too")
+        if isinstance(worlds, EpisodeSet):
+            if seed is not None or starts is not None or episode_ids is not None:
+                raise AnlError("an episode set brings its own seed, starts and episode ids")
+            return self.reset(seed=worlds.seed, worlds=worlds.episode_worlds(), starts=worlds.starts,
+                              designs=designs, episode_ids=worlds.episode_ids)
         if worlds is not None and designs is not None:
             raise AnlError("pass worlds or designs, not both")
         worlds = self._training_worlds(designs) if worlds is None else self._checked_worlds(worlds)

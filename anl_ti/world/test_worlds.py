@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import Maze3DConfig, random_start
+from anl_ti.envs.maze3d import EpisodeSet, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS
 from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world
@@ -88,6 +88,23 @@ def test_episodes(worlds: list[World], count: int | None = None, seed: int = 0,
     return EpisodeStarts(episode_ids=episode_ids, world_index=world_index, starts=starts)
 
 
+def test_episode_set(
+    split: str,
+    landmarks: int,
+    designs: np.ndarray | None = None,
+    count: int | None = None,
+    seed: int = 0,
+    config: Maze3DConfig | None = None,
+) -> EpisodeSet:
+    """The test episodes of (split, K) as the evaluator takes them: the fixed worlds, the seeded
+    starts (the same for every `seed`), and `seed` for the motion noise of each episode."""
+    config = config if config is not None else Maze3DConfig()
+    worlds = test_worlds(split, landmarks, designs, config)
+    episodes = test_episodes(worlds, count, agent_radius=config.agent_radius)
+    return EpisodeSet(tuple(worlds), episodes.episode_ids, episodes.world_index, episodes.starts, seed)
+
+
 # Library functions named test_*: not for pytest to collect where a test imports them.
 test_worlds.__test__ = False
 test_episodes.__test__ = False
+test_episode_set.__test__ = False
