@@ -50,6 +50,7 @@ class Policy3D(nn.Module):
         belief: torch.Tensor,  # (B, 4, H, W)
         design: torch.Tensor,  # (B, H, W), 1 = wall
         history: torch.Tensor,  # (B, 5) long, oldest first, NO_ACTION pads
+        observation: torch.Tensor | None,  # not read: the frame reaches the 3D policy through the belief
         time_step: torch.Tensor,  # (B,) long, 1..L: the number of the action to choose
     ) -> tuple[torch.Tensor, torch.Tensor]:
         peak = belief.flatten(1).amax(dim=1).clamp(min=torch.finfo(belief.dtype).tiny)  # (B,)

@@ -1,0 +1,131 @@
+"""The Maze3D spec: textured mazes in first person, a perceptual model by name, the 3D Bayes filter.
+
+What differs from Maze2D is chosen by `Maze3DOptions` (landmarks K, texture split,
+perceptual model, the checkpoint a learned perception comes from); `spec(options)`
+builds the `EnvSpec`. Worlds are `EpisodeSet`s: the test set is the 20 fixed test
+worlds of (split, K) with 50 seeded starts each (anl_ti/world/test_worlds.py); a
+maze file of 19 x 19 designs gives test worlds on its designs, textured and
+landmarked as the shipped ones. The belief grid is the world grid (70 x 70), so
+`size` is the grid side.
+"""
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from anl_ti.datasets import load_maze3d_designs
+from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.specs import EnvSpec
+from anl_ti.errors import AnlError
+from anl_ti.filters.filter3d import Filter3D
+from anl_ti.maze import load_maze_set
+from anl_ti.metrics import maze3d_metrics
+from anl_ti.models.policy3d import ARCHITECTURE, Policy3D
+from anl_ti.perception.registry import PERCEPTIONS, build_perception
+from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
+from anl_ti.world.test_worlds import test_episode_set
+from anl_ti.world.textures import SPLITS
+
+GRID_SIZE = Maze3DConfig().world.grid_size
+TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
+
+
+@dataclass(frozen=True)
+class Maze3DOptions:
+    landmarks: int = 5
+    textures: str = "seen"  # the split the test worlds are textured from
+    perception: str = "hog"  # a name of anl_ti.perception.registry
+    perception_checkpoint: str | None = None  # where a `learned` perception's weights come from
+
+    def __post_init__(self):
+        if self.landmarks not in LANDMARK_COUNTS:
+            raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {self.landmarks}")
+        if self.textures not in SPLITS:
+            raise AnlError(f"unknown texture split '{self.textures}' (choose from {', '.join(SPLITS)})")
+        if self.perception not in PERCEPTIONS:
+            raise AnlError(f"unknown perception '{self.perception}' (choose from {', '.join(sorted(PERCEPTIONS))})")
+
+
+def _check_size(size: int) -> None:
+    if size != GRID_SIZE:
+        raise AnlError(f"Maze3D worlds are {GRID_SIZE}x{GRID_SIZE} grids, not {size}x{size}")
+
+
+def make_maze3d(options: Maze3DOptions, size: int, episode_length: int, batch_size: int) -> Maze3D:
+    _check_size(size)
+    config = Maze3DConfig(landmarks=options.landmarks, textures=options.textures, episode_length=episode_length)
+    return Maze3D(config, batch_size)
+
+
+def test_episodes(options: Maze3DOptions, size: int) -> EpisodeSet:
+    _check_size(size)
+    return test_episode_set(options.textures, options.landmarks)
+
+
+def file_episodes(options: Maze3DOptions, path: str, size: int) -> EpisodeSet:
+    """Test worlds on the designs of a maze file (any generator), textured and landmarked as the shipped ones."""
+    _check_size(size)
+    design_size = Maze3DConfig().world.design_size
+    return test_episode_set(options.textures, options.landmarks, load_maze_set(path, expected_size=design_size).designs)
+
+
+def make_perception(options: Maze3DOptions):
+    if options.perception == "learned":
+        from anl_ti.models.checkpoint import load_perception_model
+
+        if options.perception_checkpoint is None:
+            raise AnlError("the learned perception needs a checkpoint: pass --checkpoint FILE "
+                           "(or --perception hog|render)")
+        return build_perception("learned", model=load_perception_model(options.perception_checkpoint))
+    return build_perception(options.perception)
+
+
+class TrainingEpisodes:
+    """Training draws: each draw is `count` episodes in ONE fresh world (a training design,
+    textures and landmarks re-drawn from the seen split), so that the memory images and
+    their features are computed once per draw; random starts; the noise seed drawn too."""
+
+    def __init__(self, options: Maze3DOptions, rng: np.random.Generator):
+        self.options = options
+        self.rng = rng
+        self.designs = load_maze3d_designs("train").designs
+        self.config = Maze3DConfig(landmarks=options.landmarks, textures=TRAINING_SPLIT)
+
+    def draw(self, count: int) -> EpisodeSet:
+        from anl_ti.world.textures import make_texture_bank
+
+        design = self.designs[self.rng.integers(len(self.designs))]
+        bank = make_texture_bank(self.config.texture_seed)
+        world = build_world(design, self.config.world, bank, self.options.landmarks, TRAINING_SPLIT, self.rng)
+        starts = np.array([[*position, orientation] for position, orientation in
+                           (random_start(world, self.config.agent_radius, self.rng) for _ in range(count))])
+        seed = int(self.rng.integers(np.iinfo(np.int64).max))
+        return EpisodeSet((world,), np.arange(count, dtype=np.int64), np.zeros(count, dtype=np.int64), starts, seed)
+
+
+def training_episodes(options: Maze3DOptions, size: int, pool_size: int, validation_count: int, rng) -> TrainingEpisodes:
+    _check_size(size)
+    return TrainingEpisodes(options, rng)
+
+
+def validation_episodes(options: Maze3DOptions, size: int, count: int) -> EpisodeSet:
+    """`count` episodes on the held-out validation designs, seen textures (model selection)."""
+    _check_size(size)
+    return test_episode_set(TRAINING_SPLIT, options.landmarks, load_maze3d_designs("validation").designs, count)
+
+
+def spec(options: Maze3DOptions) -> EnvSpec:
+    return EnvSpec(
+        name="maze3d",
+        make_env=functools.partial(make_maze3d, options),
+        test_worlds=functools.partial(test_episodes, options),
+        load_worlds=functools.partial(file_episodes, options),
+        make_perception=functools.partial(make_perception, options),
+        make_filter=Filter3D,
+        architecture=ARCHITECTURE,
+        build_policy=Policy3D,
+        metrics=maze3d_metrics,
+        reported_metrics=("acc", "acc_within1"),
+        training_worlds=functools.partial(training_episodes, options),
+        validation_worlds=functools.partial(validation_episodes, options),
+    )
