@@ -25,8 +25,9 @@ def env():
 
 
 def test_reset_gives_frames_and_the_true_pose(env):
-    frames, info = env.reset(seed=0)
+    frames = env.reset(seed=0)
     assert frames.dtype == torch.uint8 and frames.shape == (4, 60, 108, 3)
+    _, _, info = env.step(np.full(4, Action.TURN_LEFT))
     pose, cell = info["pose"], info["cell"]
     assert torch.equal(cell[:, :2], pose[:, :2].floor().long()) and torch.equal(cell[:, 2], pose[:, 2].long())
     for b, world in enumerate(env.worlds):
@@ -34,7 +35,7 @@ def test_reset_gives_frames_and_the_true_pose(env):
 
 
 def test_turning_four_times_returns_the_same_frame(env):
-    start, _ = env.reset(seed=1)
+    start = env.reset(seed=1)
     for turn in (Action.TURN_LEFT, Action.TURN_RIGHT):
         frames = [env.step(np.full(4, turn))[0] for _ in range(NUM_ORIENTATIONS)]
         assert torch.equal(frames[-1], start)
@@ -97,13 +98,13 @@ def test_same_seed_same_episode():
     episodes = []
     for _ in range(2):
         env = Maze3D(CONFIG, batch_size=3)
-        frames = [env.reset(seed=7)[0]]
+        frames = [env.reset(seed=7)]
         actions = np.random.default_rng(0).integers(len(Action), size=(10, 3))
         frames += [env.step(a)[0] for a in actions]
         episodes.append((torch.stack(frames), env.positions.copy()))
     assert torch.equal(episodes[0][0], episodes[1][0]) and np.array_equal(episodes[0][1], episodes[1][1])
     other = Maze3D(CONFIG, batch_size=3)
-    assert not torch.equal(other.reset(seed=8)[0], episodes[0][0][0])
+    assert not torch.equal(other.reset(seed=8), episodes[0][0][0])
 
 
 def test_textures_are_drawn_again_every_episode_from_the_split():
@@ -139,7 +140,8 @@ def test_training_mode_draws_the_shipped_training_designs():
 
 
 def test_true_states_and_maps(env):
-    _, info = env.reset(seed=10)
+    env.reset(seed=10)
+    _, _, info = env.step(np.full(4, Action.FORWARD))
     states = env.true_states()
     assert states.dtype == torch.int64 and states.shape == (4, 3)
     assert torch.equal(states, info["cell"])
@@ -177,8 +179,8 @@ def test_an_episode_does_not_depend_on_its_batch():
     actions = np.random.default_rng(1).integers(len(Action), size=(8, 4))
     batch = Maze3D(CONFIG, batch_size=4)
     alone = Maze3D(CONFIG, batch_size=1)
-    frames_batch = [batch.reset(seed=11, worlds=worlds)[0][3]]
-    frames_alone = [alone.reset(seed=11, worlds=worlds[3:], episode_ids=[3])[0][0]]
+    frames_batch = [batch.reset(seed=11, worlds=worlds)[3]]
+    frames_alone = [alone.reset(seed=11, worlds=worlds[3:], episode_ids=[3])[0]]
     for step in actions:
         frames_batch.append(batch.step(step)[0][3])
         frames_alone.append(alone.step(step[3:])[0][0])

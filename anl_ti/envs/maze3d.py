@@ -208,7 +208,7 @@ class Maze3D:
         designs: np.ndarray | None = None,
         episode_ids=None,
     ):
-        """Start B episodes. Returns (frames, info).
+        """Start B episodes. Returns the first frames (B, H, W, 3) uint8.
 
         worlds: B fixed worlds (e.g. test worlds), or None for training mode: a design per
         environment (the given (B, m, m) `designs`, else one from the design pool), textured
@@ -242,7 +242,7 @@ class Maze3D:
         else:
             self.positions[:], self.orientations[:] = given_starts
         self.step_count = 0
-        return self.render(), self._info()
+        return self.render()
 
     def _training_worlds(self, designs: np.ndarray | None) -> list[World]:
         world_config = self.config.world
