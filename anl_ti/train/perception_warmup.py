@@ -32,7 +32,7 @@ LOG_FLOOR = 1e-30
 
 @dataclass(frozen=True)
 class WarmupConfig:
-    landmarks: int = 5
+    landmarks: tuple[int, ...] = (0, 5, 10)  # each round's world has one of these K, drawn
     queries: int = 64  # frames per round, all in the round's world
     learning_rate: float = 1e-3
     minutes: float | None = None
@@ -80,12 +80,12 @@ def score(model: PerceptionCNN, episodes: EpisodeSet, landmarks: int) -> dict[st
 
 def warm_up(
     model: PerceptionCNN, config: WarmupConfig, draw: Callable[[int], EpisodeSet],
-    report: Callable[[dict], None] | None = None,
+    report: Callable[[dict], None] | None = None, optimizer: torch.optim.Optimizer | None = None,
 ) -> dict:
     """Train `model` in place for the budget; `draw(count)` gives each round's episodes (one world).
-    Returns the rounds, seconds and the last round's figures."""
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
-    env = Maze3D(Maze3DConfig(landmarks=config.landmarks), config.queries)
+    `report(figures)` after every round. Returns the rounds, seconds and the last round's figures."""
+    optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    env = Maze3D(Maze3DConfig(), config.queries)
     perception = LearnedPerception(model)
     start = time.perf_counter()
     rounds, figures = 0, {}
@@ -100,7 +100,7 @@ def warm_up(
         loss.backward()
         optimizer.step()
         rounds += 1
-        figures = {"round": rounds, "seconds": time.perf_counter() - start, "loss": float(loss),
+        figures = {"round": rounds, "seconds": time.perf_counter() - start, "loss": float(loss.detach()),
                    **likelihood_figures(likelihood.detach(), true_states)}
         if report is not None:
             report(figures)
