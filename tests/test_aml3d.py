@@ -8,9 +8,8 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action, Orientation
 from anl_ti.methods.aml import AMLConfig
-from anl_ti.methods.aml3d import (
-    ActiveMarkovLocalization3D, StateFeatures, expected_entropies, grid_successors, hypotheses, plan,
-)
+from anl_ti.methods.aml3d import ActiveMarkovLocalization3D, expected_entropies, grid_successors, hypotheses, plan
+from anl_ti.perception.state_features import StateFeatures
 
 SHARPNESS = 6.0
 

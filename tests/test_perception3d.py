@@ -13,6 +13,7 @@ from anl_ti.perception.hog import hog_descriptors
 from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
+from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
 
 # 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
@@ -169,3 +170,24 @@ def test_unknown_perception_and_likelihood_before_begin_are_one_line_errors(env,
         build_perception("hog", colour=True)
     with pytest.raises(AnlError, match="call begin"):
         build_perception("render").likelihood(frames, env)
+
+
+@pytest.mark.parametrize("name", sorted(PERCEPTIONS))
+def test_state_features_describe_the_view_at_each_state(name, env):
+    torch.manual_seed(0)
+    perception = build_perception(name)
+    features = state_features(perception, env)
+    height, width = env.maps.shape[1:]
+    rng = np.random.default_rng(5)
+    free = np.argwhere(env.maps[1].numpy() == 0)
+    row, col = free[rng.integers(len(free))]
+    orientation = 3
+    state = torch.tensor([[(orientation * height + row) * width + col]])
+    poses = env._render_poses(np.array([[row + 0.5, col + 0.5]]), np.array([orientation]))
+    frame = torch.empty(1, 60, 108, 3, dtype=torch.uint8)
+    env.renderer.render(poses, env.scenes, world_index=np.array([1]), out=frame)
+    got = features.of_states(torch.tensor([1]), state)[0, 0]
+    torch.testing.assert_close(got, perception.describe(frame)[0].detach(), atol=1e-5, rtol=1e-4)
+    assert float(features.log_likelihood(torch.tensor(1.0))) == 0.0
+    wall_state = torch.tensor([[0]])  # (0, 0) is on the border wall
+    assert torch.all(features.of_states(torch.tensor([1]), wall_state) == 0)

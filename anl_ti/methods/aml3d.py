@@ -21,7 +21,6 @@ taken; ties (rare with continuous features) are broken at random with the
 episode's own uniforms. Levels of the sequence tree are expanded from their
 parents, so sequences that share a prefix share its states and likelihoods.
 """
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -30,26 +29,12 @@ import torch
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.methods.aml import AMLConfig
 from anl_ti.methods.aml_planner import least, pick_at_random, sequence_actions
+from anl_ti.perception.state_features import StateFeatures
 from anl_ti.rng import episode_uniforms
 
 # Largest (environments x sequences x hypotheses x feature size) gathered at once.
 MAX_PLAN_ELEMENTS = 1 << 23
 _TIE_STREAM = 1  # the same stream as Maze2D AML's tie-breaks
-
-
-@dataclass(frozen=True)
-class StateFeatures:
-    """What a perceptual model predicts every state of every world looks like."""
-
-    features: torch.Tensor  # (W, R, D) float32 unit rows: the views of world w
-    row: torch.Tensor  # (W, S) int64: the row of `features` of every flat state o*H*W + row*W + col
-    world: torch.Tensor  # (B,) int64: the world each environment is in
-    log_likelihood: Callable[[torch.Tensor], torch.Tensor]  # cosine similarity -> log likelihood, elementwise
-
-    def of_states(self, env_rows: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-        """(P,) environments, (P, X) flat states -> (P, X, D) their features."""
-        world = self.world[env_rows].unsqueeze(1)  # (P, 1)
-        return self.features[world, self.row[world, states]]
 
 
 def grid_successors(maps: torch.Tensor) -> torch.Tensor:

@@ -61,6 +61,18 @@ class Perception(ABC):
     def likelihood(self, frames, env) -> torch.Tensor:
         """(B, 4, H, W) float32 >= 0, 0 on walls, for frames (B, h, w, 3) uint8."""
 
+    def describe(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, h, w, 3) uint8 frames -> (N, D) unit descriptions, compared by cosine similarity."""
+        raise NotImplementedError(f"perception '{self.name}' has no frame description")
+
+    def log_likelihood(self, cosine: torch.Tensor) -> torch.Tensor:
+        """The log of the likelihood the model gives a state whose description has this cosine
+        similarity with the frame's: k (cos - 1) for the map exp(k (cos - 1))."""
+        return self.sharpness_value() * (cosine - 1.0)
+
+    def sharpness_value(self) -> float:
+        return float(self.sharpness)
+
     def _require_begun(self, ready: bool) -> None:
         if not ready:
             raise AnlError(f"perception '{self.name}': call begin(env) after reset before likelihood()")

@@ -16,7 +16,7 @@ import math
 import torch
 
 from anl_ti.perception.base import Perception, check_frames
-from anl_ti.perception.memory import MemoryGrid
+from anl_ti.perception.memory import MemoryGrid, unit
 
 ORIENTATION_BINS = 9
 CELL_PIXELS = 12
@@ -84,3 +84,6 @@ class HogPerception(Perception):
         frames = check_frames(frames, env)
         with torch.no_grad():
             return self.memory.likelihood(centred_descriptors(frames), self.sharpness)
+
+    def describe(self, frames: torch.Tensor) -> torch.Tensor:
+        return unit(centred_descriptors(frames))

@@ -12,7 +12,7 @@ import torch
 
 from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.perception.base import Perception, check_frames
-from anl_ti.perception.memory import MemoryGrid
+from anl_ti.perception.memory import MemoryGrid, unit
 
 # Memory images encoded per forward pass: bounds the activations held at once without autograd.
 ENCODE_CHUNK = 2048
@@ -38,3 +38,9 @@ class LearnedPerception(Perception):
         self._require_begun(self.memory is not None)
         frames = check_frames(frames, env)
         return self.memory.likelihood(self.model(frames), self.model.sharpness)
+
+    def describe(self, frames: torch.Tensor) -> torch.Tensor:
+        return unit(self.encode(frames))
+
+    def sharpness_value(self) -> float:
+        return float(self.model.sharpness.detach())

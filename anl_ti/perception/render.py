@@ -106,3 +106,6 @@ class RenderPerception(Perception):
             state = views.state[views.world]  # (B, R)
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
             return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
+
+    def describe(self, frames: torch.Tensor) -> torch.Tensor:
+        return thumbnails(frames)

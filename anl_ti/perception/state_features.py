@@ -1,0 +1,38 @@
+"""What a perceptual model predicts every state of a world looks like, for planners (AML in 3D).
+
+The prediction is the model's own description of the view rendered at the centre
+of every free cell in all 4 orientations (`anl_ti.perception.render.state_views`):
+a perfect world model, as the paper gives its AML baselines, seen through the
+perceptual model. `log_likelihood` is the model's map from the cosine similarity
+of two descriptions to a (log) likelihood, so a planner scores hypotheses as the
+filter would.
+"""
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+from anl_ti.perception.render import state_views
+
+
+@dataclass(frozen=True)
+class StateFeatures:
+    """What a perceptual model predicts every state of every world looks like."""
+
+    features: torch.Tensor  # (W, R, D) float32 unit rows: the views of world w
+    row: torch.Tensor  # (W, S) int64: the row of `features` of every flat state o*H*W + row*W + col
+    world: torch.Tensor  # (B,) int64: the world each environment is in
+    log_likelihood: Callable[[torch.Tensor], torch.Tensor]  # cosine similarity -> log likelihood, elementwise
+
+    def of_states(self, env_rows: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        """(P,) environments, (P, X) flat states -> (P, X, D) their features."""
+        world = self.world[env_rows].unsqueeze(1)  # (P, 1)
+        return self.features[world, self.row[world, states]]
+
+
+def state_features(perception, env) -> StateFeatures:
+    """The StateFeatures of `env`'s current worlds under `perception` (anything with `describe(frames)
+    -> (N, D)` unit rows and `log_likelihood(cosine)`)."""
+    with torch.no_grad():
+        views = state_views(env, perception.describe)
+    return StateFeatures(views.views, views.row, views.world, perception.log_likelihood)
