@@ -1,4 +1,4 @@
-"""The conventions every module agrees on (see shared DESIGN.md)."""
+"""The conventions every module agrees on (docs/architecture.md, "Conventions")."""
 from enum import IntEnum
 
 
@@ -24,5 +24,8 @@ ORIENTATION_STEP = ((0, 1), (-1, 0), (0, -1), (1, 0))
 FREE = 0
 WALL = 1
 
-# A belief is "certain" when its max reaches this (DESIGN, Metrics).
+# A Maze2D depth of 1: the next cell ahead is a wall, so FORWARD leaves the state in place.
+BLOCKED_AHEAD_DEPTH = 1
+
+# A belief is "certain" when its max reaches this (docs/architecture.md, "Metrics").
 CERTAIN_THRESHOLD = 1.0 - 1e-6

@@ -43,10 +43,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
+from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
 from anl_ti.runtime import ti
-from kernels.filter2d import BLOCKED_AHEAD_DEPTH, depth_ahead, step_of
+from kernels.filter2d import depth_ahead, step_of
 
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 FLAT_I32 = ti.types.ndarray(dtype=ti.i32, ndim=1)

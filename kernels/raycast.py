@@ -40,13 +40,14 @@ import numpy as np
 from anl_ti.runtime import ti
 
 LIGHT_FIELDS = ("row", "col", "height", "intensity", "radius")
+LIGHT_ROW, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS = (LIGHT_FIELDS.index(name) for name in LIGHT_FIELDS)
 CHANNELS = 3
 
 # Face index by DDA outcome: a ray that crossed a column line moving +col hits
 # the west face of the next cell, and so on (orientation indices).
 FACE_EAST, FACE_NORTH, FACE_WEST, FACE_SOUTH = 0, 1, 2, 3
-# A ray component this close to zero never crosses a grid line in range.
-NEVER = 1e30
+# The ray distance between grid-line crossings of a ray component that is zero: it never crosses one.
+NO_CROSSING = 1e30
 # Brightness is applied in fixed point: this integer stands for 1.0.
 BRIGHTNESS_ONE = 256
 
@@ -212,12 +213,12 @@ class RayCaster:
         """Ambient plus the point lights of world w at a point (no shadows)."""
         factor = ambient[w]
         for light in range(light_count[w]):
-            d_row = point_row - lights[w, light, 0]
-            d_col = point_col - lights[w, light, 1]
-            d_height = point_height - lights[w, light, 2]
-            radius = lights[w, light, 4]
+            d_row = point_row - lights[w, light, LIGHT_ROW]
+            d_col = point_col - lights[w, light, LIGHT_COL]
+            d_height = point_height - lights[w, light, LIGHT_HEIGHT]
+            radius = lights[w, light, LIGHT_RADIUS]
             squared = d_row * d_row + d_col * d_col + d_height * d_height
-            factor += lights[w, light, 3] / (1.0 + squared / (radius * radius))
+            factor += lights[w, light, LIGHT_INTENSITY] / (1.0 + squared / (radius * radius))
         return factor
 
     @ti.kernel
@@ -253,8 +254,8 @@ class RayCaster:
             # DDA over the grid until the first wall cell (or the grid's edge).
             cell_row = ti.cast(ti.floor(pos_row), ti.i32)
             cell_col = ti.cast(ti.floor(pos_col), ti.i32)
-            delta_row = NEVER
-            delta_col = NEVER
+            delta_row = NO_CROSSING
+            delta_col = NO_CROSSING
             if ray_row != 0.0:
                 delta_row = ti.abs(1.0 / ray_row)
             if ray_col != 0.0:

@@ -24,9 +24,9 @@ from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
 from anl_ti.methods.optimal import depth_map, successor_array
 from anl_ti.methods.optimal_batch import BatchOptimalPlanner
+from anl_ti.paper import MAZE2D_SETTINGS
 from anl_ti.runtime import init_taichi
 
-MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
 # Seconds for 1000 episodes of a plain-Python memoised DFS on this machine class, as issue #6 quotes them.
 QUOTED_REFERENCE_SECONDS = {(7, 15): 2.0, (15, 20): 23.0, (15, 40): 27.0, (21, 30): 85.0, (21, 60): 106.0}
 # Episodes run by one side before the other takes the same ones, so both see the same machine load.

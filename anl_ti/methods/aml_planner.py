@@ -1,4 +1,4 @@
-"""The planner of generalised Active Markov Localization (DESIGN, Baselines).
+"""The planner of generalised Active Markov Localization (docs/architecture.md, "Methods").
 
 The utility of an action sequence is the expected reduction of the belief's
 entropy after the sequence and the observations it brings; the expectation is
@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import torch
 
-from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
+from anl_ti.conventions import NUM_ACTIONS
+from anl_ti.methods.optimal import successor_array
 from kernels import aml as kernels
 
 # Largest (environments x sequences x candidates) tree level planned at once;
@@ -42,8 +43,6 @@ from kernels import aml as kernels
 MAX_PLAN_ELEMENTS = 1 << 24
 # Expected entropies closer than this are a tie (float64; distinct values differ by far more).
 TIE_TOLERANCE = 1e-9
-# Depth 1: the next cell ahead is a wall, FORWARD stays (DESIGN, Conventions).
-BLOCKED_AHEAD_DEPTH = 1
 
 
 @dataclass(frozen=True)
@@ -57,20 +56,10 @@ class TabularWorld:
 def depth_world(depths: torch.Tensor) -> TabularWorld:
     """The exact Maze2D world from its depth maps (B, O, H, W): turns roll the
     orientation, FORWARD moves one cell unless a wall is right ahead."""
-    batch, orientations, height, width = depths.shape
-    cells = height * width
-    states = torch.arange(orientations * cells).reshape(orientations, height, width)  # (O, H, W)
-    orientation = states // cells  # (O, H, W)
-    cell = states % cells
-    left = ((orientation + 1) % NUM_ORIENTATIONS) * cells + cell
-    right = ((orientation - 1) % NUM_ORIENTATIONS) * cells + cell
-    step = torch.tensor([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,)
-    depth = depths.to(torch.int32)  # (B, O, H, W)
-    forward = torch.where(depth > BLOCKED_AHEAD_DEPTH, states + step[orientation], states)  # (B, O, H, W)
-    by_action = {Action.TURN_LEFT: left.expand_as(forward), Action.TURN_RIGHT: right.expand_as(forward),
-                 Action.FORWARD: forward}
-    successors = torch.stack([by_action[a] for a in Action], dim=-1).reshape(batch, -1, NUM_ACTIONS)  # (B, S, A)
-    return TabularWorld(successors.to(torch.int32).contiguous(), depth.reshape(batch, -1).contiguous())
+    batch = depths.shape[0]
+    successors = torch.from_numpy(successor_array(depths.numpy())).transpose(1, 2)  # (B, S, A)
+    observations = depths.to(torch.int32).reshape(batch, -1)  # (B, S)
+    return TabularWorld(successors.to(torch.int32).contiguous(), observations.contiguous())
 
 
 def expected_entropies(

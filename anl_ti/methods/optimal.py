@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
+from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.errors import AnlError
-from kernels.filter2d import BLOCKED_AHEAD_DEPTH
+from kernels.planner import NEVER
 
 # Actions as plain ints inside the search: memo entries of ints only are skipped by the garbage collector.
 ACTIONS = tuple(int(action) for action in Action)
@@ -44,7 +44,6 @@ ACTIONS = tuple(int(action) for action in Action)
 MASS_TOLERANCE = 1e-3
 # A set of poses that cannot all be localised leaves at least two together.
 LEAST_LOST = 2
-NEVER = 1 << 30  # "no number of steps known to be enough"
 UNKNOWN_BOUNDS = (0, NEVER, ACTIONS[0])  # (too few steps, enough steps, the action for them) of an unseen set
 
 

@@ -8,7 +8,9 @@ checked against it.
 """
 import numpy as np
 
-from kernels.raycast import BRIGHTNESS_ONE, CameraConfig, Scenes, mip_chain
+from kernels.raycast import (
+    BRIGHTNESS_ONE, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS, LIGHT_ROW, CameraConfig, Scenes, mip_chain,
+)
 
 F32 = np.float32
 
@@ -53,7 +55,9 @@ def _lighting(scenes: Scenes, world, point_row, point_col, point_height):
     lights = np.asarray(scenes.lights, dtype=F32)
     count = np.asarray(scenes.light_count)
     for light in range(lights.shape[1]):
-        row, col, height, intensity, radius = (lights[world, light, k] for k in range(5))
+        row, col, height, intensity, radius = (
+            lights[world, light, k] for k in (LIGHT_ROW, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS)
+        )
         in_use = light < count[world]
         radius = np.where(in_use, radius, F32(1))  # unused slots may hold zeros
         squared = (point_row - row) ** 2 + (point_col - col) ** 2 + (point_height - height) ** 2

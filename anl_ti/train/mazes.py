@@ -1,6 +1,6 @@
 """Training and validation mazes that never touch the shipped test sets.
 
-DESIGN: no (design, start pose) pair of a test set is used for training, and
+No (design, start pose) pair of a test set is used for training, and
 for m >= 15 no design of a test set is (7x7 has only a few hundred designs, so
 there designs repeat and only the pairs are held out).
 """
