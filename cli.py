@@ -11,6 +11,7 @@ import sys
 
 import click
 
+from anl_ti.envs.registry import ENV_NAMES
 from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
@@ -76,7 +77,7 @@ def _format_eval_line(result: dict) -> str:
 
 
 @main.command(name="eval")
-@click.argument("env", type=click.Choice(["maze2d"]))
+@click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
 @click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
 @click.option("--method", default="anl", show_default=True,
@@ -95,13 +96,13 @@ def _format_eval_line(result: dict) -> str:
 def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahead, greedy, max_states, ties, episodes,
              seed, as_json):
     """Evaluate a localization method on a maze set."""
-    from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
+    from anl_ti.evaluate import EvalRequest, run_eval
 
-    request = Maze2DEvalRequest(
-        size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
+    request = EvalRequest(
+        env, size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
     )
     with _progress_bar(episodes * episode_length, "eval", as_json) as advance:
-        result = run_maze2d_eval(request, advance)
+        result = run_eval(request, advance)
     _print_result(result, as_json, _format_eval_line(result))
 
 
@@ -180,16 +181,18 @@ def _training_reporter():
 
 
 @main.command()
-@click.argument("env", type=click.Choice(["maze2d"]))
+@click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-m", "size", type=int, default=7, show_default=True, help="map size")
 @click.option("-l", "episode_length", type=int, default=15, show_default=True, help="episode length (actions)")
 @click.option("-j", "workers", type=int, default=2, show_default=True, help="worker processes")
-@click.option("--envs", "envs_per_worker", type=int, default=32, show_default=True, help="environments per worker")
+@click.option("--envs", "envs_per_worker", type=int, default=32, show_default=True,
+              help="environments per worker in A3C (imitation rolls out --teacher-envs)")
 @click.option("--minutes", type=float, default=None, help="wall-clock budget")
 @click.option("--steps", type=int, default=None, help="environment-step budget")
 @click.option("--lr", "learning_rate", type=float, default=1e-3, show_default=True, help="Adam learning rate")
 @click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
 @click.option("--teacher-minutes", type=float, default=10.0, show_default=True, help="minutes of imitation before A3C")
+@click.option("--teacher-envs", type=int, default=128, show_default=True, help="environments per imitation rollout")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=float, default=60.0, show_default=True, help="seconds between validations")
 @click.option("--validation", "validation_episodes", type=int, default=500, show_default=True, help="validation episodes")
@@ -199,16 +202,17 @@ def _training_reporter():
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, teacher, teacher_minutes,
-          bf16, eval_every_seconds,
-          validation_episodes, output, resume, seed, as_json):
+          teacher_envs, bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.train.a3c import TrainConfig, train as run_training
     from anl_ti.models.checkpoint import default_checkpoint_path
 
     config = TrainConfig(
-        size=size, episode_length=episode_length, output=output or str(default_checkpoint_path(size, episode_length)),
+        size=size, episode_length=episode_length, env=env,
+        output=output or str(default_checkpoint_path(env, size, episode_length)),
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
-        teacher=teacher, teacher_minutes=teacher_minutes, bf16=bf16, eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
+        teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, bf16=bf16,
+        eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
     )
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
@@ -295,7 +299,8 @@ def _format_optimal_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_optimal(episodes, settings, as_json):
     """The exact planner against a plain-Python memoised DFS on the same test episodes."""
-    from anl_ti.bench.optimal import MAZE2D_SETTINGS, OptimalBenchConfig, bench_optimal as run_bench
+    from anl_ti.bench.optimal import OptimalBenchConfig, bench_optimal as run_bench
+    from anl_ti.paper import MAZE2D_SETTINGS
 
     result = run_bench(OptimalBenchConfig(episodes=episodes, settings=tuple(settings) or MAZE2D_SETTINGS))
     _print_result(result, as_json, _format_optimal_bench(result))

@@ -1,19 +1,24 @@
-"""Evaluation of a localization method over a maze set (DESIGN, Metrics)."""
+"""Evaluation of a localization method on a set of worlds, for any environment kind.
+
+The environment, the perception and filter, and the metrics come from an
+`anl_ti.envs.specs.EnvSpec` (docs/architecture.md, "Metrics").
+"""
 import time
-from dataclasses import asdict, dataclass
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from anl_ti.datasets import load_test_set
-from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.registry import env_spec
+from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
-from anl_ti.maze import MazeSet, load_maze_set
 from anl_ti.methods.registry import MethodSpec, build_method
+from anl_ti.pipeline import Environment, Method
 from anl_ti.runtime import init_taichi
 
 DEFAULT_BATCH = 1000
+NOT_SETTLED = -1  # the settling step of an episode whose belief never settled
 
 
 @dataclass(frozen=True)
@@ -27,66 +32,80 @@ class EvalConfig:
 @dataclass(frozen=True)
 class EvalResult:
     episodes: int
-    acc: float  # final belief certain and on the true pose
-    acc_argmax: float  # final argmax on the true pose
-    mean_steps: float  # mean first step with a certain belief, over the accurate episodes
+    metrics: dict[str, float]  # the share of episodes of each of the spec's reported metrics, "acc" first
+    # Mean first step of the settled metric (Maze2D: a certain belief) over the accurate episodes.
+    mean_steps: float
     seconds: float
     steps_per_second: float  # environment steps (episodes x L) per wall-clock second
 
+    @property
+    def acc(self) -> float:
+        return self.metrics["acc"]
+
     def as_dict(self) -> dict:
-        return asdict(self)
+        return {
+            "episodes": self.episodes, **self.metrics, "mean_steps": self.mean_steps, "seconds": self.seconds,
+            "steps_per_second": self.steps_per_second,
+        }
 
 
-def _run_batch(method, env: Maze2D, mazes: MazeSet, episode_ids: np.ndarray, seed: int, progress):
-    """One batch of episodes; returns the final info and each episode's first certain step (-1: never)."""
-    observation, belief, info = env.reset(mazes=mazes)
+def _run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_ids: np.ndarray, seed: int, progress):
+    """One batch of episodes; returns the final metrics and each episode's first settled step (NOT_SETTLED: never)."""
+    updater = spec.updater()
+    observation = env.reset(worlds=worlds)
+    belief = updater.reset(env, observation)
     method.begin(env, episode_ids, seed)
-    certain_at = torch.where(info["certain"], 0, -1)  # (B,)
+    metrics = spec.measure(env, updater, belief)
+    settled = spec.settled_metric
+    settled_at = torch.where(metrics[settled], 0, NOT_SETTLED) if settled else None  # (B,)
+    info = {}
     for _ in range(env.config.episode_length):
         actions = method.act(env, observation, belief, info)
-        observation, belief, _, _, info = env.step(actions)
-        certain_at = torch.where((certain_at < 0) & info["certain"], env.step_count, certain_at)
+        observation, _, info = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+        metrics = spec.measure(env, updater, belief)
+        if settled:
+            settled_at = torch.where((settled_at < 0) & metrics[settled], env.step_count, settled_at)
         if progress is not None:
             progress(env.batch_size)
-    return info, certain_at
+    return metrics, settled_at
 
 
-def evaluate_maze2d(
-    method,
-    mazes: MazeSet,
+def evaluate(
+    spec: EnvSpec,
+    method: Method,
+    worlds,
     config: EvalConfig,
     progress: Callable[[int], None] | None = None,
 ) -> EvalResult:
-    """Run `method` on the first `config.episodes` (design, start) pairs of `mazes`.
+    """Run `method` on the first `config.episodes` worlds (one episode each: world and start) of `worlds`.
 
     Episodes are batched; episode k's randomness depends only on (seed, k),
     so results do not depend on the batch size. `progress` receives the number
     of environment steps done since its last call.
     """
-    if not 1 <= config.episodes <= len(mazes):
-        raise AnlError(f"episodes must be between 1 and {len(mazes)} (the maze set's size), got {config.episodes}")
+    if not 1 <= config.episodes <= len(worlds):
+        raise AnlError(f"episodes must be between 1 and {len(worlds)} (the maze set's size), got {config.episodes}")
     length = config.episode_length
-    accurate = np.zeros(config.episodes, dtype=bool)
-    argmax_correct = np.zeros(config.episodes, dtype=bool)
-    first_certain = np.full(config.episodes, -1)
-    env_config = Maze2DConfig(size=mazes.size, episode_length=length)
+    flags = {name: np.zeros(config.episodes, dtype=bool) for name in spec.reported_metrics}
+    settled_at = np.full(config.episodes, NOT_SETTLED)
     # Compile (or load) the kernels on one episode so that the timing is of the work.
-    _run_batch(method, Maze2D(env_config, 1), mazes.subset(1), np.zeros(1, dtype=np.int64), config.seed, None)
+    _run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64), config.seed, None)
     start = time.perf_counter()
     for begin in range(0, config.episodes, config.batch_size):
         end = min(begin + config.batch_size, config.episodes)
-        batch = MazeSet(mazes.designs[begin:end], mazes.starts[begin:end])
-        episode_ids = np.arange(begin, end)
-        info, certain_at = _run_batch(method, Maze2D(env_config, end - begin), batch, episode_ids, config.seed, progress)
-        accurate[begin:end] = info["accurate"].numpy()
-        argmax_correct[begin:end] = info["argmax_correct"].numpy()
-        first_certain[begin:end] = certain_at.numpy()
+        env = spec.make_env(worlds.size, length, end - begin)
+        metrics, settled = _run_batch(spec, method, env, worlds[begin:end], np.arange(begin, end), config.seed, progress)
+        for name, share in flags.items():
+            share[begin:end] = metrics[name].numpy()
+        if settled is not None:
+            settled_at[begin:end] = settled.numpy()
     seconds = time.perf_counter() - start
-    mean_steps = float(first_certain[accurate].mean()) if accurate.any() else float("nan")
+    accurate = flags["acc"]
+    mean_steps = float(settled_at[accurate].mean()) if accurate.any() and spec.settled_metric else float("nan")
     return EvalResult(
         episodes=config.episodes,
-        acc=float(accurate.mean()),
-        acc_argmax=float(argmax_correct.mean()),
+        metrics={name: float(share.mean()) for name, share in flags.items()},
         mean_steps=mean_steps,
         seconds=seconds,
         steps_per_second=config.episodes * length / seconds,
@@ -94,13 +113,14 @@ def evaluate_maze2d(
 
 
 @dataclass(frozen=True)
-class Maze2DEvalRequest:
-    """Everything `anl eval maze2d` asks for."""
+class EvalRequest:
+    """Everything `anl eval ENV` asks for."""
 
+    env: str
     size: int
     episode_length: int
     method: str
-    mazes_file: str | None = None
+    worlds_file: str | None = None
     episodes: int = 1000
     seed: int = 0
     checkpoint: str | None = None
@@ -111,23 +131,24 @@ class Maze2DEvalRequest:
     ties: str | None = None
 
 
-def run_maze2d_eval(request: Maze2DEvalRequest, progress: Callable[[int], None] | None = None) -> dict:
-    """Build the method, load the maze set, evaluate; the result as a flat dict."""
+def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Build the method, load the worlds, evaluate; the result as a flat dict."""
     init_taichi()
-    if request.mazes_file is None:
-        mazes = load_test_set(request.size)
+    spec = env_spec(request.env)
+    if request.worlds_file is None:
+        worlds = spec.test_worlds(request.size)
     else:
-        mazes = load_maze_set(request.mazes_file, expected_size=request.size)
+        worlds = spec.load_worlds(request.worlds_file, request.size)
     method = build_method(MethodSpec(
         request.method, request.size, request.episode_length, request.checkpoint,
-        request.lookahead, request.greedy, request.max_states, request.ties,
+        request.lookahead, request.greedy, request.max_states, request.ties, env=request.env,
     ))
     config = EvalConfig(episode_length=request.episode_length, episodes=request.episodes, seed=request.seed)
-    result = evaluate_maze2d(method, mazes, config, progress)
+    result = evaluate(spec, method, worlds, config, progress)
     # A method may add figures of its own (e.g. the planner's ceiling).
     extra = method.summary() if hasattr(method, "summary") else {}
     return {
-        "env": "maze2d",
+        "env": request.env,
         "m": request.size,
         "l": request.episode_length,
         "method": request.method,

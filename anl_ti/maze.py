@@ -16,7 +16,7 @@ from anl_ti.fileio import atomic_write
 
 GENERATORS = ("kruskal", "eller")
 
-# Eller's row-by-row algorithm as the released test mazes were made (DESIGN).
+# Eller's row-by-row algorithm as the released test mazes were made (docs/architecture.md, "Mazes").
 ELLER_JOIN_RIGHT = 2.0 / 3.0
 ELLER_OPEN_DOWN = 1.0 / 3.0
 
@@ -39,6 +39,9 @@ class MazeSet:
 
     def subset(self, count: int) -> "MazeSet":
         return MazeSet(self.designs[:count], self.starts[:count])
+
+    def __getitem__(self, index: slice) -> "MazeSet":
+        return MazeSet(self.designs[index], self.starts[index])
 
 
 def _check_size(m: int) -> None:
@@ -84,7 +87,7 @@ def kruskal_design(m: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def eller_design(m: int, rng: np.random.Generator) -> np.ndarray:
-    """Eller's algorithm, row by row, with DESIGN's probabilities."""
+    """Eller's algorithm, row by row, with the probabilities above."""
     _check_size(m)
     n = (m - 1) // 2
     design = _empty_design(m)

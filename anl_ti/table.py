@@ -7,13 +7,14 @@ from pathlib import Path
 from typing import Callable
 
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
+from anl_ti.evaluate import EvalRequest, run_eval
 from anl_ti.fileio import atomic_write
 from anl_ti.methods.registry import BUILDERS
 from anl_ti.models.checkpoint import default_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, MAZE2D_SETTINGS, MAZE2D_TABLE
 
-# The paper's rows first, in its order, then the exact planner when it is built.
+ENV = "maze2d"
+# The paper's rows first, in its order, then the exact planner.
 TABLE_METHODS = ("markov", "aml-fast", "aml-slow", "anl", "optimal")
 CHECKPOINT_METHOD = "anl"  # evaluated from the shipped checkpoint of each setting
 # Rows that are not the paper's.
@@ -37,7 +38,7 @@ class Cell:
     method: str
     size: int
     episode_length: int
-    result: dict | None  # run_maze2d_eval's dict; None when skipped
+    result: dict | None  # run_eval's dict; None when skipped
     note: str = ""  # why it was skipped
 
     @property
@@ -46,24 +47,22 @@ class Cell:
 
 
 def default_methods() -> tuple[str, ...]:
-    """The table's rows that this checkout can run (the optimal planner only where it is built)."""
-    return tuple(name for name in TABLE_METHODS if name in BUILDERS or name == CHECKPOINT_METHOD)
+    """The table's rows."""
+    return TABLE_METHODS
 
 
 def check_methods(methods: tuple[str, ...]) -> None:
     if not methods:
         raise AnlError("no methods given")
-    unknown = [name for name in methods if name not in BUILDERS and name != CHECKPOINT_METHOD]
+    unknown = [name for name in methods if name not in BUILDERS]
     if unknown:
-        raise AnlError(f"unknown method '{unknown[0]}' (choose from {', '.join(sorted(set(BUILDERS) | {CHECKPOINT_METHOD}))})")
+        raise AnlError(f"unknown method '{unknown[0]}' (choose from {', '.join(sorted(BUILDERS))})")
 
 
 def _skip_reason(method: str, size: int, length: int) -> str | None:
     if method != CHECKPOINT_METHOD:
         return None
-    if method not in BUILDERS:
-        return "method not built in this checkout"
-    path = default_checkpoint_path(size, length)
+    path = default_checkpoint_path(ENV, size, length)
     if not path.is_file():
         return f"no checkpoint {path.parent.name}/{path.name}"
     return None
@@ -77,10 +76,10 @@ def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None)
         for size, length in config.settings:
             reason = _skip_reason(method, size, length)
             if reason is None:
-                checkpoint = str(default_checkpoint_path(size, length)) if method == CHECKPOINT_METHOD else None
-                request = Maze2DEvalRequest(size, length, method, episodes=config.episodes, seed=config.seed,
-                                            checkpoint=checkpoint)
-                cell = Cell(method, size, length, run_maze2d_eval(request))
+                checkpoint = str(default_checkpoint_path(ENV, size, length)) if method == CHECKPOINT_METHOD else None
+                request = EvalRequest(ENV, size, length, method, episodes=config.episodes, seed=config.seed,
+                                      checkpoint=checkpoint)
+                cell = Cell(method, size, length, run_eval(request))
             else:
                 cell = Cell(method, size, length, None, reason)
             cells.append(cell)

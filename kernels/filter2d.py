@@ -13,12 +13,14 @@ The outermost loop runs over environments in parallel; one environment's
 planes are then read serially, which keeps its data in cache and lets one
 launch normalise its own belief.
 
-`filter_step` fuses a whole Maze2D step (move, observe, transition,
-likelihood, correction, max/argmax) into one launch, visiting only the states
-that can explain the observation (`depth_index`). It needs the wall border:
-the cell behind a free cell is then always inside the map.
+`move_and_observe` is the environment's half of a Maze2D step (the true
+pose moves and observes its depth); `filter_step` fuses the agent's half
+(transition, one-hot depth likelihood, correction, max/argmax) into one
+launch, visiting only the states that can explain the observation
+(`depth_index`). It needs the wall border: the cell behind a free cell is then
+always inside the map.
 """
-from anl_ti.conventions import Action, NUM_ORIENTATIONS, WALL
+from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, WALL, Action
 from anl_ti.runtime import ti
 
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
@@ -29,8 +31,6 @@ TURN_LEFT = int(Action.TURN_LEFT)
 TURN_RIGHT = int(Action.TURN_RIGHT)
 POSE_ROW, POSE_COL, POSE_ORIENTATION = 0, 1, 2
 POSE_SIZE = 3
-# Depth 1 means the next cell ahead is blocked: FORWARD leaves the state in place.
-BLOCKED_AHEAD_DEPTH = 1
 # A belief buffer whose non-zero states are not known to be of one depth.
 UNKNOWN_SUPPORT = -1
 
@@ -128,6 +128,26 @@ def depth_observations(designs: FLAT_U8, poses: FLAT_I32, observed: FLAT_I32, he
         row = poses[b * POSE_SIZE + POSE_ROW]
         col = poses[b * POSE_SIZE + POSE_COL]
         orientation = poses[b * POSE_SIZE + POSE_ORIENTATION]
+        observed[b] = depth_ahead(designs, b, row, col, orientation, height, width)
+
+
+@ti.kernel
+def move_and_observe(designs: FLAT_U8, actions: FLAT_I32, poses: FLAT_I32, observed: FLAT_I32, height: ti.i32, width: ti.i32):
+    """Move every true pose by its action (FORWARD blocked by a wall stays), then observe its depth."""
+    for b in observed:
+        action = actions[b]
+        row = poses[b * POSE_SIZE + POSE_ROW]
+        col = poses[b * POSE_SIZE + POSE_COL]
+        orientation = poses[b * POSE_SIZE + POSE_ORIENTATION]
+        d_row, d_col = step_of(orientation)
+        if action != TURN_LEFT and action != TURN_RIGHT:
+            if not is_blocked(designs, b, row + d_row, col + d_col, height, width):
+                row += d_row
+                col += d_col
+        orientation = turned(orientation, action)
+        poses[b * POSE_SIZE + POSE_ROW] = row
+        poses[b * POSE_SIZE + POSE_COL] = col
+        poses[b * POSE_SIZE + POSE_ORIENTATION] = orientation
         observed[b] = depth_ahead(designs, b, row, col, orientation, height, width)
 
 
@@ -238,9 +258,8 @@ def filter_step(
     offsets: FLAT_I32,
     belief: FLAT_F32,
     actions: FLAT_I32,
-    poses: FLAT_I32,
-    new_belief: FLAT_F32,
     observed: FLAT_I32,
+    new_belief: FLAT_F32,
     belief_max: FLAT_F32,
     belief_argmax: FLAT_I32,
     stale_depth: FLAT_I32,
@@ -248,9 +267,9 @@ def filter_step(
     width: ti.i32,
     move: ti.template(),
 ):
-    """One Maze2D step for every b: move the true pose (if `move`), observe its
-    depth, update the belief (transition if `move`, then the one-hot depth
-    likelihood and the correction), and report its max and flat argmax.
+    """The belief update of one Maze2D step for every b: the transition by the
+    action (if `move`), then the one-hot likelihood of the observed depth and
+    the correction; reports the new belief's max and flat argmax.
 
     The likelihood is zero off the observed depth, so only the states of that
     depth (from `depth_index`) are computed. `stale_depth[b]` says which states
@@ -260,25 +279,11 @@ def filter_step(
     """
     plane = height * width
     states = NUM_ORIENTATIONS * plane
-    slots = (ti.max(height, width) + 1) * NUM_ORIENTATIONS + 1
+    slots = offsets.shape[0] // observed.shape[0]  # depth_index_slots per environment
     for b in observed:
         action = actions[b]
-        row = poses[b * POSE_SIZE + POSE_ROW]
-        col = poses[b * POSE_SIZE + POSE_COL]
-        orientation = poses[b * POSE_SIZE + POSE_ORIENTATION]
-        if ti.static(move):
-            d_row, d_col = step_of(orientation)
-            if action != TURN_LEFT and action != TURN_RIGHT:
-                if not is_blocked(designs, b, row + d_row, col + d_col, height, width):
-                    row += d_row
-                    col += d_col
-            orientation = turned(orientation, action)
-            poses[b * POSE_SIZE + POSE_ROW] = row
-            poses[b * POSE_SIZE + POSE_COL] = col
-            poses[b * POSE_SIZE + POSE_ORIENTATION] = orientation
         base = b * states
-        seen = depth_ahead(designs, b, row, col, orientation, height, width)
-        observed[b] = seen
+        seen = observed[b]
         stale = stale_depth[b]
         if stale == UNKNOWN_SUPPORT:
             for i in range(states):

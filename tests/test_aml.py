@@ -13,6 +13,7 @@ from anl_ti.methods import aml_planner as aml
 from anl_ti.conventions import NUM_ACTIONS, Action, Orientation
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.filters.maze2d import FusedDepthFilter
 from anl_ti.maze import MazeSet
 from anl_ti.methods.aml import AMLConfig, ActiveMarkovLocalization
 from cli import main
@@ -160,17 +161,20 @@ def filtered_beliefs(size, count, steps, seed):
     """Beliefs of real Maze2D episodes after a few random actions."""
     mazes = load_test_set(size)
     env = Maze2D(Maze2DConfig(size=size, episode_length=steps), count)
-    env.reset(mazes=MazeSet(mazes.designs[:count], mazes.starts[:count]))
+    updater = FusedDepthFilter()
+    belief = updater.reset(env, env.reset(worlds=MazeSet(mazes.designs[:count], mazes.starts[:count])))
     rng = np.random.default_rng(seed)
     for _ in range(steps):
-        env.step(torch.from_numpy(rng.integers(NUM_ACTIONS, size=count).astype(np.int32)))
-    return env
+        actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=count).astype(np.int32))
+        observation, _, _ = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+    return env, belief
 
 
 @pytest.mark.parametrize("horizon,extend", [(1, True), (2, False), (3, True)])
 def test_batched_planner_picks_what_a_plain_loop_picks(horizon, extend):
-    env = filtered_beliefs(7, 64, 5, seed=horizon)
-    belief = env.belief.reshape(env.batch_size, -1)  # (B, S)
+    env, belief = filtered_beliefs(7, 64, 5, seed=horizon)
+    belief = belief.reshape(env.batch_size, -1)  # (B, S)
     counts = (belief > THRESHOLD).sum(dim=1)
     rows = ((counts > 1) & (counts <= 12)).nonzero().squeeze(1)
     assert len(rows) >= 10
@@ -187,8 +191,8 @@ def test_batched_planner_picks_what_a_plain_loop_picks(horizon, extend):
 
 
 def test_planning_in_chunks_changes_nothing(monkeypatch):
-    env = filtered_beliefs(7, 48, 4, seed=7)
-    belief = env.belief.reshape(env.batch_size, -1)
+    env, belief = filtered_beliefs(7, 48, 4, seed=7)
+    belief = belief.reshape(env.batch_size, -1)
     uniforms = torch.from_numpy(np.random.default_rng(0).random(env.batch_size))
     config = aml.PlannerConfig(horizon=2, threshold=THRESHOLD)
     rows = torch.arange(env.batch_size)

@@ -136,9 +136,10 @@ def test_fused_step_equals_reference_composition(size, open_share):
     slots = filter2d.depth_index_slots(size, size)
     offsets = torch.zeros(count * slots, dtype=torch.int32)
     filter2d.depth_index(flat(depths, torch.uint8), order, offsets, depths[0].size, slots)
+    filter2d.move_and_observe(flat(designs, torch.uint8), flat(actions, torch.int32), kernel_poses, observed, size, size)
     filter2d.filter_step(
         flat(designs, torch.uint8), order, offsets, flat(belief, torch.float32), flat(actions, torch.int32),
-        kernel_poses, new_belief, observed, belief_max, belief_argmax, stale, size, size, True,
+        observed, new_belief, belief_max, belief_argmax, stale, size, size, True,
     )
     new_belief = new_belief.reshape(belief.shape).numpy()
     for b in range(count):

@@ -9,8 +9,11 @@ import torch.nn.functional as F
 from click.testing import CliRunner
 
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.registry import env_spec
+from anl_ti.filters.maze2d import FusedDepthFilter
 from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
-from anl_ti.models.policy2d import Policy2D, start_history
+from anl_ti.models.policy2d import Policy2D
+from anl_ti.pipeline import PolicyInputs, start_history
 from anl_ti.train.imitation import ImitationConfig, ImitationDataset, Imitator, set_cross_entropy
 from anl_ti.train.mazes import HeldOut, TrainingMazes
 from cli import main
@@ -25,9 +28,9 @@ def test_dataset_is_a_ring_buffer():
         count = 3
         optimal = F.one_hot(torch.arange(start, start + count) % 3, 3).bool()
         returns = torch.arange(start, start + count, dtype=torch.float32)
-        dataset.add(torch.rand(count, 4, 7, 7), torch.zeros(count, 7, 7, dtype=torch.uint8), start_history(count),
-                    torch.ones(count, dtype=torch.long), torch.ones(count, dtype=torch.long), optimal, optimal | optimal.roll(1, 1),
-                    returns)
+        inputs = PolicyInputs(torch.rand(count, 4, 7, 7), torch.zeros(count, 7, 7, dtype=torch.uint8), start_history(count),
+                              torch.ones(count, dtype=torch.long), torch.ones(count, dtype=torch.long))
+        dataset.add(inputs, optimal, optimal | optimal.roll(1, 1), returns)
     assert dataset.count == 5
     assert sorted(dataset.returns.tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0]  # the oldest four were overwritten
     kept = dataset.returns.long() % 3  # each sample's optimal action, from its number
@@ -49,7 +52,8 @@ def test_set_cross_entropy_is_minus_the_log_of_the_set_s_probability():
 def _agreement(policy, mazes, length):
     """The share of first actions that are optimal."""
     env = Maze2D(Maze2DConfig(7, length), len(mazes))
-    observation, belief, _ = env.reset(mazes=mazes)
+    observation = env.reset(worlds=mazes)
+    belief = FusedDepthFilter().reset(env, observation)
     optimal = teacher_labels(env.designs.numpy(), belief.numpy(), np.full(len(mazes), length), BatchOptimalPlanner(100)).optimal
     with torch.no_grad():
         logits, _ = policy(belief, env.designs, start_history(len(mazes)), observation.long(), torch.ones(len(mazes), dtype=torch.long))
@@ -66,7 +70,8 @@ def test_imitation_learns_the_planner_s_first_action():
     before = _agreement(policy, held_out, length)
     config = ImitationConfig(rollout_envs=ROLLOUT_ENVS, minibatch=64, updates_per_round=16, dataset_capacity=5_000)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    imitator = Imitator(policy, policy, optimizer, training, config, length, gamma=0.99, value_weight=0.5, seed=0)
+    imitator = Imitator(env_spec("maze2d"), policy, policy, optimizer, training, config, length, gamma=0.99, value_weight=0.5,
+                        seed=0)
     for _ in range(ROUNDS):
         steps, accurate = imitator.round()
         assert steps == ROLLOUT_ENVS * length and 0 <= accurate <= ROLLOUT_ENVS

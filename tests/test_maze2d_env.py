@@ -1,34 +1,45 @@
-"""Maze2D environment: support of the true pose, fall-backs, determinism, rewards."""
+"""Maze2D environment and its filter: support of the true pose, fall-backs, determinism, rewards."""
 import numpy as np
 import pytest
 import torch
 
 import reference2d as ref
 from anl_ti.conventions import NUM_ACTIONS, Action
-from anl_ti.envs.maze2d import Maze2D, Maze2DConfig, flat_state_index, uniform_prior
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.evaluate import EvalConfig, evaluate
+from anl_ti.filters.maze2d import FusedDepthFilter, uniform_prior
 from anl_ti.maze import MazeSet, generate_maze_set
 from anl_ti.methods.markov import MarkovLocalization
+from anl_ti.pipeline import flat_state_index
+from anl_ti.train.objectives import step_reward
+
+MAZE2D = env_spec("maze2d")
 
 
 @pytest.mark.parametrize("size", [7, 15])
 def test_true_pose_never_leaves_the_support(size):
     length = 25
     env = Maze2D(Maze2DConfig(size=size, episode_length=length), batch_size=32)
-    _, belief, info = env.reset(seed=1)
+    updater = FusedDepthFilter()
+    belief = updater.reset(env, env.reset(seed=1))
     rng = np.random.default_rng(2)
     for _ in range(length):
-        index = flat_state_index(info["pose"], size, size)
-        assert torch.all(belief.reshape(32, -1).gather(1, index[:, None].long()) > 0)
+        index = flat_state_index(env.true_states(), size, size)
+        assert torch.all(belief.reshape(32, -1).gather(1, index[:, None]) > 0)
         np.testing.assert_allclose(belief.sum(dim=(1, 2, 3)).numpy(), 1.0, atol=1e-5)
-        _, belief, _, _, info = env.step(torch.from_numpy(rng.integers(NUM_ACTIONS, size=32)))
+        actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=32))
+        observation, _, info = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+        assert torch.equal(info["pose"].long(), env.true_states())
 
 
 def test_first_update_equals_reference():
     mazes = generate_maze_set(7, 8, "kruskal", 5)
     env = Maze2D(Maze2DConfig(size=7, episode_length=3), batch_size=8)
-    observation, belief, _ = env.reset(mazes=mazes)
+    observation = env.reset(worlds=mazes)
+    belief = FusedDepthFilter().reset(env, observation)
     prior = uniform_prior(torch.from_numpy(mazes.designs)).numpy()
     for b in range(8):
         seen = ref.depth(mazes.designs[b], *mazes.starts[b])
@@ -41,16 +52,19 @@ def test_observation_ruled_out_falls_back_to_the_likelihood():
     """A belief that excludes the true pose (possible with noise) must not give NaN."""
     mazes = generate_maze_set(7, 1, "eller", 3)
     env = Maze2D(Maze2DConfig(size=7, episode_length=2), batch_size=1)
-    env.reset(mazes=mazes)
+    updater = FusedDepthFilter()
+    updater.reset(env, env.reset(worlds=mazes))
     design = mazes.designs[0]
     seen_next = ref.depth(design, *ref.move(design, env.poses[0].tolist(), Action.TURN_LEFT))
     # A state whose mass, after the turn, is at a state that cannot see `seen_next`.
     wrong = [(r, c, o) for o in range(4) for r in range(7) for c in range(7)
              if design[r, c] == 0 and ref.depth(design, *ref.move(design, (r, c, o), Action.TURN_LEFT)) != seen_next]
-    env.belief.zero_()
+    ruled_out = torch.zeros(1, 4, 7, 7)
     r, c, o = wrong[0]
-    env.belief[0, o, r, c] = 1.0
-    observation, belief, _, _, _ = env.step(torch.tensor([Action.TURN_LEFT]))
+    ruled_out[0, o, r, c] = 1.0
+    actions = torch.tensor([Action.TURN_LEFT])
+    observation, _, _ = env.step(actions)
+    belief = updater.step(ruled_out, actions, observation, env)
     lik = ref.likelihood(ref.depth_map(mazes.designs[0]), int(observation[0]))
     np.testing.assert_allclose(belief[0].numpy(), lik / lik.sum(), rtol=1e-5)
 
@@ -58,25 +72,30 @@ def test_observation_ruled_out_falls_back_to_the_likelihood():
 def test_same_seed_same_rollout_and_batch_independence():
     mazes = generate_maze_set(7, 40, "eller", 9)
     results = [
-        evaluate_maze2d(MarkovLocalization(), mazes, EvalConfig(episode_length=10, episodes=40, seed=4, batch_size=batch))
+        evaluate(MAZE2D, MarkovLocalization(), mazes, EvalConfig(episode_length=10, episodes=40, seed=4, batch_size=batch))
         for batch in (40, 40, 7)
     ]
     assert results[0].acc == results[1].acc == results[2].acc
-    assert results[0].acc_argmax == results[2].acc_argmax
-    other = evaluate_maze2d(MarkovLocalization(), mazes, EvalConfig(episode_length=10, episodes=40, seed=5))
+    assert results[0].metrics["acc_argmax"] == results[2].metrics["acc_argmax"]
+    other = evaluate(MAZE2D, MarkovLocalization(), mazes, EvalConfig(episode_length=10, episodes=40, seed=5))
     env_a, env_b = (Maze2D(Maze2DConfig(size=7, episode_length=4), 5) for _ in range(2))
-    _, belief_a, _ = env_a.reset(seed=11)
-    _, belief_b, _ = env_b.reset(seed=11)
+    belief_a = FusedDepthFilter().reset(env_a, env_a.reset(seed=11))
+    belief_b = FusedDepthFilter().reset(env_b, env_b.reset(seed=11))
     assert torch.equal(env_a.designs, env_b.designs) and torch.equal(belief_a, belief_b)
-    assert (other.acc, other.acc_argmax) != (results[0].acc, results[0].acc_argmax) or other.mean_steps != results[0].mean_steps
+    assert other.metrics != results[0].metrics or other.mean_steps != results[0].mean_steps
 
 
 def test_reward_is_max_belief_plus_one_when_accurate_at_the_end():
     env = Maze2D(Maze2DConfig(size=7, episode_length=3), batch_size=16)
-    env.reset(seed=0)
+    updater = FusedDepthFilter()
+    belief = updater.reset(env, env.reset(seed=0))
     for step in range(3):
-        _, belief, reward, done, info = env.step(torch.full((16,), int(Action.FORWARD)))
-        expected = belief.reshape(16, -1).max(dim=1).values + (info["accurate"].float() if step == 2 else 0)
+        actions = torch.full((16,), int(Action.FORWARD))
+        observation, done, _ = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+        metrics = MAZE2D.measure(env, updater, belief)
+        reward = step_reward(updater.peaks(belief).value, metrics["acc"], done)
+        expected = belief.reshape(16, -1).max(dim=1).values + (metrics["acc"].float() if step == 2 else 0)
         np.testing.assert_allclose(reward.numpy(), expected.numpy(), rtol=1e-6)
         assert bool(done.all()) == (step == 2)
     with pytest.raises(AnlError):
@@ -89,4 +108,4 @@ def test_reset_rejects_a_maze_without_a_wall_border():
     designs[0, 0, 1] = 0
     env = Maze2D(Maze2DConfig(size=7, episode_length=2), 1)
     with pytest.raises(AnlError, match="border"):
-        env.reset(mazes=MazeSet(designs, mazes.starts))
+        env.reset(worlds=MazeSet(designs, mazes.starts))

@@ -10,6 +10,8 @@ from click.testing import CliRunner
 from anl_ti.bench.optimal import ReferenceDFS
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, Action
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.filters.maze2d import FusedDepthFilter
+from anl_ti.metrics import maze2d_metrics
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, eller_design
 from anl_ti.methods.optimal import ExactPlanner, depth_map, states_of
@@ -184,12 +186,18 @@ def test_no_two_hypotheses_ever_merge():
 
 def run_episodes(mazes, length):
     env = Maze2D(Maze2DConfig(size=mazes.size, episode_length=length), len(mazes))
+    updater = FusedDepthFilter()
     method = OptimalLocalization(OptimalConfig())
-    observation, belief, info = env.reset(mazes=mazes)
+    observation = env.reset(worlds=mazes)
+    belief = updater.reset(env, observation)
     method.begin(env, np.arange(len(mazes)), seed=0)
+    info = {}
     for _ in range(length):
-        observation, belief, _, _, info = env.step(method.act(env, observation, belief, info))
-    return info["accurate"].numpy(), method.summary()
+        actions = method.act(env, observation, belief, info)
+        observation, _, info = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+    accurate = maze2d_metrics(env.true_states(), belief, updater.peaks(belief))["acc"]
+    return accurate.numpy(), method.summary()
 
 
 def test_value_one_means_the_simulated_episode_localises():

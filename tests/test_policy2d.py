@@ -7,9 +7,14 @@ import torch.nn.functional as F
 from click.testing import CliRunner
 
 from anl_ti.errors import AnlError
+from anl_ti.envs.registry import env_spec
 from anl_ti.models.checkpoint import POLICY_KEYS, load_policy, save_checkpoint
-from anl_ti.models.policy2d import HEAD_INPUT, NO_ACTION, Policy2D, elu, push_history, start_history
-from anl_ti.train.a3c import TrainConfig, actor_critic_loss, new_adam_state, shared_adam
+from anl_ti.models.policy2d import HEAD_INPUT, Policy2D, elu
+from anl_ti.pipeline import NO_ACTION, push_history, start_history
+from anl_ti.train.a3c import TrainConfig, actor_critic_loss
+from anl_ti.train.shared_adam import new_adam_state, shared_adam
+
+MAZE2D = env_spec("maze2d")
 from cli import main
 
 
@@ -87,8 +92,9 @@ def test_original_state_dict_evaluates_through_the_cli(tmp_path):
 
 def test_truncated_and_foreign_checkpoints_give_one_line_errors(tmp_path):
     good = tmp_path / "good.pt"
-    save_checkpoint(good, {"size": 7, "episode_length": 15, "model": Policy2D(7, 15).state_dict()})
-    load_policy(good, 7, 15)
+    save_checkpoint(good, {"env": "maze2d", "architecture": "policy2d", "size": 7, "episode_length": 15,
+                           "model": Policy2D(7, 15).state_dict()})
+    load_policy(good, MAZE2D, 7, 15)
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(good.read_bytes()[:1000])
     foreign = tmp_path / "foreign.pt"
@@ -97,7 +103,7 @@ def test_truncated_and_foreign_checkpoints_give_one_line_errors(tmp_path):
     text.write_text("hello")
     for path in (truncated, foreign, text, tmp_path / "missing.pt"):
         with pytest.raises(AnlError):
-            load_policy(path, 7, 15)
+            load_policy(path, MAZE2D, 7, 15)
         result = CliRunner().invoke(main, ["eval", "maze2d", "--method", "anl", "--checkpoint", str(path), "-n", "5"])
         assert result.exit_code == 2 and result.stderr.count("\n") == 1 and str(path) in result.stderr
 

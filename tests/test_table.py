@@ -17,7 +17,7 @@ def test_every_paper_row_has_every_setting():
 
 
 def test_table_runs_rows_skips_missing_checkpoints_and_writes_both_files(tmp_path, monkeypatch):
-    monkeypatch.setattr(table, "default_checkpoint_path", lambda m, length: tmp_path / f"maze2d-m{m}-l{length}.pt")
+    monkeypatch.setattr(table, "default_checkpoint_path", lambda env, m, length: tmp_path / f"maze2d-m{m}-l{length}.pt")
     config = table.TableConfig(methods=("markov", "aml-fast", "anl"), episodes=5, settings=SETTINGS)
     seen = []
     cells = table.run_table(config, seen.append)

@@ -6,15 +6,18 @@ import numpy as np
 import torch
 
 from anl_ti.bench.reference_filter import ReferenceFilter
-from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, WALL
+from anl_ti.conventions import FREE, NUM_ACTIONS, NUM_ORIENTATIONS, WALL
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
-from anl_ti.evaluate import EvalConfig, evaluate_maze2d
-from anl_ti.maze import eller_design
+from anl_ti.envs.registry import env_spec
+from anl_ti.evaluate import EvalConfig, evaluate
+from anl_ti.filters.maze2d import FusedDepthFilter
+from anl_ti.maze import MazeSet, eller_design
 from anl_ti.methods.markov import MarkovLocalization
+from anl_ti.paper import MAZE2D_SETTINGS
 from anl_ti.runtime import init_taichi
 
-MAZE2D_SETTINGS = ((7, 15), (7, 30), (15, 20), (15, 40), (21, 30), (21, 60))
+BELIEF_BENCH_START = (1, 1, 0)  # row, col, orientation of every true pose (a free cell of any maze)
 # Steps per CPU-second of the original release's Python filter on this machine
 # class (issue #2), for the record beside our own side-by-side reference.
 ORIGINAL_STEPS_PER_SECOND = {7: 15_000, 21: 8_000}
@@ -50,18 +53,23 @@ def _belief_update_timing(config: FilterBenchConfig) -> dict:
     for b in range(batch):
         designs[b, :maze, :maze] = eller_design(maze, rng)
     env = Maze2D(Maze2DConfig(size=grid, episode_length=config.repeats + 1), batch)
-    env.designs.copy_(torch.from_numpy(designs))
-    env.index_depths()
-    env.belief.copy_(torch.rand(env.belief.shape) * (env.designs == 0).unsqueeze(1))
+    starts = np.tile(np.array(BELIEF_BENCH_START), (batch, 1))
+    updater = FusedDepthFilter()
+    updater.reset(env, env.reset(worlds=MazeSet(designs, starts)))
+    belief = torch.rand(updater.belief.shape) * (env.designs == FREE).unsqueeze(1)  # (B, O, H, W) every free state
     actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=(config.repeats, batch)).astype(np.int32))
-    env.poses.copy_(torch.tensor([1, 1, 0], dtype=torch.int32))
     cells = batch * NUM_ORIENTATIONS * grid * grid
-    env.step(actions[0])  # compile
+
+    def step(belief: torch.Tensor, k: int) -> torch.Tensor:
+        observation, _, _ = env.step(actions[k])
+        return updater.step(belief, actions[k], observation, env)
+
+    belief = step(belief, 0)  # compile
     start = time.perf_counter()
     for k in range(1, config.repeats):
-        env.step(actions[k])
+        belief = step(belief, k)
     kernel = (time.perf_counter() - start) / (config.repeats - 1)
-    source, target = env.belief, env.belief.clone()
+    source, target = belief, belief.clone()
     target.copy_(source)
     start = time.perf_counter()
     for _ in range(config.repeats):
@@ -77,9 +85,10 @@ def _belief_update_timing(config: FilterBenchConfig) -> dict:
 def bench_filter(config: FilterBenchConfig) -> dict:
     init_taichi()
     settings = []
+    spec = env_spec("maze2d")
     for size, length in MAZE2D_SETTINGS:
         mazes = load_test_set(size)
-        result = evaluate_maze2d(MarkovLocalization(), mazes, EvalConfig(length, config.episodes, config.seed))
+        result = evaluate(spec, MarkovLocalization(), mazes, EvalConfig(length, config.episodes, config.seed))
         reference = _reference_steps_per_second(size, length, config.reference_episodes, config.seed)
         settings.append({
             "m": size, "l": length, "steps_per_second": result.steps_per_second,

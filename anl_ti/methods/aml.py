@@ -1,9 +1,7 @@
 """Generalised Active Markov Localization: the Bayes filter with planned actions.
 
-A method is anything with `begin(env, episode_ids, seed)`, called once per
-batch of episodes with their global indices (B,) (draw randomness with
-`anl_ti.rng` so that it does not depend on batching), and
-`act(env, observation, belief, info)`, returning (B,) int32 actions.
+A method (`anl_ti.pipeline.Method`); it plans on the Maze2D world model
+built from the environment's depth maps (`env.depths`).
 """
 from dataclasses import dataclass
 

@@ -1,30 +1,24 @@
-"""A trained 2D policy as a localization method for `evaluate_maze2d`."""
+"""A trained policy as a localization method: the most probable action at every step."""
 import numpy as np
 import torch
 
-from anl_ti.models.policy2d import Policy2D, push_history, start_history
+from anl_ti.pipeline import Policy, policy_inputs, push_history, run_policy, start_history
 
 
 class PolicyAgent:
-    """Acts with a Policy2D: the most probable action, or a sample with `sample=True`."""
+    """Acts with a policy (`anl_ti.pipeline.Policy`): its most probable action."""
 
     name = "anl"
 
-    def __init__(self, policy: Policy2D, sample: bool = False):
+    def __init__(self, policy: Policy):
         self.policy = policy
-        self.sample = sample
 
     def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
         self._history = start_history(env.batch_size)  # (B, 5)
-        self._generator = torch.Generator().manual_seed(seed)
 
     @torch.no_grad()
     def act(self, env, observation, belief, info) -> torch.Tensor:
-        time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-        logits, _ = self.policy(belief, env.designs, self._history, observation.long(), time_step)
-        if self.sample:
-            actions = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=self._generator).squeeze(1)
-        else:
-            actions = logits.argmax(dim=1)
+        logits, _ = run_policy(self.policy, policy_inputs(env, belief, observation, self._history))
+        actions = logits.argmax(dim=1)
         self._history = push_history(self._history, actions)
         return actions.to(torch.int32)

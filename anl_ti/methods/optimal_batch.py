@@ -222,7 +222,7 @@ class OptimalConfig:
 class OptimalLocalization:
     """The exact optimal policy as a Maze2D method; `summary` reports the ceiling (mean start value).
 
-    It reads only the designs and the belief (never the true pose).
+    It reads only the maps and the belief (never the true pose).
     """
 
     name = "optimal"
@@ -232,7 +232,7 @@ class OptimalLocalization:
         self._start_values: dict[int, float] = {}  # episode id -> value at the first action
 
     def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
-        self._planner.load(env.designs.numpy())
+        self._planner.load(env.maps.numpy())
         self._episode_ids = episode_ids
 
     def act(self, env, observation, belief, info) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
 from dataclasses import dataclass, replace
 
+from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
 from anl_ti.methods.aml import AML_FAST, AML_SLOW, ActiveMarkovLocalization
 from anl_ti.methods.anl import PolicyAgent
@@ -22,6 +23,7 @@ class MethodSpec:
     greedy: int | None = None
     max_states: int | None = None
     ties: str | None = None
+    env: str = "maze2d"  # the environment kind, for a policy's checkpoint
 
     def aml_parameters(self) -> dict:
         given = {"lookahead": self.lookahead, "greedy": self.greedy, "max_states": self.max_states, "ties": self.ties}
@@ -33,10 +35,10 @@ def _markov(spec: MethodSpec):
 
 
 def _anl(spec: MethodSpec):
-    path = spec.checkpoint or default_checkpoint_path(spec.size, spec.episode_length)
+    path = spec.checkpoint or default_checkpoint_path(spec.env, spec.size, spec.episode_length)
     if spec.checkpoint is None and not path.exists():
         raise AnlError(f"no shipped checkpoint for m={spec.size} l={spec.episode_length}; pass --checkpoint FILE")
-    policy, _ = load_policy(path, spec.size, spec.episode_length)
+    policy, _ = load_policy(path, env_spec(spec.env), spec.size, spec.episode_length)
     return PolicyAgent(policy)
 
 
@@ -61,10 +63,6 @@ BUILDERS = {
 }
 # The one method whose parameters the command line sets; the presets fix theirs.
 FREE_AML = "aml"
-
-
-def method_names() -> list[str]:
-    return list(BUILDERS)
 
 
 def build_method(spec: MethodSpec):

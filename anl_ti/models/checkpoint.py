@@ -1,22 +1,30 @@
 """Policy checkpoints: this project's format and the original release's bare state dicts.
 
 This project's file is a dict (read with `torch.load(weights_only=True)`):
-  format "anl-ti/policy2d", version, size, episode_length,
+  format "anl-ti/policy", version 2, env (the spec's name, e.g. "maze2d"),
+  architecture (e.g. "policy2d"), size, episode_length,
   model       the best policy's state dict (by validation accuracy),
   training    {steps, seconds, best_validation_acc, ...} figures,
-  latest      {model, optimizer, steps, seconds}: where training stopped, for --resume.
+  latest      {model, optimizer, steps, seconds, imitated}: where training stopped, for --resume.
+Files of version 1 (format "anl-ti/policy2d", no env nor architecture) and
+the original release's bare state dicts are Maze2D Policy2D ones; both read
+as version 2.
 """
 from pathlib import Path
 
 import torch
 
+from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
-from anl_ti.models.policy2d import Policy2D
 
-FORMAT = "anl-ti/policy2d"
-VERSION = 1
+FORMAT = "anl-ti/policy"
+VERSION = 2
+# Before the format named its env and architecture, every file was this one's.
+LEGACY_FORMAT, LEGACY_VERSION = "anl-ti/policy2d", 1
+LEGACY_ENV, LEGACY_ARCHITECTURE = "maze2d", "policy2d"
 CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+# The original release's Policy2D state dict.
 POLICY_KEYS = (
     "policy_conv1.weight", "policy_conv1.bias", "policy_conv2.weight", "policy_conv2.bias",
     "proj_layer.weight", "proj_layer.bias", "action_emb_layer.weight", "depth_emb_layer.weight",
@@ -24,16 +32,17 @@ POLICY_KEYS = (
 )
 
 
-def default_checkpoint_path(size: int, episode_length: int) -> Path:
-    return CHECKPOINT_DIR / f"maze2d-m{size}-l{episode_length}.pt"
+def default_checkpoint_path(env: str, size: int, episode_length: int) -> Path:
+    return CHECKPOINT_DIR / f"{env}-m{size}-l{episode_length}.pt"
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:
+    """Write `payload` (env, architecture, size, episode_length, model, ...) in this format, atomically."""
     atomic_write(path, lambda f: torch.save({"format": FORMAT, "version": VERSION, **payload}, f))
 
 
 def read_checkpoint(path: str | Path) -> dict:
-    """The file as a dict; a bare original state dict is wrapped in this format."""
+    """The file as a dict of this format's version; older files and bare original state dicts are converted."""
     source = str(path)
     if not Path(path).is_file():
         raise AnlError(f"{source}: no such checkpoint")
@@ -44,20 +53,36 @@ def read_checkpoint(path: str | Path) -> dict:
         raise AnlError(f"{source}: not a readable checkpoint ({reason})") from None
     if not isinstance(content, dict):
         raise AnlError(f"{source}: not a checkpoint (a {type(content).__name__}, expected a dict)")
-    if content.get("format") == FORMAT:
-        if content.get("version") != VERSION or not isinstance(content.get("model"), dict):
+    legacy = {"format": FORMAT, "version": VERSION, "env": LEGACY_ENV, "architecture": LEGACY_ARCHITECTURE}
+    if content.get("format") in (FORMAT, LEGACY_FORMAT):
+        expected = VERSION if content["format"] == FORMAT else LEGACY_VERSION
+        if content.get("version") != expected or not isinstance(content.get("model"), dict):
             raise AnlError(f"{source}: unsupported checkpoint version {content.get('version')}")
-        return content
+        return content if content["format"] == FORMAT else {**content, **legacy}
     if all(key in content for key in POLICY_KEYS):
         model = {key: content[key] for key in POLICY_KEYS}
         size = model["depth_emb_layer.weight"].shape[0]
         episode_length = model["time_emb_layer.weight"].shape[0] - 1
-        return {"format": FORMAT, "version": VERSION, "size": size, "episode_length": episode_length, "model": model}
+        return {**legacy, "size": size, "episode_length": episode_length, "model": model}
     raise AnlError(f"{source}: not an anl-ti checkpoint nor an original-layout state dict")
 
 
-def policy_from_state(state: dict, size: int, episode_length: int, source: str) -> Policy2D:
-    policy = Policy2D(size, episode_length)
+def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, source: str) -> None:
+    """Fail unless `content` was trained for this env, architecture and setting."""
+    if (content.get("env"), content.get("architecture")) != (spec.name, spec.architecture):
+        raise AnlError(
+            f"{source}: a {content.get('env')} {content.get('architecture')} checkpoint, "
+            f"but {spec.name} runs {spec.architecture}"
+        )
+    if (content.get("size"), content.get("episode_length")) != (size, episode_length):
+        raise AnlError(
+            f"{source}: trained for m={content.get('size')} l={content.get('episode_length')}, "
+            f"but m={size} l={episode_length} was asked"
+        )
+
+
+def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int, source: str) -> torch.nn.Module:
+    policy = spec.build_policy(size, episode_length)
     try:
         policy.load_state_dict(state)
     except (RuntimeError, KeyError) as exc:
@@ -66,14 +91,10 @@ def policy_from_state(state: dict, size: int, episode_length: int, source: str) 
     return policy
 
 
-def load_policy(path: str | Path, size: int, episode_length: int) -> tuple[Policy2D, dict]:
+def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int) -> tuple[torch.nn.Module, dict]:
     """The best policy in `path`, checked against the setting it is asked to run."""
     content = read_checkpoint(path)
-    if (content.get("size"), content.get("episode_length")) != (size, episode_length):
-        raise AnlError(
-            f"{path}: trained for m={content.get('size')} l={content.get('episode_length')}, "
-            f"but m={size} l={episode_length} was asked"
-        )
-    policy = policy_from_state(content["model"], size, episode_length, str(path))
+    check_setting(content, spec, size, episode_length, str(path))
+    policy = policy_from_state(content["model"], spec, size, episode_length, str(path))
     policy.eval()
     return policy, content

@@ -1,7 +1,7 @@
 """The 2D policy of Active Neural Localization (paper, Appendix B).
 
 Its parameter names and shapes are those of the original release, so that a
-state dict saved there loads here with `load_state_dict` (DESIGN, Models):
+state dict saved there loads here with `load_state_dict` (docs/architecture.md, "File formats"):
 policy_conv1 (16, 5, 3, 3), policy_conv2 (16, 16, 3, 3), proj_layer
 (256, 16 (m-4)^2), action_emb_layer (4, 8), depth_emb_layer (m, 8),
 time_emb_layer (L+1, 8), critic_linear (1, 312), actor_linear (3, 312).
@@ -10,14 +10,13 @@ import torch
 from torch import nn
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
+from anl_ti.pipeline import HISTORY
 
+ARCHITECTURE = "policy2d"  # its name in checkpoints
 CONV_CHANNELS = 16
 CONV_KERNEL = 3
 PROJECTION = 256
 EMBEDDING = 8
-HISTORY = 5  # the last actions the heads see
-# Action-history index for "no action yet" (the actions are 0..2).
-NO_ACTION = NUM_ACTIONS
 INPUT_CHANNELS = NUM_ORIENTATIONS + 1  # the belief planes and the map design
 HEAD_INPUT = PROJECTION + HISTORY * EMBEDDING + EMBEDDING + EMBEDDING
 
@@ -33,7 +32,7 @@ class Policy2D(nn.Module):
         self.policy_conv1 = nn.Conv2d(INPUT_CHANNELS, CONV_CHANNELS, CONV_KERNEL)
         self.policy_conv2 = nn.Conv2d(CONV_CHANNELS, CONV_CHANNELS, CONV_KERNEL)
         self.proj_layer = nn.Linear(CONV_CHANNELS * convolved * convolved, PROJECTION)
-        self.action_emb_layer = nn.Embedding(NUM_ACTIONS + 1, EMBEDDING)
+        self.action_emb_layer = nn.Embedding(NUM_ACTIONS + 1, EMBEDDING)  # the actions and NO_ACTION
         self.depth_emb_layer = nn.Embedding(size, EMBEDDING)
         self.time_emb_layer = nn.Embedding(episode_length + 1, EMBEDDING)
         self.critic_linear = nn.Linear(HEAD_INPUT, 1)
@@ -44,7 +43,7 @@ class Policy2D(nn.Module):
         belief: torch.Tensor,  # (B, 4, H, W)
         design: torch.Tensor,  # (B, H, W), 1 = wall
         history: torch.Tensor,  # (B, 5) long, oldest first, NO_ACTION pads
-        depth: torch.Tensor,  # (B,) long, the current observation
+        depth: torch.Tensor,  # (B,) int, the current observation
         time_step: torch.Tensor,  # (B,) long, 1..L: the number of the action to choose
     ) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([belief, design.unsqueeze(1).to(belief.dtype)], dim=1)  # (B, 5, H, W)
@@ -58,7 +57,7 @@ class Policy2D(nn.Module):
             [
                 projection,
                 self.action_emb_layer(history).flatten(1),  # (B, 40)
-                self.depth_emb_layer(depth),  # (B, 8)
+                self.depth_emb_layer(depth.long()),  # (B, 8)
                 self.time_emb_layer(time_step),  # (B, 8)
             ],
             dim=1,
@@ -86,13 +85,3 @@ class _ELU(torch.autograd.Function):
 def elu(x: torch.Tensor) -> torch.Tensor:
     """The policy's activation: F.elu's values and gradient."""
     return _ELU.apply(x)
-
-
-def start_history(batch_size: int) -> torch.Tensor:
-    """(B, 5) action history at an episode's start: all padding."""
-    return torch.full((batch_size, HISTORY), NO_ACTION, dtype=torch.long)
-
-
-def push_history(history: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Drop the oldest action and append `actions` (B,) as the newest."""
-    return torch.cat([history[:, 1:], actions.to(torch.long).unsqueeze(1)], dim=1)

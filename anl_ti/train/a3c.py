@@ -1,7 +1,9 @@
-"""A3C for the 2D policy: worker processes share the model and the optimizer.
+"""A3C: worker processes share the policy and the optimizer.
 
-Each worker (spawn context, one torch thread, its own Taichi runtime) steps a
-batch of Maze2D environments with the batched kernels, and every
+The environment, its perception and filter, the policy and the training and
+validation worlds come from the env spec that `TrainConfig.env` names
+(`anl_ti.envs.specs`). Each worker (spawn context, one torch thread, its own
+Taichi runtime) steps a batch of environments, and every
 `rollout_steps` steps computes GAE losses on its local copy, clips the
 gradient norm and hands the gradients to the shared model for one step of the
 shared Adam (whose state tensors live in shared memory, step counts included).
@@ -26,15 +28,17 @@ import torch
 import torch.multiprocessing as mp
 import torch.nn.functional as F
 
-from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.registry import env_spec
+from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import EvalConfig, evaluate_maze2d
+from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.models.checkpoint import policy_from_state, read_checkpoint, save_checkpoint
-from anl_ti.models.policy2d import Policy2D, push_history, start_history
+from anl_ti.models.checkpoint import check_setting, policy_from_state, read_checkpoint, save_checkpoint
+from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
-from anl_ti.train.mazes import TrainingMazes, held_out_sets, validation_set
+from anl_ti.train.objectives import step_reward, value_loss
+from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 TEACHERS = (None, "optimal")
 A3C_PHASE, IMITATION_PHASE = "a3c", "imitation"
@@ -45,9 +49,11 @@ STATS_TIMED_STEPS, STATS_CPU_SECONDS = 3, 4
 STATS_FIELDS = 5
 WATCH_INTERVAL_S = 0.5
 JOIN_TIMEOUT_S = 10.0
-CSV_FIELDS = (
-    "phase", "seconds", "steps", "steps_per_second", "train_acc", "validation_acc", "validation_acc_argmax", "best_validation_acc",
-)
+
+def csv_fields(spec: EnvSpec) -> tuple[str, ...]:
+    """The training log's columns: one validation column per reported metric (Maze2D: acc, acc_argmax)."""
+    validation = tuple(f"validation_{name}" for name in spec.reported_metrics)
+    return ("phase", "seconds", "steps", "steps_per_second", "train_acc", *validation, "best_validation_acc")
 
 
 @dataclass(frozen=True)
@@ -55,8 +61,9 @@ class TrainConfig:
     size: int
     episode_length: int
     output: str
+    env: str = "maze2d"  # the env spec (anl_ti.envs.specs)
     workers: int = 2
-    envs_per_worker: int = 32
+    envs_per_worker: int = 32  # A3C's environments per worker (imitation rolls out teacher_envs)
     rollout_steps: int = 20
     learning_rate: float = 1e-3
     adam_betas: tuple = (0.9, 0.999)
@@ -75,6 +82,7 @@ class TrainConfig:
     bf16: bool = False
     teacher: str | None = None  # "optimal": imitate the exact planner first (anl_ti.train.imitation)
     teacher_minutes: float = 10.0
+    teacher_envs: int = ImitationConfig.rollout_envs  # environments per imitation rollout
     eval_every_seconds: float = 60.0
     validation_episodes: int = 500
     pool_size: int = 4000
@@ -88,43 +96,6 @@ class TrainResult:
     steps_per_cpu_second: float | None  # per worker: its steps over its own CPU time (A3C phase, after warm-up)
     best_validation_acc: float
     output: str
-
-
-# ----------------------------------------------------------------- shared Adam
-
-
-def new_adam_state(model: Policy2D) -> list[dict]:
-    """Adam's per-parameter state, allocated up front in shared memory."""
-    state = []
-    for parameter in model.parameters():
-        state.append({
-            "step": torch.zeros((), dtype=torch.float32).share_memory_(),
-            "exp_avg": torch.zeros_like(parameter).share_memory_(),
-            "exp_avg_sq": torch.zeros_like(parameter).share_memory_(),
-        })
-    return state
-
-
-def shared_adam(model: Policy2D, state: list[dict], config: TrainConfig) -> torch.optim.Adam:
-    """An Adam over `model` whose state is the shared tensors in `state`."""
-    optimizer = torch.optim.Adam(
-        model.parameters(), lr=config.learning_rate, betas=config.adam_betas, eps=config.adam_eps, foreach=False
-    )
-    for parameter, parameter_state in zip(model.parameters(), state):
-        optimizer.state[parameter] = parameter_state
-    return optimizer
-
-
-def adam_state_to_save(state: list[dict]) -> list[dict]:
-    return [{key: tensor.clone() for key, tensor in entry.items()} for entry in state]
-
-
-def load_adam_state(state: list[dict], saved: list[dict]) -> None:
-    if len(saved) != len(state):
-        raise AnlError("the checkpoint's optimizer state does not match the policy")
-    for entry, saved_entry in zip(state, saved):
-        for key, tensor in entry.items():
-            tensor.copy_(saved_entry[key])
 
 
 # --------------------------------------------------------------------- workers
@@ -144,29 +115,24 @@ def actor_critic_loss(
     advantage = torch.zeros_like(bootstrap)
     next_value = bootstrap
     policy_loss = torch.zeros(())
-    value_loss = torch.zeros(())
+    critic_loss = torch.zeros(())
     for t in reversed(range(steps)):
         returns = rewards[t] + config.gamma * returns
-        value_loss = value_loss + 0.5 * (returns - values[t]).pow(2).mean()
+        critic_loss = critic_loss + value_loss(values[t], returns)
         delta = rewards[t] + config.gamma * next_value - values[t].detach()
         advantage = advantage * config.gamma * config.gae_lambda + delta
         next_value = values[t].detach()
         policy_loss = policy_loss - (log_probs[t] * advantage).mean() - config.entropy_weight * entropies[t].mean()
-    return policy_loss + config.value_weight * value_loss
-
-
-def _hand_gradients(local: Policy2D, shared: Policy2D) -> None:
-    """Give the local gradients to the shared parameters (their .grad is per process)."""
-    for local_parameter, shared_parameter in zip(local.parameters(), shared.parameters()):
-        shared_parameter.grad = local_parameter.grad
+    return policy_loss + config.value_weight * critic_loss
 
 
 def run_episode(
-    env: Maze2D, mazes, local: Policy2D, shared: Policy2D, optimizer: torch.optim.Optimizer,
-    config: TrainConfig, stats: torch.Tensor, rank: int,
+    spec: EnvSpec, env: Environment, updater: BeliefUpdater, worlds, local: torch.nn.Module, shared: torch.nn.Module,
+    optimizer: torch.optim.Optimizer, config: TrainConfig, stats: torch.Tensor, rank: int,
 ) -> None:
     """One batch of episodes, with an update every `rollout_steps` steps."""
-    observation, belief, info = env.reset(mazes=mazes)
+    observation = env.reset(worlds=worlds)
+    belief = updater.reset(env, observation)
     history = start_history(env.batch_size)  # (B, 5)
     length = config.episode_length
     while env.step_count < length:
@@ -175,20 +141,21 @@ def run_episode(
         # One autocast region for the whole rollout: each weight is cast to bfloat16 once, not once per step.
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
             for _ in range(min(config.rollout_steps, length - env.step_count)):
-                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
-                logits, value = local(belief, env.designs, history, observation.long(), time_step)
+                logits, value = run_policy(local, policy_inputs(env, belief, observation, history))
                 log_prob_all = F.log_softmax(logits.float(), dim=1)  # (B, 3)
                 actions = torch.multinomial(log_prob_all.exp(), 1).squeeze(1)  # (B,)
                 log_probs.append(log_prob_all.gather(1, actions.unsqueeze(1)).squeeze(1))
                 entropies.append(-(log_prob_all * log_prob_all.exp()).sum(dim=1))
                 values.append(value.float().squeeze(1))
                 history = push_history(history, actions)
-                observation, belief, reward, _, info = env.step(actions.to(torch.int32))
-                rewards.append(reward)
+                actions = actions.to(torch.int32)
+                observation, done, _ = env.step(actions)
+                belief = updater.step(belief, actions, observation, env)
+                metrics = spec.measure(env, updater, belief)
+                rewards.append(step_reward(updater.peaks(belief).value, metrics["acc"], done))
             if env.step_count < length:
-                time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
                 with torch.no_grad():
-                    bootstrap = local(belief, env.designs, history, observation.long(), time_step)[1].squeeze(1).float()
+                    bootstrap = run_policy(local, policy_inputs(env, belief, observation, history))[1].squeeze(1).float()
             else:
                 bootstrap = torch.zeros(env.batch_size)
         loss = actor_critic_loss(
@@ -198,11 +165,11 @@ def run_episode(
         local.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
-        _hand_gradients(local, shared)
+        hand_gradients(local, shared)
         optimizer.step()
         stats[rank, STATS_STEPS] += len(rewards) * env.batch_size
     stats[rank, STATS_EPISODES] += env.batch_size
-    stats[rank, STATS_ACCURATE] += int(info["accurate"].sum())
+    stats[rank, STATS_ACCURATE] += int(metrics["acc"].sum())
 
 
 def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C_PHASE) -> None:
@@ -220,12 +187,13 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
         seed = config.seed + rank * SEED_STRIDE
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
-        training = TrainingMazes(config.size, config.pool_size, held_out_sets(config.size, config.validation_episodes), rng)
-        local = Policy2D(config.size, config.episode_length)
+        spec = env_spec(config.env)
+        training = spec.training_worlds(config.size, config.pool_size, config.validation_episodes, rng)
+        local = spec.build_policy(config.size, config.episode_length)
         optimizer = shared_adam(shared, adam_state, config)
         if phase == IMITATION_PHASE:
-            imitation = ImitationConfig(learning_rate=config.learning_rate)
-            imitator = Imitator(local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
+            imitation = ImitationConfig(rollout_envs=config.teacher_envs, learning_rate=config.learning_rate)
+            imitator = Imitator(spec, local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
                                 config.value_weight, seed)
             while running():
                 steps, accurate = imitator.round()
@@ -233,11 +201,13 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
                 stats[rank, STATS_EPISODES] += imitation.rollout_envs
                 stats[rank, STATS_ACCURATE] += accurate
             return
-        env = Maze2D(Maze2DConfig(config.size, config.episode_length), config.envs_per_worker)
+        env = spec.make_env(config.size, config.episode_length, config.envs_per_worker)
+        updater = spec.updater()
         warm = False
         while running():
             cpu_start, steps_start = time.process_time(), float(stats[rank, STATS_STEPS])
-            run_episode(env, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats, rank)
+            run_episode(spec, env, updater, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats,
+                        rank)
             if warm:
                 stats[rank, STATS_TIMED_STEPS] += float(stats[rank, STATS_STEPS]) - steps_start
                 stats[rank, STATS_CPU_SECONDS] += time.process_time() - cpu_start
@@ -255,7 +225,8 @@ class _Run:
 
     def __init__(self, config: TrainConfig):
         self.config = config
-        self.shared = Policy2D(config.size, config.episode_length)
+        self.spec = env_spec(config.env)
+        self.shared = self.spec.build_policy(config.size, config.episode_length)
         self.adam_state = new_adam_state(self.shared)
         self.best_model = None
         self.best_acc = -1.0
@@ -271,12 +242,12 @@ class _Run:
     def _resume(self) -> None:
         path = self.config.output
         content = read_checkpoint(path)
-        if (content.get("size"), content.get("episode_length")) != (self.config.size, self.config.episode_length):
-            raise AnlError(f"{path}: trained for m={content.get('size')} l={content.get('episode_length')}; cannot resume another setting")
+        check_setting(content, self.spec, self.config.size, self.config.episode_length, path)
         latest = content.get("latest")
         if not isinstance(latest, dict):
             raise AnlError(f"{path}: has no training state to resume from")
-        self.shared.load_state_dict(policy_from_state(latest["model"], self.config.size, self.config.episode_length, path).state_dict())
+        resumed = policy_from_state(latest["model"], self.spec, self.config.size, self.config.episode_length, path)
+        self.shared.load_state_dict(resumed.state_dict())
         load_adam_state(self.adam_state, latest["optimizer"])
         self.best_model = content["model"]
         self.best_acc = float(content.get("training", {}).get("best_validation_acc", -1.0))
@@ -288,6 +259,8 @@ class _Run:
     def save(self) -> None:
         model = self.best_model if self.best_model is not None else self.shared.state_dict()
         save_checkpoint(self.config.output, {
+            "env": self.spec.name,
+            "architecture": self.spec.architecture,
             "size": self.config.size,
             "episode_length": self.config.episode_length,
             "model": {k: v.clone() for k, v in model.items()},
@@ -311,25 +284,27 @@ class _Validator:
 
     def __init__(self, run: _Run, log_file, report):
         self.run = run
-        self.validation = validation_set(run.config.size, run.config.validation_episodes)
+        self.validation = run.spec.validation_worlds(run.config.size, run.config.validation_episodes)
         self.log_file = log_file
-        self.log = csv.DictWriter(log_file, fieldnames=CSV_FIELDS)
+        self.log = csv.DictWriter(log_file, fieldnames=csv_fields(run.spec))
         self.report = report
 
     def write_header(self) -> None:
         self.log.writeheader()
 
-    def _score(self, model: Policy2D):
+    def _score(self, model: torch.nn.Module):
         snapshot = copy.deepcopy(model)
         snapshot.eval()
         config = self.run.config
-        return evaluate_maze2d(PolicyAgent(snapshot), self.validation, EvalConfig(config.episode_length, len(self.validation), config.seed))
+        validation = EvalConfig(config.episode_length, len(self.validation), config.seed)
+        return evaluate(self.run.spec, PolicyAgent(snapshot), self.validation, validation)
 
     def rescore_best(self) -> None:
         """On resume, measure the kept best on this run's validation set (its size may differ)."""
         run = self.run
         if run.best_model is not None:
-            result = self._score(policy_from_state(run.best_model, run.config.size, run.config.episode_length, run.config.output))
+            result = self._score(policy_from_state(run.best_model, run.spec, run.config.size, run.config.episode_length,
+                                                   run.config.output))
             run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
 
     def __call__(self, phase: str, train_acc: float, rate: float) -> None:
@@ -342,8 +317,9 @@ class _Validator:
         run.save()
         row = {
             "phase": phase, "seconds": round(run.seconds, 1), "steps": run.steps, "steps_per_second": round(rate, 1),
-            "train_acc": round(train_acc, 4), "validation_acc": result.acc,
-            "validation_acc_argmax": result.acc_argmax, "best_validation_acc": run.best_acc,
+            "train_acc": round(train_acc, 4),
+            **{f"validation_{name}": share for name, share in result.metrics.items()},
+            "best_validation_acc": run.best_acc,
         }
         self.log.writerow(row)
         self.log_file.flush()
@@ -443,8 +419,9 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     """
     if config.steps is None and config.minutes is None:
         raise AnlError("give a budget: --minutes T or --steps N")
-    if config.workers < 1 or config.envs_per_worker < 1:
+    if config.workers < 1 or config.envs_per_worker < 1 or config.teacher_envs < 1:
         raise AnlError("workers and environments per worker must be positive")
+    env_spec(config.env)  # an unknown env fails here, not in the workers
     if config.teacher not in TEACHERS:
         raise AnlError(f"unknown teacher '{config.teacher}' (choose from {', '.join(t for t in TEACHERS if t)})")
     output = Path(config.output)

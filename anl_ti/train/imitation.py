@@ -19,13 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
-from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.specs import EnvSpec
 from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
-from anl_ti.models.policy2d import HISTORY, Policy2D, push_history, start_history
-from anl_ti.train.mazes import TrainingMazes
+from anl_ti.pipeline import (
+    HISTORY, BeliefUpdater, Environment, Policy, PolicyInputs, policy_inputs, push_history, run_policy, start_history,
+)
+from anl_ti.train.objectives import step_reward, value_loss
+from anl_ti.train.shared_adam import hand_gradients
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,7 @@ class ImitationConfig:
 
 
 class ImitationDataset:
-    """A ring buffer of (policy inputs, optimal actions) samples."""
+    """A ring buffer of (policy inputs, optimal actions, safe actions, return) samples."""
 
     def __init__(self, capacity: int, size: int):
         self.capacity = capacity
@@ -57,55 +59,62 @@ class ImitationDataset:
         self.count = 0
         self._next = 0
 
-    def add(self, beliefs, designs, histories, depths, time_steps, optimal, safe, returns) -> None:
+    def add(self, inputs: PolicyInputs, optimal: torch.Tensor, safe: torch.Tensor, returns: torch.Tensor) -> None:
         for start in range(0, len(returns), self.capacity):
             chunk = slice(start, min(start + self.capacity, len(returns)))
             count = chunk.stop - chunk.start
             index = (self._next + torch.arange(count)) % self.capacity
-            self.beliefs[index] = beliefs[chunk].to(torch.float16)
-            self.designs[index] = designs[chunk]
-            self.histories[index] = histories[chunk]
-            self.depths[index] = depths[chunk]
-            self.time_steps[index] = time_steps[chunk]
+            self.beliefs[index] = inputs.belief[chunk].to(torch.float16)
+            self.designs[index] = inputs.maps[chunk]
+            self.histories[index] = inputs.history[chunk]
+            self.depths[index] = inputs.observation[chunk].long()
+            self.time_steps[index] = inputs.time_step[chunk]
             self.optimal[index] = optimal[chunk]
             self.safe[index] = safe[chunk]
             self.returns[index] = returns[chunk]
             self._next = (self._next + count) % self.capacity
             self.count = min(self.count + count, self.capacity)
 
-    def sample(self, count: int, generator: torch.Generator):
+    def sample(self, count: int, generator: torch.Generator) -> tuple[PolicyInputs, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(policy inputs, (n, A) optimal, (n, A) safe, (n,) returns) of `count` samples drawn with replacement."""
         index = torch.randint(self.count, (count,), generator=generator)
-        return (
-            self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index],
-            self.depths[index], self.time_steps[index], self.optimal[index], self.safe[index], self.returns[index],
+        inputs = PolicyInputs(
+            self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index], self.depths[index],
+            self.time_steps[index],
         )
+        return inputs, self.optimal[index], self.safe[index], self.returns[index]
 
 
-def _rollout(policy: Policy2D, env: Maze2D, mazes, planner: BatchOptimalPlanner, teacher_share: float, gamma: float,
-             rng: np.random.Generator, dataset: ImitationDataset) -> int:
-    """One batch of episodes: label every visited belief, act with the teacher or the student."""
-    observation, belief, _ = env.reset(mazes=mazes)
+def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpdater, mazes, planner: BatchOptimalPlanner,
+             teacher_share: float, gamma: float, rng: np.random.Generator, dataset: ImitationDataset) -> tuple[int, int]:
+    """One batch of episodes: label every visited belief, act with the teacher or the student; returns the
+    environment steps taken and the number of episodes that ended accurate."""
+    observation = env.reset(worlds=mazes)
+    belief = updater.reset(env, observation)
     history = start_history(env.batch_size)
     length = env.config.episode_length
-    designs = env.designs.numpy()
+    designs = env.maps.numpy()
     samples, rewards = [], []
     while env.step_count < length:
-        time_step = torch.full((env.batch_size,), env.step_count + 1, dtype=torch.long)
         labels = teacher_labels(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), planner)
-        samples.append((belief.clone(), env.designs.clone(), history, observation.long(), time_step,
+        inputs = policy_inputs(env, belief, observation, history)
+        samples.append((PolicyInputs(belief.clone(), env.maps.clone(), history, observation.long(), inputs.time_step),
                         torch.from_numpy(labels.optimal), torch.from_numpy(labels.safe)))
         with torch.no_grad():
-            logits, _ = policy(belief, env.designs, history, observation.long(), time_step)
+            logits, _ = run_policy(policy, inputs)
         use_teacher = torch.from_numpy(rng.random(env.batch_size) < teacher_share)
         actions = torch.where(use_teacher, torch.from_numpy(labels.planned), logits.argmax(dim=1))
         history = push_history(history, actions)
-        observation, belief, reward, _, info = env.step(actions.to(torch.int32))
-        rewards.append(reward)
+        actions = actions.to(torch.int32)
+        observation, done, _ = env.step(actions)
+        belief = updater.step(belief, actions, observation, env)
+        metrics = spec.measure(env, updater, belief)
+        rewards.append(step_reward(updater.peaks(belief).value, metrics["acc"], done))
     returns = torch.zeros(env.batch_size)
     for sample, reward in zip(reversed(samples), reversed(rewards)):
         returns = reward + gamma * returns
         dataset.add(*sample, returns)
-    return env.batch_size * length, int(info["accurate"].sum())
+    return env.batch_size * length, int(metrics["acc"].sum())
 
 
 def set_cross_entropy(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
@@ -123,12 +132,13 @@ class Imitator:
     before each round. In a single process both may be the same module.
     """
 
-    def __init__(self, local: Policy2D, shared: Policy2D, optimizer: torch.optim.Optimizer, training: TrainingMazes,
-                 config: ImitationConfig, episode_length: int, gamma: float, value_weight: float, seed: int):
-        self.local, self.shared, self.optimizer = local, shared, optimizer
+    def __init__(self, spec: EnvSpec, local: torch.nn.Module, shared: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                 training, config: ImitationConfig, episode_length: int, gamma: float, value_weight: float, seed: int):
+        self.spec, self.local, self.shared, self.optimizer = spec, local, shared, optimizer
         self.training, self.config = training, config
         self.gamma, self.value_weight = gamma, value_weight
-        self.env = Maze2D(Maze2DConfig(local.size, episode_length), config.rollout_envs)
+        self.env = spec.make_env(local.size, episode_length, config.rollout_envs)
+        self.updater = spec.updater()
         self.dataset = ImitationDataset(config.dataset_capacity, local.size)
         self.planner = BatchOptimalPlanner(config.planner_cache)
         self.generator = torch.Generator().manual_seed(seed)
@@ -143,21 +153,20 @@ class Imitator:
             self.local.load_state_dict(self.shared.state_dict())
         share = config.teacher_share * config.teacher_decay**self.rounds
         self.local.eval()
-        steps, accurate = _rollout(self.local, self.env, self.training.draw(config.rollout_envs), self.planner, share, self.gamma,
-                         self.rng, self.dataset)
+        steps, accurate = _rollout(self.spec, self.local, self.env, self.updater, self.training.draw(config.rollout_envs),
+                                   self.planner, share, self.gamma, self.rng, self.dataset)
         self.local.train()
         for _ in range(config.updates_per_round):
-            belief, design, history, depth, time_step, optimal, safe, returns = self.dataset.sample(config.minibatch, self.generator)
-            logits, value = self.local(belief, design, history, depth, time_step)
-            # The critic learns the returns too, so that A3C starts from a sensible baseline.
+            inputs, optimal, safe, returns = self.dataset.sample(config.minibatch, self.generator)
+            logits, value = run_policy(self.local, inputs)
+            # The critic learns the returns too (A3C's value loss), so that A3C starts from a sensible baseline.
             loss = (set_cross_entropy(logits, optimal) + config.safe_weight * set_cross_entropy(logits, safe)
-                    + self.value_weight * F.mse_loss(value.squeeze(1), returns))
+                    + self.value_weight * value_loss(value.squeeze(1), returns))
             self.optimizer.zero_grad()
             self.local.zero_grad()
             loss.backward()
             if self.local is not self.shared:
-                for local_parameter, shared_parameter in zip(self.local.parameters(), self.shared.parameters()):
-                    shared_parameter.grad = local_parameter.grad
+                hand_gradients(self.local, self.shared)
                 self.optimizer.step()
                 self.local.load_state_dict(self.shared.state_dict())
             else:

@@ -1,0 +1,40 @@
+"""The Maze2D spec: depth sensor, one-hot depth perception, exact grid filter (fused), Policy2D."""
+from anl_ti.datasets import load_test_set
+from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
+from anl_ti.envs.specs import EnvSpec
+from anl_ti.filters.maze2d import FusedDepthFilter, Maze2DFilter
+from anl_ti.maze import load_maze_set
+from anl_ti.metrics import maze2d_metrics
+from anl_ti.models.policy2d import ARCHITECTURE, Policy2D
+from anl_ti.perception.depth import DepthPerception
+from anl_ti.train.mazes import TrainingMazes, held_out_sets, validation_set
+
+
+def make_maze2d(size: int, episode_length: int, batch_size: int) -> Maze2D:
+    return Maze2D(Maze2DConfig(size=size, episode_length=episode_length), batch_size)
+
+
+def load_mazes(path: str, size: int):
+    return load_maze_set(path, expected_size=size)
+
+
+def training_mazes(size: int, pool_size: int, validation_count: int, rng) -> TrainingMazes:
+    return TrainingMazes(size, pool_size, held_out_sets(size, validation_count), rng)
+
+
+SPEC = EnvSpec(
+    name="maze2d",
+    make_env=make_maze2d,
+    test_worlds=load_test_set,
+    load_worlds=load_mazes,
+    make_perception=DepthPerception,
+    make_filter=Maze2DFilter,
+    make_updater=FusedDepthFilter,
+    architecture=ARCHITECTURE,
+    build_policy=Policy2D,
+    metrics=maze2d_metrics,
+    reported_metrics=("acc", "acc_argmax"),
+    settled_metric="certain",
+    training_worlds=training_mazes,
+    validation_worlds=validation_set,
+)

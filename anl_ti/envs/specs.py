@@ -1,0 +1,43 @@
+"""Environment specs: everything the evaluator and the trainer take from an environment kind.
+
+A spec names the builders of each stage (docs/architecture.md, "Environment
+specs"), so that `anl_ti.evaluate` and `anl_ti.train` import no environment.
+Specs are found by name in `anl_ti.envs.registry`.
+"""
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import torch
+
+from anl_ti.pipeline import BeliefPeaks, BeliefUpdater, Environment, Filter, Perception, PerceptionFilter
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """What differs between environment kinds. `worlds` are a sized, sliceable set (`len`, `[a:b]`)
+    with a `size` (the map's side), one episode's world and start each."""
+
+    name: str
+    make_env: Callable[[int, int, int], Environment]  # (size, episode_length, batch_size)
+    test_worlds: Callable[[int], Any]  # size -> the shipped test worlds
+    load_worlds: Callable[[str, int], Any]  # (path, expected size) -> worlds
+    make_perception: Callable[[], Perception]
+    make_filter: Callable[[], Filter]
+    architecture: str  # the policy's name in checkpoints (anl_ti.models.checkpoint.ARCHITECTURES)
+    build_policy: Callable[[int, int], torch.nn.Module]  # (size, episode_length) -> a fresh Policy
+    metrics: Callable[[torch.Tensor, torch.Tensor, BeliefPeaks], dict[str, torch.Tensor]]  # anl_ti.metrics
+    reported_metrics: tuple[str, ...]  # the metrics' shares reported, "acc" (the judged one) first
+    training_worlds: Callable[..., Any]  # (size, pool_size, validation_count, rng) -> has draw(count) -> worlds
+    validation_worlds: Callable[[int, int], Any]  # (size, count) -> held-out worlds for model selection
+    # The (B,) flag whose first step gives `mean_steps` over the accurate episodes (None: not reported).
+    settled_metric: str | None = None
+    # A fused perception + filter (None: the two composed); it must give the composition's beliefs.
+    make_updater: Callable[[], BeliefUpdater] | None = None
+
+    def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The (B,) metric flags of the current beliefs of `env`, which `updater` returned."""
+        return self.metrics(env.true_states(), belief, updater.peaks(belief))
+
+    def updater(self) -> BeliefUpdater:
+        if self.make_updater is not None:
+            return self.make_updater()
+        return PerceptionFilter(self.make_perception(), self.make_filter())

@@ -1,0 +1,36 @@
+"""Per-episode metrics, one function per environment kind, from the true states and the belief.
+
+Each takes (true_states (B, 3) int64 row, col, orientation; belief (B, 4, H, W);
+its peaks) and returns (B,) bool flags by name; "acc" is the one a method is
+judged by (docs/architecture.md, "Metrics").
+"""
+import torch
+
+from anl_ti.conventions import CERTAIN_THRESHOLD
+from anl_ti.pipeline import BeliefPeaks, flat_state_index
+
+# Cells as close as this (Chebyshev distance) to the true cell count for `acc_within1`.
+WITHIN_ONE_CELL = 1
+
+
+def maze2d_metrics(true_states: torch.Tensor, belief: torch.Tensor, peaks: BeliefPeaks) -> dict[str, torch.Tensor]:
+    """certain: max belief >= 1 - 1e-6; acc_argmax: the argmax is the true state; acc: both (exact
+    observations make a belief uniform over the states that agree with the history: acc is "localized
+    with certainty")."""
+    height, width = belief.shape[2:]
+    certain = peaks.value >= CERTAIN_THRESHOLD  # (B,)
+    on_true_state = peaks.state == flat_state_index(true_states, height, width)  # (B,)
+    return {"acc": certain & on_true_state, "acc_argmax": on_true_state, "certain": certain}
+
+
+def maze3d_metrics(true_states: torch.Tensor, belief: torch.Tensor, peaks: BeliefPeaks) -> dict[str, torch.Tensor]:
+    """acc: the argmax cell and orientation are the true ones (a continuous likelihood never makes a belief
+    certain); acc_within1: the orientation is right and the cell within Chebyshev distance 1."""
+    height, width = belief.shape[2:]
+    plane = height * width
+    state = peaks.state.to(torch.int64)  # (B,)
+    orientation, cell = state // plane, state % plane
+    row, col = cell // width, cell % width
+    right_orientation = orientation == true_states[:, 2]
+    distance = torch.maximum((row - true_states[:, 0]).abs(), (col - true_states[:, 1]).abs())  # (B,) Chebyshev
+    return {"acc": right_orientation & (distance == 0), "acc_within1": right_orientation & (distance <= WITHIN_ONE_CELL)}
