@@ -33,7 +33,7 @@ class EvalConfig:
 class EvalResult:
     episodes: int
     metrics: dict[str, float]  # the share of episodes of each of the spec's reported metrics, "acc" first
-    # Mean first step of the settled metric (Maze2D: a certain belief) over the accurate episodes.
+    # Mean first step at which the belief settled (Maze2D: became certain), over the accurate episodes.
     mean_steps: float
     seconds: float
     steps_per_second: float  # environment steps (episodes x L) per wall-clock second
@@ -55,20 +55,19 @@ def _run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_
     observation = env.reset(worlds=worlds)
     belief = updater.reset(env, observation)
     method.begin(env, episode_ids, seed)
-    metrics = spec.measure(env, updater, belief)
-    settled = spec.settled_metric
-    settled_at = torch.where(metrics[settled], 0, NOT_SETTLED) if settled else None  # (B,)
+    settled = spec.settled
+    settled_at = torch.where(settled(belief, updater.peaks(belief)), 0, NOT_SETTLED) if settled else None  # (B,)
     info = {}
     for _ in range(env.config.episode_length):
         actions = method.act(env, observation, belief, info)
         observation, _, info = env.step(actions)
         belief = updater.step(belief, actions, observation, env)
-        metrics = spec.measure(env, updater, belief)
         if settled:
-            settled_at = torch.where((settled_at < 0) & metrics[settled], env.step_count, settled_at)
+            now = settled(belief, updater.peaks(belief))  # (B,)
+            settled_at = torch.where((settled_at < 0) & now, env.step_count, settled_at)
         if progress is not None:
             progress(env.batch_size)
-    return metrics, settled_at
+    return spec.measure(env, updater, belief), settled_at
 
 
 def evaluate(
@@ -102,7 +101,7 @@ def evaluate(
             settled_at[begin:end] = settled.numpy()
     seconds = time.perf_counter() - start
     accurate = flags["acc"]
-    mean_steps = float(settled_at[accurate].mean()) if accurate.any() and spec.settled_metric else float("nan")
+    mean_steps = float(settled_at[accurate].mean()) if accurate.any() and spec.settled else float("nan")
     return EvalResult(
         episodes=config.episodes,
         metrics={name: float(share.mean()) for name, share in flags.items()},

@@ -13,12 +13,17 @@ from anl_ti.pipeline import BeliefPeaks, flat_state_index
 WITHIN_ONE_CELL = 1
 
 
+def certain_beliefs(belief: torch.Tensor, peaks: BeliefPeaks) -> torch.Tensor:
+    """(B,) bool: the belief's max reaches CERTAIN_THRESHOLD (Maze2D's settled belief)."""
+    return peaks.value >= CERTAIN_THRESHOLD
+
+
 def maze2d_metrics(true_states: torch.Tensor, belief: torch.Tensor, peaks: BeliefPeaks) -> dict[str, torch.Tensor]:
     """certain: max belief >= 1 - 1e-6; acc_argmax: the argmax is the true state; acc: both (exact
     observations make a belief uniform over the states that agree with the history: acc is "localized
     with certainty")."""
     height, width = belief.shape[2:]
-    certain = peaks.value >= CERTAIN_THRESHOLD  # (B,)
+    certain = certain_beliefs(belief, peaks)  # (B,)
     on_true_state = peaks.state == flat_state_index(true_states, height, width)  # (B,)
     return {"acc": certain & on_true_state, "acc_argmax": on_true_state, "certain": certain}
 

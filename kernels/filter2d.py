@@ -13,12 +13,11 @@ The outermost loop runs over environments in parallel; one environment's
 planes are then read serially, which keeps its data in cache and lets one
 launch normalise its own belief.
 
-`move_and_observe` is the environment's half of a Maze2D step (the true
-pose moves and observes its depth); `filter_step` fuses the agent's half
-(transition, one-hot depth likelihood, correction, max/argmax) into one
-launch, visiting only the states that can explain the observation
-(`depth_index`). It needs the wall border: the cell behind a free cell is then
-always inside the map.
+`filter_step` fuses the agent's half of a Maze2D step (transition, one-hot
+depth likelihood, correction, max/argmax) into one launch, visiting only the
+states that can explain the observation (`depth_index`); the environment's
+half (motion and observation) is `anl_ti.envs.maze2d`'s. It needs the wall
+border: the cell behind a free cell is then always inside the map.
 """
 from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, WALL, Action
 from anl_ti.runtime import ti
@@ -132,26 +131,6 @@ def depth_observations(designs: FLAT_U8, poses: FLAT_I32, observed: FLAT_I32, he
 
 
 @ti.kernel
-def move_and_observe(designs: FLAT_U8, actions: FLAT_I32, poses: FLAT_I32, observed: FLAT_I32, height: ti.i32, width: ti.i32):
-    """Move every true pose by its action (FORWARD blocked by a wall stays), then observe its depth."""
-    for b in observed:
-        action = actions[b]
-        row = poses[b * POSE_SIZE + POSE_ROW]
-        col = poses[b * POSE_SIZE + POSE_COL]
-        orientation = poses[b * POSE_SIZE + POSE_ORIENTATION]
-        d_row, d_col = step_of(orientation)
-        if action != TURN_LEFT and action != TURN_RIGHT:
-            if not is_blocked(designs, b, row + d_row, col + d_col, height, width):
-                row += d_row
-                col += d_col
-        orientation = turned(orientation, action)
-        poses[b * POSE_SIZE + POSE_ROW] = row
-        poses[b * POSE_SIZE + POSE_COL] = col
-        poses[b * POSE_SIZE + POSE_ORIENTATION] = orientation
-        observed[b] = depth_ahead(designs, b, row, col, orientation, height, width)
-
-
-@ti.kernel
 def depth_likelihood(depths: FLAT_U8, observed: FLAT_I32, likelihood: FLAT_F32, states: ti.i32):
     """1 where a state's depth equals the observed depth, else 0 (one-hot depth)."""
     for index in likelihood:
@@ -253,7 +232,6 @@ def depth_index(depths: FLAT_U8, order: FLAT_I32, offsets: FLAT_I32, states: ti.
 
 @ti.kernel
 def filter_step(
-    designs: FLAT_U8,
     order: FLAT_I32,
     offsets: FLAT_I32,
     belief: FLAT_F32,
@@ -276,6 +254,7 @@ def filter_step(
     of `new_belief` may be non-zero from its last use (those of one depth, or
     all where it is UNKNOWN_SUPPORT); only they are cleared, and it is updated.
     With move=False this is an episode's first update, of the prior in `belief`.
+    The walls are the states of depth 0 in the index, so no map is needed.
     """
     plane = height * width
     states = NUM_ORIENTATIONS * plane
@@ -330,11 +309,10 @@ def filter_step(
             if last > first:
                 best_index = order[base + first]  # the index is sorted: the first is the smallest
         if total <= 0.0:
-            # Not even the map explains it: the uniform prior over free states.
-            for i in range(states):
-                if designs[b * plane + i % plane] != WALL:
-                    new_belief[base + i] = 1.0
-                    total += 1.0
+            # Not even the map explains it: the uniform prior over free states, those of depth >= 1.
+            for k in range(offsets[b * slots + NUM_ORIENTATIONS], states):
+                new_belief[base + order[base + k]] = 1.0
+                total += 1.0
             best, best_index = max_and_argmax(new_belief, base, states)
             normalise(new_belief, base, states, total)
             stale_depth[b] = UNKNOWN_SUPPORT

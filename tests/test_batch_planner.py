@@ -4,7 +4,8 @@ import pytest
 
 from anl_ti.bench.optimal import advance_hypotheses
 from anl_ti.maze import random_design
-from anl_ti.methods.optimal import ExactPlanner, depth_map, successor_array
+from anl_ti.envs.maze2d import successor_array
+from anl_ti.methods.optimal import ExactPlanner, depth_map
 from anl_ti.methods.optimal_batch import NOT_CERTAIN, TOO_MANY, BatchOptimalPlanner, teacher_labels
 from kernels.planner import CAN, CANNOT, OVERFLOWED, BatchPlanner, PlannerCapacity
 

@@ -126,7 +126,6 @@ def test_fused_step_equals_reference_composition(size, open_share):
     poses = random_free_poses(designs, rng)
     belief = random_beliefs(designs, rng, sparsity=0.2)
     actions = rng.integers(NUM_ACTIONS, size=count).astype(np.int32)
-    kernel_poses = flat(poses.copy(), torch.int32)
     new_belief = torch.rand(belief.size)  # garbage: an unknown support is cleared
     stale = torch.full((count,), filter2d.UNKNOWN_SUPPORT, dtype=torch.int32)
     observed = torch.zeros(count, dtype=torch.int32)
@@ -136,17 +135,15 @@ def test_fused_step_equals_reference_composition(size, open_share):
     slots = filter2d.depth_index_slots(size, size)
     offsets = torch.zeros(count * slots, dtype=torch.int32)
     filter2d.depth_index(flat(depths, torch.uint8), order, offsets, depths[0].size, slots)
-    filter2d.move_and_observe(flat(designs, torch.uint8), flat(actions, torch.int32), kernel_poses, observed, size, size)
+    moved = [ref.move(designs[b], poses[b], actions[b]) for b in range(count)]
+    observed.copy_(torch.tensor([ref.depth(designs[b], *moved[b]) for b in range(count)], dtype=torch.int32))
     filter2d.filter_step(
-        flat(designs, torch.uint8), order, offsets, flat(belief, torch.float32), flat(actions, torch.int32),
+        order, offsets, flat(belief, torch.float32), flat(actions, torch.int32),
         observed, new_belief, belief_max, belief_argmax, stale, size, size, True,
     )
     new_belief = new_belief.reshape(belief.shape).numpy()
     for b in range(count):
-        pose = ref.move(designs[b], poses[b], actions[b])
-        np.testing.assert_array_equal(kernel_poses.reshape(count, 3)[b].numpy(), pose)
-        seen = ref.depth(designs[b], *pose)
-        assert observed[b] == seen
+        seen = ref.depth(designs[b], *moved[b])
         lik = ref.likelihood(ref.depth_map(designs[b]), seen)
         expected = ref.correction(ref.transition(designs[b], belief[b], actions[b]), lik, designs[b])
         np.testing.assert_allclose(new_belief[b], expected, rtol=1e-5, atol=1e-7)

@@ -32,7 +32,6 @@ def test_true_pose_never_leaves_the_support(size):
         actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=32))
         observation, _, info = env.step(actions)
         belief = updater.step(belief, actions, observation, env)
-        assert torch.equal(info["pose"].long(), env.true_states())
 
 
 def test_first_update_equals_reference():
@@ -55,7 +54,7 @@ def test_observation_ruled_out_falls_back_to_the_likelihood():
     updater = FusedDepthFilter()
     updater.reset(env, env.reset(worlds=mazes))
     design = mazes.designs[0]
-    seen_next = ref.depth(design, *ref.move(design, env.poses[0].tolist(), Action.TURN_LEFT))
+    seen_next = ref.depth(design, *ref.move(design, env.true_states()[0].tolist(), Action.TURN_LEFT))
     # A state whose mass, after the turn, is at a state that cannot see `seen_next`.
     wrong = [(r, c, o) for o in range(4) for r in range(7) for c in range(7)
              if design[r, c] == 0 and ref.depth(design, *ref.move(design, (r, c, o), Action.TURN_LEFT)) != seen_next]
@@ -93,9 +92,9 @@ def test_reward_is_max_belief_plus_one_when_accurate_at_the_end():
         actions = torch.full((16,), int(Action.FORWARD))
         observation, done, _ = env.step(actions)
         belief = updater.step(belief, actions, observation, env)
-        metrics = MAZE2D.measure(env, updater, belief)
-        reward = step_reward(updater.peaks(belief).value, metrics["acc"], done)
-        expected = belief.reshape(16, -1).max(dim=1).values + (metrics["acc"].float() if step == 2 else 0)
+        accurate = MAZE2D.measure(env, updater, belief)["acc"] if bool(done.all()) else None
+        reward = step_reward(updater.peaks(belief).value, accurate)
+        expected = belief.reshape(16, -1).max(dim=1).values + (accurate.float() if step == 2 else 0)
         np.testing.assert_allclose(reward.numpy(), expected.numpy(), rtol=1e-6)
         assert bool(done.all()) == (step == 2)
     with pytest.raises(AnlError):

@@ -211,3 +211,19 @@ def test_checkpoints_name_their_env_and_architecture(tmp_path):
     save_checkpoint(foreign, {"env": "maze3d", "architecture": "policy3d", "size": 7, "episode_length": 3, "model": model})
     with pytest.raises(AnlError, match="maze3d policy3d"):
         load_policy(foreign, MAZE2D, 7, 3)
+
+
+def test_an_observation_no_state_explains_gives_the_uniform_prior_on_both_paths():
+    worlds = generate_maze_set(7, 4, "eller", 10)
+    env = Maze2D(Maze2DConfig(size=7, episode_length=2), batch_size=4)
+    observation = env.reset(worlds=worlds)
+    fused, composed = FusedDepthFilter(), PerceptionFilter(DepthPerception(), Maze2DFilter())
+    beliefs = [fused.reset(env, observation), composed.reset(env, observation)]
+    actions = torch.full((4,), int(Action.TURN_LEFT), dtype=torch.int32)
+    env.step(actions)
+    unexplained = torch.full((4,), 7 - 1, dtype=torch.int32)  # inside a wall border no depth reaches m - 1
+    after = [fused.step(beliefs[0], actions, unexplained, env), composed.step(beliefs[1], actions, unexplained, env)]
+    free = (env.maps != WALL).unsqueeze(1).expand(-1, 4, -1, -1).float()
+    prior = free / free.sum(dim=(1, 2, 3), keepdim=True)
+    assert torch.allclose(after[0], prior) and torch.allclose(after[1], prior)
+    assert torch.equal(fused.peaks(after[0]).state.long(), composed.peaks(after[1]).state)

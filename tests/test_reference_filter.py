@@ -20,7 +20,7 @@ def test_reference_filter_agrees_with_the_batched_environment():
     for step in range(length + 1):
         for b, episode in enumerate(episodes):
             np.testing.assert_allclose(belief[b].numpy(), episode.belief, rtol=1e-4, atol=1e-7)
-            assert env.poses[b].tolist() == episode.pose
+            assert env.true_states()[b].tolist() == list(episode.pose)
         if step < length:
             observation, _, _ = env.step(torch.from_numpy(actions[step]))
             belief = updater.step(belief, torch.from_numpy(actions[step]), observation, env)

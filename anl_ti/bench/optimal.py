@@ -22,7 +22,8 @@ from anl_ti.conventions import NUM_ORIENTATIONS, Action
 from anl_ti.datasets import load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet
-from anl_ti.methods.optimal import depth_map, successor_array
+from anl_ti.envs.maze2d import successor_array
+from anl_ti.methods.optimal import depth_map
 from anl_ti.methods.optimal_batch import BatchOptimalPlanner
 from anl_ti.paper import MAZE2D_SETTINGS
 from anl_ti.runtime import init_taichi

@@ -1,8 +1,9 @@
 """Maze2D: B grid mazes with an exact depth sensor and exact motion.
 
 The environment is the world, the sensor and the motion only: `step` moves
-every true pose (one launch of `kernels.filter2d.move_and_observe`) and
-returns the depth each one observes. The belief is the agent's side: the
+every true pose and returns the depth each one observes, both looked up in
+tables made at `reset` from the depth maps (a few torch operations on (B,)
+tensors: cheaper than a kernel launch). The belief is the agent's side: the
 perception and filter of `anl_ti.envs.maze2d_spec`, whose fast path
 (`anl_ti.filters.maze2d.FusedDepthFilter`) updates all B beliefs in one launch.
 Episodes have a fixed length L: the first observation comes with `reset`,
@@ -13,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.errors import AnlError
-from anl_ti.maze import GENERATORS, POSE_COLUMNS, MazeSet, has_wall_border, random_design, random_start
+from anl_ti.maze import GENERATORS, MazeSet, has_wall_border, random_design, random_start
 from kernels import filter2d
 
 
@@ -43,6 +44,20 @@ def episode_rngs(seed: int | None, count: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(count)]
 
 
+def successor_array(depths: np.ndarray) -> np.ndarray:
+    """(..., O, H, W) depth maps -> (..., A, N) per action every flat state's successor (FORWARD stays where a
+    wall is ahead)."""
+    *batch, orientations, height, width = depths.shape
+    states = np.broadcast_to(np.arange(orientations * height * width).reshape(orientations, height, width), depths.shape)
+    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP]).reshape(-1, 1, 1)  # (O, 1, 1)
+    tables = {
+        Action.TURN_LEFT: np.roll(states, -1, axis=-3),  # the state o + 1 sits where o was
+        Action.TURN_RIGHT: np.roll(states, 1, axis=-3),
+        Action.FORWARD: np.where(depths > BLOCKED_AHEAD_DEPTH, states + ahead, states),
+    }
+    return np.stack([tables[action].reshape(*batch, -1) for action in Action], axis=-2)
+
+
 class Maze2D:
     """B Maze2D environments stepped together (an `anl_ti.pipeline.Environment`).
 
@@ -56,12 +71,21 @@ class Maze2D:
         self.config = config
         self.batch_size = batch_size
         m = config.size
+        states = NUM_ORIENTATIONS * m * m
         self.designs = torch.zeros(batch_size, m, m, dtype=torch.uint8)  # (B, H, W)
         # The depth every state would observe: the sensor model, read by the perception and the filter.
         self.depths = torch.zeros(batch_size, NUM_ORIENTATIONS, m, m, dtype=torch.uint8)  # (B, O, H, W)
-        self.poses = torch.zeros(batch_size, POSE_COLUMNS, dtype=torch.int32)  # (B, 3) row, col, orientation
         self.observation = torch.zeros(batch_size, dtype=torch.int32)  # (B,) depth
         self.step_count = 0
+        # Each true pose as its flat state index o*H*W + row*W + col (what `successor_array` tabulates).
+        self._states = torch.zeros(batch_size, dtype=torch.int64)  # (B,)
+        self._num_states = states
+        self._plane = m * m
+        self._env_offsets = torch.arange(batch_size) * states  # (B,) of each env's states in the flat depth maps
+        # A turn adds or removes one orientation plane (mod 4 planes); FORWARD adds its orientation's step.
+        self._turn_shift = torch.tensor([self._plane if a == Action.TURN_LEFT else -self._plane if a == Action.TURN_RIGHT
+                                         else 0 for a in Action])  # (A,)
+        self._forward_step = torch.tensor([d_row * m + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,)
         self._rngs: list[np.random.Generator] | None = None  # made on the first draw of mazes
 
     @property
@@ -83,9 +107,10 @@ class Maze2D:
         if not has_wall_border(worlds.designs):
             raise AnlError("every maze needs a solid wall border")
         self.designs.copy_(torch.from_numpy(worlds.designs))
-        self.poses.copy_(torch.from_numpy(worlds.starts.astype(np.int32)))
         filter2d.depth_maps(self.designs.view(-1), self.depths.view(-1), self.batch_size, m, m)
-        filter2d.depth_observations(self.designs.view(-1), self.poses.view(-1), self.observation, m, m)
+        starts = torch.from_numpy(worlds.starts.astype(np.int64))  # (B, 3) row, col, orientation
+        self._states.copy_((starts[:, 2] * m + starts[:, 0]) * m + starts[:, 1])
+        self._observe()
         self.step_count = 0
         return self.observation
 
@@ -93,16 +118,25 @@ class Maze2D:
         """Apply (B,) actions. Returns (observation, done, info)."""
         if self.step_count >= self.config.episode_length:
             raise AnlError("the episode is over: call reset() first")
-        actions = torch.as_tensor(actions, dtype=torch.int32).contiguous()  # (B,)
-        m = self.config.size
-        filter2d.move_and_observe(self.designs.view(-1), actions, self.poses.view(-1), self.observation, m, m)
+        actions = torch.as_tensor(actions).to(torch.int64)  # (B,)
+        # The last observation is the depth ahead of each pose: above BLOCKED_AHEAD_DEPTH, FORWARD moves.
+        moves = self.observation > BLOCKED_AHEAD_DEPTH  # (B,)
+        forward = self._states + self._forward_step[self._states // self._plane] * moves  # (B,)
+        turned = (self._states + self._turn_shift[actions]) % self._num_states  # (B,)
+        self._states = torch.where(actions == Action.FORWARD, forward, turned)
+        self._observe()
         self.step_count += 1
         done = torch.full((self.batch_size,), self.step_count == self.config.episode_length, dtype=torch.bool)
-        return self.observation, done, {"pose": self.poses.clone(), "step": self.step_count}
+        return self.observation, done, {"step": self.step_count}
 
     def true_states(self) -> torch.Tensor:
         """(B, 3) int64 row, col, orientation of every true pose."""
-        return self.poses.to(torch.int64)
+        m = self.config.size
+        orientation, cell = self._states // (m * m), self._states % (m * m)
+        return torch.stack([cell // m, cell % m, orientation], dim=1)
+
+    def _observe(self) -> None:
+        self.observation.copy_(self.depths.view(-1)[self._env_offsets + self._states])
 
     def _draw_mazes(self) -> MazeSet:
         m = self.config.size

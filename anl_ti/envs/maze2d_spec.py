@@ -4,7 +4,7 @@ from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.filters.maze2d import FusedDepthFilter, Maze2DFilter
 from anl_ti.maze import load_maze_set
-from anl_ti.metrics import maze2d_metrics
+from anl_ti.metrics import certain_beliefs, maze2d_metrics
 from anl_ti.models.policy2d import ARCHITECTURE, Policy2D
 from anl_ti.perception.depth import DepthPerception
 from anl_ti.train.mazes import TrainingMazes, held_out_sets, validation_set
@@ -34,7 +34,7 @@ SPEC = EnvSpec(
     build_policy=Policy2D,
     metrics=maze2d_metrics,
     reported_metrics=("acc", "acc_argmax"),
-    settled_metric="certain",
+    settled=certain_beliefs,
     training_worlds=training_mazes,
     validation_worlds=validation_set,
 )

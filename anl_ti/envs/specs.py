@@ -24,12 +24,14 @@ class EnvSpec:
     make_filter: Callable[[], Filter]
     architecture: str  # the policy's name in checkpoints (anl_ti.models.checkpoint.ARCHITECTURES)
     build_policy: Callable[[int, int], torch.nn.Module]  # (size, episode_length) -> a fresh Policy
-    metrics: Callable[[torch.Tensor, torch.Tensor, BeliefPeaks], dict[str, torch.Tensor]]  # anl_ti.metrics
+    # (true states, belief, peaks) -> (B,) flags by name at an episode's end (anl_ti.metrics).
+    metrics: Callable[[torch.Tensor, torch.Tensor, BeliefPeaks], dict[str, torch.Tensor]]
     reported_metrics: tuple[str, ...]  # the metrics' shares reported, "acc" (the judged one) first
     training_worlds: Callable[..., Any]  # (size, pool_size, validation_count, rng) -> has draw(count) -> worlds
     validation_worlds: Callable[[int, int], Any]  # (size, count) -> held-out worlds for model selection
-    # The (B,) flag whose first step gives `mean_steps` over the accurate episodes (None: not reported).
-    settled_metric: str | None = None
+    # (belief, peaks) -> (B,) bool: a belief that has settled (Maze2D: certain), whose first step gives
+    # `mean_steps` over the accurate episodes; None: not reported. Asked every step, so it is cheap.
+    settled: Callable[[torch.Tensor, BeliefPeaks], torch.Tensor] | None = None
     # A fused perception + filter (None: the two composed); it must give the composition's beliefs.
     make_updater: Callable[[], BeliefUpdater] | None = None
 

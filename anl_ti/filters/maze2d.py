@@ -108,7 +108,7 @@ class FusedDepthFilter:
                 move: bool) -> None:
         _, height, width = self._shape
         filter2d.filter_step(
-            env.maps.view(-1), self._order.view(-1), self._offsets.view(-1), previous.view(-1), actions, observation,
+            self._order.view(-1), self._offsets.view(-1), previous.view(-1), actions, observation,
             self.belief.view(-1), self._belief_max, self._belief_argmax, self._stale_depths[self._current], height, width,
             move,
         )

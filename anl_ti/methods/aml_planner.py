@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import torch
 
 from anl_ti.conventions import NUM_ACTIONS
-from anl_ti.methods.optimal import successor_array
+from anl_ti.envs.maze2d import successor_array
 from kernels import aml as kernels
 
 # Largest (environments x sequences x candidates) tree level planned at once;

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
+from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.errors import AnlError
 from kernels.planner import NEVER
 
@@ -72,20 +72,6 @@ def depth_map(design: np.ndarray) -> np.ndarray:
                 ahead = depths[o, 1:-1, col + 1 + d_col]
                 depths[o, 1:-1, col + 1] = np.where(free[:, col], ahead + 1, 0)
     return depths[:, 1:-1, 1:-1]
-
-
-def successor_array(depths: np.ndarray) -> np.ndarray:
-    """(..., O, H, W) depth maps -> (..., A, N) per action every flat state's successor (FORWARD stays where a
-    wall is ahead)."""
-    *batch, orientations, height, width = depths.shape
-    states = np.broadcast_to(np.arange(orientations * height * width).reshape(orientations, height, width), depths.shape)
-    ahead = np.array([d_row * width + d_col for d_row, d_col in ORIENTATION_STEP]).reshape(-1, 1, 1)  # (O, 1, 1)
-    tables = {
-        Action.TURN_LEFT: np.roll(states, -1, axis=-3),  # the state o + 1 sits where o was
-        Action.TURN_RIGHT: np.roll(states, 1, axis=-3),
-        Action.FORWARD: np.where(depths > BLOCKED_AHEAD_DEPTH, states + ahead, states),
-    }
-    return np.stack([tables[action].reshape(*batch, -1) for action in Action], axis=-2)
 
 
 def _bits(flags: np.ndarray) -> int:

@@ -23,7 +23,8 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
-from anl_ti.methods.optimal import PlannerCache, exact_supports, successor_array
+from anl_ti.envs.maze2d import successor_array
+from anl_ti.methods.optimal import PlannerCache, exact_supports
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
 NOT_CERTAIN = -1  # the steps of a plan whose value is below 1

@@ -149,10 +149,10 @@ def run_episode(
                 values.append(value.float().squeeze(1))
                 history = push_history(history, actions)
                 actions = actions.to(torch.int32)
-                observation, done, _ = env.step(actions)
+                observation, _, _ = env.step(actions)
                 belief = updater.step(belief, actions, observation, env)
-                metrics = spec.measure(env, updater, belief)
-                rewards.append(step_reward(updater.peaks(belief).value, metrics["acc"], done))
+                accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == length else None  # (B,) at the end
+                rewards.append(step_reward(updater.peaks(belief).value, accurate))
             if env.step_count < length:
                 with torch.no_grad():
                     bootstrap = run_policy(local, policy_inputs(env, belief, observation, history))[1].squeeze(1).float()
@@ -169,7 +169,7 @@ def run_episode(
         optimizer.step()
         stats[rank, STATS_STEPS] += len(rewards) * env.batch_size
     stats[rank, STATS_EPISODES] += env.batch_size
-    stats[rank, STATS_ACCURATE] += int(metrics["acc"].sum())
+    stats[rank, STATS_ACCURATE] += int(accurate.sum())
 
 
 def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C_PHASE) -> None:

@@ -106,15 +106,15 @@ def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpd
         actions = torch.where(use_teacher, torch.from_numpy(labels.planned), logits.argmax(dim=1))
         history = push_history(history, actions)
         actions = actions.to(torch.int32)
-        observation, done, _ = env.step(actions)
+        observation, _, _ = env.step(actions)
         belief = updater.step(belief, actions, observation, env)
-        metrics = spec.measure(env, updater, belief)
-        rewards.append(step_reward(updater.peaks(belief).value, metrics["acc"], done))
+        accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == length else None  # (B,) at the end
+        rewards.append(step_reward(updater.peaks(belief).value, accurate))
     returns = torch.zeros(env.batch_size)
     for sample, reward in zip(reversed(samples), reversed(rewards)):
         returns = reward + gamma * returns
         dataset.add(*sample, returns)
-    return env.batch_size * length, int(metrics["acc"].sum())
+    return env.batch_size * length, int(accurate.sum())
 
 
 def set_cross_entropy(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:

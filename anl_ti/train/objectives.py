@@ -5,10 +5,10 @@ import torch
 VALUE_LOSS_SCALE = 0.5
 
 
-def step_reward(peak: torch.Tensor, accurate: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
-    """(B,) reward of a step: the belief's max, plus 1 at the episode's end where the episode is accurate
-    (the spec's "acc")."""
-    return peak + (accurate & done).to(peak.dtype)
+def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
+    """(B,) reward of a step, a new tensor: the belief's max `peak`, plus 1 where the episode is `accurate`
+    (the spec's "acc" flags, given at the episode's end only)."""
+    return peak.clone() if accurate is None else peak + accurate.to(peak.dtype)
 
 
 def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
