@@ -58,6 +58,19 @@ def successor_array(depths: np.ndarray) -> np.ndarray:
     return np.stack([tables[action].reshape(*batch, -1) for action in Action], axis=-2)
 
 
+def state_shifts(height: int, width: int) -> torch.Tensor:
+    """(O, A) int64: what each action adds to the flat state index o*H*W + row*W + col of a pose facing o
+    (a turn moves it to the next or previous orientation plane, wrapping around; FORWARD one cell ahead,
+    unless a wall is right there)."""
+    plane = height * width
+    shifts = torch.zeros(NUM_ORIENTATIONS, len(Action), dtype=torch.int64)
+    for o, (d_row, d_col) in enumerate(ORIENTATION_STEP):
+        shifts[o, Action.TURN_LEFT] = ((o + 1) % NUM_ORIENTATIONS - o) * plane
+        shifts[o, Action.TURN_RIGHT] = ((o - 1) % NUM_ORIENTATIONS - o) * plane
+        shifts[o, Action.FORWARD] = d_row * width + d_col
+    return shifts
+
+
 class Maze2D:
     """B Maze2D environments stepped together (an `anl_ti.pipeline.Environment`).
 
@@ -77,15 +90,14 @@ class Maze2D:
         self.depths = torch.zeros(batch_size, NUM_ORIENTATIONS, m, m, dtype=torch.uint8)  # (B, O, H, W)
         self.observation = torch.zeros(batch_size, dtype=torch.int32)  # (B,) depth
         self.step_count = 0
-        # Each true pose as its flat state index o*H*W + row*W + col (what `successor_array` tabulates).
-        self._states = torch.zeros(batch_size, dtype=torch.int64)  # (B,)
-        self._num_states = states
+        # The motion runs in NumPy on views of these tensors: a few (B,) operations cost less there than
+        # in torch, and less than a kernel launch. Each true pose is its flat state index o*H*W + row*W + col.
+        self._states = np.zeros(batch_size, dtype=np.int64)  # (B,)
+        self._observed = self.observation.numpy()  # (B,) the same memory
+        self._flat_depths = self.depths.numpy().reshape(-1)  # (B * S,) the same memory
         self._plane = m * m
-        self._env_offsets = torch.arange(batch_size) * states  # (B,) of each env's states in the flat depth maps
-        # A turn adds or removes one orientation plane (mod 4 planes); FORWARD adds its orientation's step.
-        self._turn_shift = torch.tensor([self._plane if a == Action.TURN_LEFT else -self._plane if a == Action.TURN_RIGHT
-                                         else 0 for a in Action])  # (A,)
-        self._forward_step = torch.tensor([d_row * m + d_col for d_row, d_col in ORIENTATION_STEP])  # (O,)
+        self._env_offsets = np.arange(batch_size) * states  # (B,) of each env's states in the flat depth maps
+        self._state_shifts = state_shifts(m, m).numpy()  # (O, A)
         self._rngs: list[np.random.Generator] | None = None  # made on the first draw of mazes
 
     @property
@@ -108,8 +120,8 @@ class Maze2D:
             raise AnlError("every maze needs a solid wall border")
         self.designs.copy_(torch.from_numpy(worlds.designs))
         filter2d.depth_maps(self.designs.view(-1), self.depths.view(-1), self.batch_size, m, m)
-        starts = torch.from_numpy(worlds.starts.astype(np.int64))  # (B, 3) row, col, orientation
-        self._states.copy_((starts[:, 2] * m + starts[:, 0]) * m + starts[:, 1])
+        starts = worlds.starts.astype(np.int64)  # (B, 3) row, col, orientation
+        self._states[:] = (starts[:, 2] * m + starts[:, 0]) * m + starts[:, 1]
         self._observe()
         self.step_count = 0
         return self.observation
@@ -118,12 +130,11 @@ class Maze2D:
         """Apply (B,) actions. Returns (observation, done, info)."""
         if self.step_count >= self.config.episode_length:
             raise AnlError("the episode is over: call reset() first")
-        actions = torch.as_tensor(actions).to(torch.int64)  # (B,)
-        # The last observation is the depth ahead of each pose: above BLOCKED_AHEAD_DEPTH, FORWARD moves.
-        moves = self.observation > BLOCKED_AHEAD_DEPTH  # (B,)
-        forward = self._states + self._forward_step[self._states // self._plane] * moves  # (B,)
-        turned = (self._states + self._turn_shift[actions]) % self._num_states  # (B,)
-        self._states = torch.where(actions == Action.FORWARD, forward, turned)
+        actions = torch.as_tensor(actions).numpy()  # (B,)
+        shifts = self._state_shifts[self._states // self._plane, actions]  # (B,)
+        # The last observation is the depth ahead of each pose: at BLOCKED_AHEAD_DEPTH, FORWARD stays.
+        shifts[(self._observed <= BLOCKED_AHEAD_DEPTH) & (actions == Action.FORWARD)] = 0
+        self._states += shifts
         self._observe()
         self.step_count += 1
         done = torch.full((self.batch_size,), self.step_count == self.config.episode_length, dtype=torch.bool)
@@ -132,11 +143,11 @@ class Maze2D:
     def true_states(self) -> torch.Tensor:
         """(B, 3) int64 row, col, orientation of every true pose."""
         m = self.config.size
-        orientation, cell = self._states // (m * m), self._states % (m * m)
-        return torch.stack([cell // m, cell % m, orientation], dim=1)
+        orientation, cell = np.divmod(self._states, m * m)
+        return torch.from_numpy(np.stack([cell // m, cell % m, orientation], axis=1))
 
     def _observe(self) -> None:
-        self.observation.copy_(self.depths.view(-1)[self._env_offsets + self._states])
+        self._observed[:] = self._flat_depths[self._env_offsets + self._states]
 
     def _draw_mazes(self) -> MazeSet:
         m = self.config.size
