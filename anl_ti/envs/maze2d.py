@@ -1,9 +1,9 @@
 """Maze2D: B grid mazes with an exact depth sensor and exact motion.
 
 The environment is the world, the sensor and the motion only: `step` moves
-every true pose and returns the depth each one observes, both looked up in
-tables made at `reset` from the depth maps (a few torch operations on (B,)
-tensors: cheaper than a kernel launch). The belief is the agent's side: the
+every true pose and returns the depth each one observes, both read from the
+depth maps made at `reset` (a few NumPy operations on (B,) arrays: cheaper
+than a kernel launch). The belief is the agent's side: the
 perception and filter of `anl_ti.envs.maze2d_spec`, whose fast path
 (`anl_ti.filters.maze2d.FusedDepthFilter`) updates all B beliefs in one launch.
 Episodes have a fixed length L: the first observation comes with `reset`,
