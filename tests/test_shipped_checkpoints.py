@@ -1,7 +1,6 @@
 """Every shipped checkpoint loads and, on 50 test mazes, reaches its recorded accuracy."""
 import json
 import math
-from pathlib import Path
 
 import pytest
 
