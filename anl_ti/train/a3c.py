@@ -50,6 +50,7 @@ STATS_FIELDS = 5
 WATCH_INTERVAL_S = 0.5
 JOIN_TIMEOUT_S = 10.0
 
+
 def csv_fields(spec: EnvSpec) -> tuple[str, ...]:
     """The training log's columns: one validation column per reported metric (Maze2D: acc, acc_argmax)."""
     validation = tuple(f"validation_{name}" for name in spec.reported_metrics)

@@ -14,6 +14,10 @@ of the probability the policy gives the set) leaves the student free to pick
 any of them instead of learning the planner's search order. A second such
 loss, weighted by `safe_weight`, is on the safe actions: those after which the
 steps left still suffice.
+
+The environment, its filter and the policy's inputs come from the env spec;
+the teacher needs exact Maze2D beliefs, so this phase is Maze2D's. The critic
+learns the returns with A3C's value loss (`anl_ti.train.objectives`).
 """
 from dataclasses import dataclass
 
