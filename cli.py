@@ -16,6 +16,7 @@ import click
 
 from anl_ti import limits
 from anl_ti.datasets import TEST_SET_SIZE
+from anl_ti.envs.registry import ENV_NAMES
 from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
@@ -185,7 +186,7 @@ def _format_eval_line(result: dict) -> str:
 
 
 @main.command(name="eval")
-@click.argument("env", type=click.Choice(["maze2d"]))
+@click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
 @click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
 @click.option("--method", default="anl", show_default=True,
@@ -208,13 +209,13 @@ def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahea
     if method == "aml":
         memory += limits.aml_plan_bytes(lookahead or 1, max_states or 1, size)
     limits.check_memory(memory, f"eval m={size} l={episode_length}")
-    from anl_ti.evaluate import Maze2DEvalRequest, run_maze2d_eval
+    from anl_ti.evaluate import EvalRequest, run_eval
 
-    request = Maze2DEvalRequest(
-        size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
+    request = EvalRequest(
+        env, size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
     )
     with _progress_bar(episodes * episode_length, "eval", as_json) as advance:
-        result = run_maze2d_eval(request, advance)
+        result = run_eval(request, advance)
     _print_result(result, as_json, _format_eval_line(result))
 
 
@@ -315,20 +316,21 @@ def _training_reporter():
 
 
 @main.command()
-@click.argument("env", type=click.Choice(["maze2d"]))
+@click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-m", "size", type=TRAIN_SIZE, default=7, show_default=True,
               help="map size (odd; 5x5 has too few designs to hold out a validation set)")
 @click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
 @click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
               help="worker processes")
 @click.option("--envs", "envs_per_worker", type=POSITIVE, default=32, show_default=True,
-              help="environments per worker (as many as fit in the available memory)")
+              help="environments per worker in A3C (imitation rolls out --teacher-envs)")
 @click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget")
 @click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
 @click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=1e-3,
               show_default=True, help="Adam learning rate")
 @click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
 @click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
+@click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
               default=60.0, show_default=True, help="seconds between validations")
@@ -341,8 +343,7 @@ def _training_reporter():
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, teacher, teacher_minutes,
-          bf16, eval_every_seconds,
-          validation_episodes, output, resume, seed, as_json):
+          teacher_envs, bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
     if steps is None and minutes is None:
         raise AnlError("give a budget: --minutes T or --steps N")
@@ -359,9 +360,10 @@ def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, l
             raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
                            "name the file with -o to write there")
     config = TrainConfig(
-        size=size, episode_length=episode_length, output=output,
+        size=size, episode_length=episode_length, env=env, output=output,
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
-        teacher=teacher, teacher_minutes=teacher_minutes, bf16=bf16, eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
+        teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, bf16=bf16,
+        eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
     )
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
@@ -475,7 +477,8 @@ def _format_optimal_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_optimal(episodes, settings, as_json):
     """The exact planner against a plain-Python memoised DFS on the same test episodes."""
-    from anl_ti.bench.optimal import MAZE2D_SETTINGS, OptimalBenchConfig, bench_optimal as run_bench
+    from anl_ti.bench.optimal import OptimalBenchConfig, bench_optimal as run_bench
+    from anl_ti.paper import MAZE2D_SETTINGS
 
     result = run_bench(OptimalBenchConfig(episodes=episodes, settings=tuple(settings) or MAZE2D_SETTINGS))
     _print_result(result, as_json, _format_optimal_bench(result))

@@ -1,1 +1,1 @@
-"""Bayes filters behind the Filter interface: reset(env, likelihood) -> belief, step(belief, actions, likelihood, env) -> belief."""
+"""Bayes filters on the belief grid, behind `anl_ti.pipeline.Filter` (and fused updaters behind `BeliefUpdater`)."""

@@ -23,8 +23,9 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, Action
 from anl_ti.errors import AnlError
+from anl_ti.envs.maze2d import successor_array
 from anl_ti.maze import reachable_cells
-from anl_ti.methods.optimal import PlannerCache, exact_supports, successor_array
+from anl_ti.methods.optimal import PlannerCache, exact_supports
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
 NOT_CERTAIN = -1  # the steps of a plan whose value is below 1
@@ -257,14 +258,14 @@ class OptimalLocalization:
         self._start_values: dict[int, float] = {}  # episode id -> value at the first action
 
     def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
-        self._planner.load(env.designs.numpy())
+        self._planner.load(env.maps.numpy())
         self._episode_ids = episode_ids
 
     def act(self, env, observation, belief, info) -> torch.Tensor:
         steps_left = np.full(env.batch_size, env.config.episode_length - env.step_count)
         plans = self._planner.plan_beliefs(belief.numpy(), steps_left)
         if env.step_count == 0:
-            values = start_region_values(self._planner, belief.numpy(), env.poses.numpy(), plans.values, steps_left)
+            values = start_region_values(self._planner, belief.numpy(), env.true_states().numpy(), plans.values, steps_left)
             self._start_values.update(zip(self._episode_ids.tolist(), values.tolist()))
         return torch.from_numpy(plans.actions.astype(np.int32))
 

@@ -1,1 +1,1 @@
-"""Perceptual models: a first-person frame -> a likelihood (B, 4, H, W) over every state (Perception interface)."""
+"""Perceptual models: an observation -> a likelihood over every state, behind `anl_ti.pipeline.Perception`."""

@@ -1,0 +1,16 @@
+"""What training optimises, shared by A3C and imitation: the step reward and the critic's loss."""
+import torch
+
+# The value loss is half the squared error, so that its gradient is the error itself.
+VALUE_LOSS_SCALE = 0.5
+
+
+def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
+    """(B,) reward of a step, a new tensor: the belief's max `peak`, plus 1 where the episode is `accurate`
+    (the spec's "acc" flags, given at the episode's end only)."""
+    return peak.clone() if accurate is None else peak + accurate.to(peak.dtype)
+
+
+def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
+    """The critic's loss for (B,) values against (B,) returns: half the mean squared error."""
+    return VALUE_LOSS_SCALE * (returns - values).pow(2).mean()
