@@ -174,7 +174,7 @@ def no_work(monkeypatch):
     import anl_ti.table as table
     import anl_ti.train.a3c as a3c
 
-    for module, name in ((maze, "generate_maze_set"), (evaluate, "evaluate_maze2d"), (table, "run_table"),
+    for module, name in ((maze, "generate_maze_set"), (evaluate, "evaluate"), (table, "run_table"),
                          (sheet, "render_sheet"), (a3c, "_workers_phase"), (a3c, "_Validator"),
                          (bench_filter, "bench_filter"), (bench_render, "bench_render"), (bench_optimal, "warm_up")):
         monkeypatch.setattr(module, name, _no_work)
@@ -367,7 +367,7 @@ def test_train_default_output_is_in_the_current_directory_and_never_a_shipped_ch
 def _spent_checkpoint(path: Path, steps: int) -> None:
     policy = Policy2D(7, 5)
     save_checkpoint(path, {
-        "size": 7, "episode_length": 5, "model": _policy_state(),
+        "env": "maze2d", "architecture": "policy2d", "size": 7, "episode_length": 5, "model": _policy_state(),
         "training": {"steps": steps, "seconds": 1.0, "best_validation_acc": 0.5},
         "latest": {"model": _policy_state(), "optimizer": adam_state_to_save(new_adam_state(policy)),
                    "steps": steps, "seconds": 1.0, "imitated": False},
@@ -515,7 +515,7 @@ def test_an_interrupted_resume_prints_what_it_stores_and_which_set_measured_it(t
     assert result.best_validation_acc == stored["best_validation_acc"]  # re-measured on this run's set, and stored
     assert result.best_validation_episodes == stored["best_validation_episodes"] == 10
     log = path.with_suffix(".csv").read_text().splitlines()
-    assert log == [",".join(a3c.CSV_FIELDS)]  # written with the checkpoint, no row: no validation ran
+    assert log == [",".join(a3c.csv_fields(a3c.env_spec("maze2d")))]  # written with the checkpoint, no row: no validation ran
 
 
 def test_an_interrupt_before_any_step_reports_no_rate_and_no_best(tmp_path, monkeypatch):

@@ -2,7 +2,7 @@
 import torch
 import torch.nn.functional as F
 
-from anl_ti.models.policy2d import start_history
+from anl_ti.pipeline import start_history
 from anl_ti.models.policy3d import HEAD_INPUT, Policy3D, convolved_size
 
 

@@ -14,7 +14,8 @@ import torch
 from torch import nn
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
-from anl_ti.models.policy2d import EMBEDDING, HISTORY, PROJECTION, elu
+from anl_ti.models.policy2d import EMBEDDING, PROJECTION, elu
+from anl_ti.pipeline import HISTORY
 
 CONV_CHANNELS = 16
 FIRST_KERNEL, FIRST_STRIDE = 7, 3

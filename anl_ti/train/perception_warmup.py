@@ -24,7 +24,7 @@ from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig
 from anl_ti.errors import AnlError
 from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.perception.learned import LearnedPerception
-from anl_ti.envs.maze2d import flat_state_index
+from anl_ti.pipeline import flat_state_index
 
 # Keeps the log finite where an interpolated likelihood is exactly 0 (a state no memory point reaches).
 LOG_FLOOR = 1e-30
