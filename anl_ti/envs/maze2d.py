@@ -44,6 +44,13 @@ def episode_rngs(seed: int | None, count: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(count)]
 
 
+def numbered_episode_rngs(seed: int | None, episode_ids: np.ndarray) -> list[np.random.Generator]:
+    """Episode k's generator: the k-th child of the seed's SeedSequence (as `spawn` numbers them), so that
+    episode k of a seed is the same in a batch of any size and at any place in it."""
+    entropy = np.random.SeedSequence(seed).entropy
+    return [np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(int(k),))) for k in episode_ids]
+
+
 def successor_array(depths: np.ndarray) -> np.ndarray:
     """(..., O, H, W) depth maps -> (..., A, N) per action every flat state's successor (FORWARD stays where a
     wall is ahead)."""
@@ -104,11 +111,20 @@ class Maze2D:
     def maps(self) -> torch.Tensor:
         return self.designs  # (B, H, W) uint8, 1 = wall
 
-    def reset(self, seed: int | None = None, worlds: MazeSet | None = None) -> torch.Tensor:
+    def reset(self, seed: int | None = None, worlds: MazeSet | None = None, episode_ids=None) -> torch.Tensor:
         """Start B episodes: on the given (design, start) pairs, or on fresh mazes
-        drawn from each environment's own generator. Returns the (B,) depths observed."""
-        if seed is not None or (worlds is None and self._rngs is None):
-            self._rngs = episode_rngs(seed, self.batch_size)
+        drawn from each environment's own generator. A seed reseeds the generators: environment b
+        gets episode `episode_ids[b]` of the seed (default b); without one they continue.
+        Returns the (B,) depths observed."""
+        if seed is not None:
+            ids = np.arange(self.batch_size) if episode_ids is None else np.asarray(episode_ids, dtype=np.int64)
+            if ids.shape != (self.batch_size,):
+                raise AnlError(f"expected {self.batch_size} episode ids, got shape {ids.shape}")
+            self._rngs = numbered_episode_rngs(seed, ids)
+        elif episode_ids is not None:
+            raise AnlError("episode ids select generators of a seed: pass seed= too")
+        elif worlds is None and self._rngs is None:
+            self._rngs = episode_rngs(None, self.batch_size)
         if worlds is None:
             worlds = self._draw_mazes()
         if len(worlds) != self.batch_size or worlds.size != self.config.size:

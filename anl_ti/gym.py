@@ -1,0 +1,303 @@
+"""Gymnasium adapter: `anl/Maze2D-v0` and `anl/Maze3D-v0` for `gymnasium.make` and `gymnasium.make_vec`.
+
+Install the `gym` extra (`pip install 'anl-ti[gym]'`). Importing this module
+registers the environments; each is built from an environment spec
+(`anl_ti.envs.registry`, docs/architecture.md "Environment specs"): its
+environment, its belief updater (perception + filter) and its metrics, so the
+adapter knows nothing of one kind's internals.
+
+    import gymnasium, anl_ti.gym
+    env = gymnasium.make("anl/Maze2D-v0", size=7, episode_length=15)
+    envs = gymnasium.make_vec("anl/Maze2D-v0", num_envs=256)  # AnlVectorEnv: one batched env
+
+Observation (a Dict, for an H x W grid and episodes of L actions):
+  belief       Box(0, 1, (4, H, W), float32)  the Bayes filter's belief after the last observation,
+               orientation 0 east, 1 north, 2 west, 3 south (anl_ti.conventions)
+  map          Box(0, 1, (H, W), uint8)  the map design, 1 = wall
+  observation  Maze2D: Box(0, H, (), int32) the depth ahead; Maze3D: Box(0, 255, (60, 108, 3), uint8)
+               the first-person frame (RGB)
+  step         Discrete(L + 1)  actions taken so far
+Actions: Discrete(3), TURN_LEFT = 0, TURN_RIGHT = 1, FORWARD = 2.
+Reward (the paper's, as `anl_ti.train.objectives.step_reward` gives it to A3C):
+  after every action the belief's largest mass, plus 1 after the last action if the
+  episode is accurate by the kind's "acc" metric (anl_ti.metrics).
+An episode terminates after L actions (the step is part of the observation, so this
+is the task's end, not a truncation). `info` holds the true belief cell
+("true_state": row, col, orientation), hidden from the observation, and at the end the
+metrics' flags by name.
+
+Seeds: `reset(seed=s)` plays episode 0 of the seed s; `reset(seed=s, options={"episode_id": k})`
+episode k. The vector env's sub-environment b plays episode b of its seed, so it
+agrees with a single env reset with {"episode_id": b}. `options={"worlds": W}`
+runs on fixed worlds (e.g. a slice of the spec's test worlds, one per environment).
+The vector env autoresets in the next step (Gymnasium's NEXT_STEP mode): every
+episode of a batch has the same length, so all end, and restart, together.
+"""
+import importlib.util
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from anl_ti.errors import AnlError
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+    from gymnasium.vector import AutoresetMode, VectorEnv
+    from gymnasium.vector.utils import batch_space
+except ImportError as exc:  # the optional extra
+    raise AnlError("the Gymnasium adapter needs gymnasium: pip install 'anl-ti[gym]'") from exc
+
+from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
+from anl_ti.envs.registry import env_spec
+from anl_ti.envs.specs import EnvSpec
+from anl_ti.runtime import init_taichi
+from anl_ti.train.objectives import step_reward
+
+MAZE2D_ID = "anl/Maze2D-v0"
+MAZE3D_ID = "anl/Maze3D-v0"
+MAZE3D_SPEC_MODULE = "anl_ti.envs.maze3d_spec"
+FRAME_SHAPE = (60, 108, 3)  # a Maze3D first-person frame: height, width, RGB
+FRAME_MAX = 255
+BELIEF_MAX = 1.0  # a probability; the filter's normalisation may overshoot by an ulp, which is clipped
+RENDER_MODES = ("rgb_array",)
+RENDER_FPS = 4
+
+
+def _depth_space(size: int) -> spaces.Space:
+    return spaces.Box(0, size, shape=(), dtype=np.int32)
+
+
+def _frame_space(size: int) -> spaces.Space:
+    return spaces.Box(0, FRAME_MAX, shape=FRAME_SHAPE, dtype=np.uint8)
+
+
+# The single observation's space of each environment kind, from the grid side.
+OBSERVATION_SPACES = {"maze2d": _depth_space, "maze3d": _frame_space}
+
+
+def observation_space(spec: EnvSpec, size: int, episode_length: int) -> spaces.Dict:
+    """The Dict space of one environment's observation (see the module docstring)."""
+    if spec.name not in OBSERVATION_SPACES:
+        raise AnlError(f"no Gymnasium observation space for environment '{spec.name}' (add one to OBSERVATION_SPACES)")
+    return spaces.Dict({
+        "belief": spaces.Box(0.0, BELIEF_MAX, shape=(NUM_ORIENTATIONS, size, size), dtype=np.float32),
+        "map": spaces.Box(0, 1, shape=(size, size), dtype=np.uint8),
+        "observation": OBSERVATION_SPACES[spec.name](size),
+        "step": spaces.Discrete(episode_length + 1),
+    })
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one batched step brings, as NumPy arrays."""
+
+    rewards: np.ndarray  # (B,) float64
+    terminated: np.ndarray  # (B,) bool
+    info: dict[str, np.ndarray]
+
+
+class BatchedEpisodes:
+    """B episodes of one spec stepped together: the environment, then the belief updater; NumPy in and out.
+
+    Both Gymnasium forms drive this, the single env with B = 1.
+    """
+
+    def __init__(self, spec: EnvSpec, size: int, episode_length: int, batch_size: int):
+        init_taichi()
+        self.spec = spec
+        self.size = size
+        self.episode_length = episode_length
+        self.env = spec.make_env(size, episode_length, batch_size)
+        self.updater = spec.updater()
+        self.belief = None  # (B, 4, H, W) the updater's latest
+        self.observation = None  # the environment's latest
+        self.previous_belief = None  # (B, 4, H, W) a copy of the belief before the last step, when kept
+        self.last_actions = None  # (B,) int32 the last step's actions
+        self.keep_previous = False  # set by a renderer, which draws the step from the belief before it
+
+    @property
+    def batch_size(self) -> int:
+        return self.env.batch_size
+
+    def reset(self, seed: int | None, episode_ids: np.ndarray | None, worlds: Any = None) -> None:
+        if worlds is not None:
+            self.observation = self.env.reset(worlds=worlds)
+        elif seed is not None:
+            self.observation = self.env.reset(seed=seed, episode_ids=episode_ids)
+        else:
+            self.observation = self.env.reset()
+        self.belief = self.updater.reset(self.env, self.observation)
+        self.previous_belief = None
+        self.last_actions = None
+
+    def step(self, actions) -> StepOutcome:
+        actions = torch.as_tensor(np.asarray(actions, dtype=np.int32).reshape(self.batch_size))  # (B,)
+        if self.keep_previous:
+            self.previous_belief = self.belief.clone()
+        self.observation, done, _ = self.env.step(actions)
+        self.belief = self.updater.step(self.belief, actions, self.observation, self.env)
+        self.last_actions = actions
+        info = {"true_state": self.env.true_states().numpy()}
+        accurate = None
+        if self.env.step_count == self.episode_length:
+            metrics = self.spec.measure(self.env, self.updater, self.belief)
+            info.update({name: flags.numpy() for name, flags in metrics.items()})
+            accurate = metrics["acc"]
+        rewards = step_reward(self.updater.peaks(self.belief).value, accurate)  # (B,)
+        return StepOutcome(rewards.numpy().astype(np.float64), done.numpy().copy(), info)
+
+    def observations(self) -> dict[str, np.ndarray]:
+        """The batched observation dict: fresh arrays, which the next step does not overwrite."""
+        return {
+            "belief": np.minimum(self.belief.numpy(), np.float32(BELIEF_MAX)),  # (B, 4, H, W) a new array
+            "map": self.env.maps.numpy().copy(),  # (B, H, W)
+            "observation": np.asarray(self.observation).copy(),  # (B,) depth or (B, 60, 108, 3) frames
+            "step": np.full(self.batch_size, self.env.step_count, dtype=np.int64),
+        }
+
+    def start_info(self) -> dict[str, np.ndarray]:
+        return {"true_state": self.env.true_states().numpy()}
+
+
+def _reset_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
+    options = dict(options or {})
+    unknown = set(options) - set(allowed)
+    if unknown:
+        raise AnlError(f"unknown reset options {sorted(unknown)} (known: {', '.join(allowed)})")
+    return options
+
+
+class AnlEnv(gymnasium.Env):
+    """One environment of a spec as a `gymnasium.Env` (see the module docstring)."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
+
+    def __init__(self, spec: EnvSpec, size: int, episode_length: int, render_mode: str | None = None):
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise AnlError(f"unknown render mode '{render_mode}' (choose from {', '.join(RENDER_MODES)})")
+        self.render_mode = render_mode
+        self.episodes = BatchedEpisodes(spec, size, episode_length, 1)
+        self.episodes.keep_previous = render_mode is not None
+        self.observation_space = observation_space(spec, size, episode_length)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._renderer = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = _reset_options(options, ("episode_id", "worlds"))
+        episode_ids = np.array([options.get("episode_id", 0)], dtype=np.int64)
+        self.episodes.reset(seed, episode_ids if seed is not None else None, options.get("worlds"))
+        if self._renderer is not None:
+            self._renderer.restart()
+        return self._observation(), _single(self.episodes.start_info())
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise AnlError(f"action must be one of 0..{NUM_ACTIONS - 1}, got {action!r}")
+        outcome = self.episodes.step([action])
+        return self._observation(), float(outcome.rewards[0]), bool(outcome.terminated[0]), False, _single(outcome.info)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from anl_ti.render.episode import LiveRenderer
+
+            self._renderer = LiveRenderer(self.episodes)
+        return self._renderer.frame()
+
+    def _observation(self) -> dict:
+        batched = self.episodes.observations()
+        single = {key: np.asarray(value[0]) for key, value in batched.items()}
+        single["step"] = int(single["step"])
+        return single
+
+
+def _single(info: dict[str, np.ndarray]) -> dict:
+    return {key: value[0] for key, value in info.items()}
+
+
+class AnlVectorEnv(VectorEnv):
+    """B environments of a spec as one `gymnasium.vector.VectorEnv`: each step is one step of the batched
+    environment and one of the batched belief updater, with no loop over the environments."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, spec: EnvSpec, size: int, episode_length: int, num_envs: int):
+        self.episodes = BatchedEpisodes(spec, size, episode_length, num_envs)
+        self.num_envs = num_envs
+        self.single_observation_space = observation_space(spec, size, episode_length)
+        self.single_action_space = spaces.Discrete(NUM_ACTIONS)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._needs_reset = False
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise AnlError("the vector env takes one seed: sub-environment b plays episode b of it")
+        super().reset(seed=seed)
+        options = _reset_options(options, ("episode_ids", "worlds"))
+        episode_ids = options.get("episode_ids")
+        self.episodes.reset(seed, None if episode_ids is None else np.asarray(episode_ids), options.get("worlds"))
+        self._needs_reset = False
+        return self.episodes.observations(), self.episodes.start_info()
+
+    def step(self, actions):
+        if self._needs_reset:  # NEXT_STEP autoreset: this step starts the next episodes and ignores the actions
+            observations, info = self.reset()
+            nothing = np.zeros(self.num_envs, dtype=bool)
+            return observations, np.zeros(self.num_envs), nothing, nothing.copy(), info
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,) or np.any((actions < 0) | (actions >= NUM_ACTIONS)):
+            raise AnlError(f"expected {self.num_envs} actions in 0..{NUM_ACTIONS - 1}")
+        outcome = self.episodes.step(actions)
+        self._needs_reset = bool(outcome.terminated.all())
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        return self.episodes.observations(), outcome.rewards, outcome.terminated, truncated, outcome.info
+
+
+def _maze2d_spec() -> EnvSpec:
+    return env_spec("maze2d")
+
+
+def _maze3d_spec(landmarks: int, textures: str, perception: str, perception_checkpoint: str | None) -> tuple[EnvSpec, int]:
+    """The Maze3D spec and its grid side, resolved only when an environment is made."""
+    if importlib.util.find_spec(MAZE3D_SPEC_MODULE) is None:
+        raise AnlError(f"this checkout has no Maze3D spec ({MAZE3D_SPEC_MODULE})")
+    module = importlib.import_module(MAZE3D_SPEC_MODULE)
+    options = module.Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
+                                   perception_checkpoint=perception_checkpoint)
+    return module.spec(options), module.GRID_SIZE
+
+
+def make_maze2d(size: int = 7, episode_length: int = 15, render_mode: str | None = None) -> AnlEnv:
+    return AnlEnv(_maze2d_spec(), size, episode_length, render_mode)
+
+
+def make_maze2d_vector(num_envs: int = 1, size: int = 7, episode_length: int = 15) -> AnlVectorEnv:
+    return AnlVectorEnv(_maze2d_spec(), size, episode_length, num_envs)
+
+
+def make_maze3d(landmarks: int = 5, textures: str = "seen", perception: str = "hog",
+                perception_checkpoint: str | None = None, episode_length: int = 30,
+                render_mode: str | None = None) -> AnlEnv:
+    spec, size = _maze3d_spec(landmarks, textures, perception, perception_checkpoint)
+    return AnlEnv(spec, size, episode_length, render_mode)
+
+
+def make_maze3d_vector(num_envs: int = 1, landmarks: int = 5, textures: str = "seen", perception: str = "hog",
+                       perception_checkpoint: str | None = None, episode_length: int = 30) -> AnlVectorEnv:
+    spec, size = _maze3d_spec(landmarks, textures, perception, perception_checkpoint)
+    return AnlVectorEnv(spec, size, episode_length, num_envs)
+
+
+def _register(env_id: str, single: str, vector: str) -> None:
+    if env_id not in gymnasium.registry:
+        gymnasium.register(id=env_id, entry_point=f"{__name__}:{single}", vector_entry_point=f"{__name__}:{vector}")
+
+
+_register(MAZE2D_ID, "make_maze2d", "make_maze2d_vector")
+_register(MAZE3D_ID, "make_maze3d", "make_maze3d_vector")
