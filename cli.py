@@ -138,20 +138,50 @@ def table(env, episodes, methods, seed, output):
     click.echo(f"-> {output}, {csv_path}", err=True)
 
 
-@main.command()
-@click.argument("env", type=click.Choice(["maze3d"]))
+@main.group()
+def render():
+    """Pictures: a Maze3D sheet, or one episode of a method as a sheet, a video or a GIF."""
+
+
+@render.command(name="maze3d")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--landmarks", type=int, default=10, show_default=True, help="0, 5 or 10")
 @click.option("--unseen-textures", is_flag=True, help="landmark textures from the unseen split")
 @click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
 @_fails_cleanly
-def render(env, seed, landmarks, unseen_textures, output):
+def render_maze3d(seed, landmarks, unseen_textures, output):
     """Write a sheet: the top-down map and first-person frames at a few poses."""
     from anl_ti.render.sheet import SheetConfig, write_sheet
 
     textures = "unseen" if unseen_textures else "seen"
     write_sheet(SheetConfig(seed=seed, landmarks=landmarks, textures=textures), output)
-    click.echo(f"{env} seed={seed} landmarks={landmarks} textures={textures} -> {output}")
+    click.echo(f"maze3d seed={seed} landmarks={landmarks} textures={textures} -> {output}")
+
+
+@render.command(name="episode")
+@click.argument("env", type=click.Choice(ENV_NAMES))
+@click.option("-m", "size", type=click.IntRange(min=1), default=7, show_default=True, help="map size")
+@click.option("-l", "episode_length", type=click.IntRange(min=1), default=15, show_default=True,
+              help="episode length (actions)")
+@click.option("--method", default="anl", show_default=True,
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal")
+@click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="the method's seed, as in eval")
+@click.option("--episode", type=click.IntRange(min=0), default=0, show_default=True,
+              help="which episode of the shipped test set")
+@click.option("-o", "output", type=click.Path(dir_okay=False), required=True,
+              help="FILE.png (a contact sheet of every step), FILE.mp4 (a video) or FILE.gif (an animation)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def render_episode(env, size, episode_length, method, checkpoint, seed, episode, output, as_json):
+    """One episode of a method, a frame per step: observation, likelihood, belief before and after, the map."""
+    from anl_ti.render.episode import EpisodeRequest, check_output, render_episode as run_render
+
+    check_output(output)
+    result = run_render(EpisodeRequest(env, size, episode_length, method, checkpoint, seed, episode), output)
+    line = (f"{env} m={size} l={episode_length} method={method} episode={episode} seed={seed} "
+            f"frames={result['frames']} acc={result['acc']} max_belief={result['max_belief']:.3f} -> {output}")
+    _print_result(result, as_json, line)
 
 
 def _format_progress(figures: dict) -> str:
@@ -277,6 +307,32 @@ def bench_render(batches, as_json):
 
     result = run_bench(RenderBenchConfig(batches=tuple(batches) or DEFAULT_BATCHES))
     _print_result(result, as_json, _format_render_bench(result))
+
+
+def _format_gym_bench(result: dict) -> str:
+    return (
+        f"gym {result['env']} B={result['batch']} m={result['m']} l={result['l']}: "
+        f"adapter {result['adapter_steps_per_second']:.0f} steps/s x{result['ratio']:.2f}, "
+        f"without copies {result['adapter_views_steps_per_second']:.0f} steps/s x{result['ratio_views']:.2f}, "
+        f"plain env + updater {result['plain_steps_per_second']:.0f} steps/s (target x{result['target_ratio']:.1f})"
+    )
+
+
+@bench.command(name="gym")
+@click.option("--batch", type=click.IntRange(min=1), default=256, show_default=True, help="environments")
+@click.option("-m", "size", type=click.IntRange(min=1), default=7, show_default=True, help="map size")
+@click.option("-l", "episode_length", type=click.IntRange(min=1), default=15, show_default=True,
+              help="episode length (actions)")
+@click.option("-n", "episodes", type=click.IntRange(min=1), default=20, show_default=True,
+              help="batched episodes per repeat")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_gym(batch, size, episode_length, episodes, as_json):
+    """Steps/s of the vectorised Gymnasium adapter against the plain batched env + updater loop (needs the gym extra)."""
+    from anl_ti.bench.gym import GymBenchConfig, bench_gym as run_bench
+
+    result = run_bench(GymBenchConfig(batch=batch, size=size, episode_length=episode_length, episodes=episodes))
+    _print_result(result, as_json, _format_gym_bench(result))
 
 
 def _format_optimal_bench(result: dict) -> str:

@@ -49,11 +49,19 @@ class EvalResult:
         }
 
 
-def _run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_ids: np.ndarray, seed: int, progress):
-    """One batch of episodes; returns the final metrics and each episode's first settled step (NOT_SETTLED: never)."""
+# Told every step of `run_batch`: (env, actions (B,) or None at the reset, observation, belief).
+StepObserver = Callable[[Environment, torch.Tensor | None, Any, torch.Tensor], None]
+
+
+def run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_ids: np.ndarray, seed: int, progress,
+              on_step: StepObserver | None = None):
+    """One batch of episodes; returns the final metrics and each episode's first settled step (NOT_SETTLED: never).
+    `on_step` (e.g. an episode recorder) sees the reset and every step."""
     updater = spec.updater()
     observation = env.reset(worlds=worlds)
     belief = updater.reset(env, observation)
+    if on_step is not None:
+        on_step(env, None, observation, belief)
     method.begin(env, episode_ids, seed)
     settled = spec.settled
     settled_at = torch.where(settled(belief, updater.peaks(belief)), 0, NOT_SETTLED) if settled else None  # (B,)
@@ -62,6 +70,8 @@ def _run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_
         actions = method.act(env, observation, belief, info)
         observation, _, info = env.step(actions)
         belief = updater.step(belief, actions, observation, env)
+        if on_step is not None:
+            on_step(env, actions, observation, belief)
         if settled:
             now = settled(belief, updater.peaks(belief))  # (B,)
             settled_at = torch.where((settled_at < 0) & now, env.step_count, settled_at)
@@ -89,12 +99,12 @@ def evaluate(
     flags = {name: np.zeros(config.episodes, dtype=bool) for name in spec.reported_metrics}
     settled_at = np.full(config.episodes, NOT_SETTLED)
     # Compile (or load) the kernels on one episode so that the timing is of the work.
-    _run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64), config.seed, None)
+    run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64), config.seed, None)
     start = time.perf_counter()
     for begin in range(0, config.episodes, config.batch_size):
         end = min(begin + config.batch_size, config.episodes)
         env = spec.make_env(worlds.size, length, end - begin)
-        metrics, settled = _run_batch(spec, method, env, worlds[begin:end], np.arange(begin, end), config.seed, progress)
+        metrics, settled = run_batch(spec, method, env, worlds[begin:end], np.arange(begin, end), config.seed, progress)
         for name, share in flags.items():
             share[begin:end] = metrics[name].numpy()
         if settled is not None:

@@ -11,7 +11,7 @@ adapter knows nothing of one kind's internals.
     envs = gymnasium.make_vec("anl/Maze2D-v0", num_envs=256)  # AnlVectorEnv: one batched env
 
 Observation (a Dict, for an H x W grid and episodes of L actions):
-  belief       Box(0, 1, (4, H, W), float32)  the Bayes filter's belief after the last observation,
+  belief       Box(0, 1 + 1e-6, (4, H, W), float32)  the Bayes filter's belief after the last observation,
                orientation 0 east, 1 north, 2 west, 3 south (anl_ti.conventions)
   map          Box(0, 1, (H, W), uint8)  the map design, 1 = wall
   observation  Maze2D: Box(0, H, (), int32) the depth ahead; Maze3D: Box(0, 255, (60, 108, 3), uint8)
@@ -61,7 +61,7 @@ MAZE3D_ID = "anl/Maze3D-v0"
 MAZE3D_SPEC_MODULE = "anl_ti.envs.maze3d_spec"
 FRAME_SHAPE = (60, 108, 3)  # a Maze3D first-person frame: height, width, RGB
 FRAME_MAX = 255
-BELIEF_MAX = 1.0  # a probability; the filter's normalisation may overshoot by an ulp, which is clipped
+BELIEF_MAX = 1.0 + 1e-6  # a probability, up to the rounding of the filter's normalisation (a few ulp)
 RENDER_MODES = ("rgb_array",)
 RENDER_FPS = 4
 
@@ -105,8 +105,9 @@ class BatchedEpisodes:
     Both Gymnasium forms drive this, the single env with B = 1.
     """
 
-    def __init__(self, spec: EnvSpec, size: int, episode_length: int, batch_size: int):
+    def __init__(self, spec: EnvSpec, size: int, episode_length: int, batch_size: int, copy: bool = True):
         init_taichi()
+        self.copy = copy
         self.spec = spec
         self.size = size
         self.episode_length = episode_length
@@ -147,16 +148,20 @@ class BatchedEpisodes:
             info.update({name: flags.numpy() for name, flags in metrics.items()})
             accurate = metrics["acc"]
         rewards = step_reward(self.updater.peaks(self.belief).value, accurate)  # (B,)
-        return StepOutcome(rewards.numpy().astype(np.float64), done.numpy().copy(), info)
+        return StepOutcome(rewards.numpy().astype(np.float64), done.numpy(), info)
 
     def observations(self) -> dict[str, np.ndarray]:
-        """The batched observation dict: fresh arrays, which the next step does not overwrite."""
-        return {
-            "belief": np.minimum(self.belief.numpy(), np.float32(BELIEF_MAX)),  # (B, 4, H, W) a new array
-            "map": self.env.maps.numpy().copy(),  # (B, H, W)
-            "observation": np.asarray(self.observation).copy(),  # (B,) depth or (B, 60, 108, 3) frames
-            "step": np.full(self.batch_size, self.env.step_count, dtype=np.int64),
+        """The batched observation dict: fresh arrays, or with `copy` off views of the environment's and the
+        updater's buffers (valid until the next step; Maze2D's belief until the step after)."""
+        arrays = {
+            "belief": self.belief.numpy(),  # (B, 4, H, W)
+            "map": self.env.maps.numpy(),  # (B, H, W)
+            "observation": np.asarray(self.observation),  # (B,) depth or (B, 60, 108, 3) frames
         }
+        if self.copy:
+            arrays = {key: value.copy() for key, value in arrays.items()}
+        arrays["step"] = np.full(self.batch_size, self.env.step_count, dtype=np.int64)
+        return arrays
 
     def start_info(self) -> dict[str, np.ndarray]:
         return {"true_state": self.env.true_states().numpy()}
@@ -222,12 +227,13 @@ def _single(info: dict[str, np.ndarray]) -> dict:
 
 class AnlVectorEnv(VectorEnv):
     """B environments of a spec as one `gymnasium.vector.VectorEnv`: each step is one step of the batched
-    environment and one of the batched belief updater, with no loop over the environments."""
+    environment and one of the batched belief updater, with no loop over the environments. With
+    `copy=False` the observations are views of the batched buffers (as Gymnasium's `copy` option)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, spec: EnvSpec, size: int, episode_length: int, num_envs: int):
-        self.episodes = BatchedEpisodes(spec, size, episode_length, num_envs)
+    def __init__(self, spec: EnvSpec, size: int, episode_length: int, num_envs: int, copy: bool = True):
+        self.episodes = BatchedEpisodes(spec, size, episode_length, num_envs, copy)
         self.num_envs = num_envs
         self.single_observation_space = observation_space(spec, size, episode_length)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
@@ -277,8 +283,8 @@ def make_maze2d(size: int = 7, episode_length: int = 15, render_mode: str | None
     return AnlEnv(_maze2d_spec(), size, episode_length, render_mode)
 
 
-def make_maze2d_vector(num_envs: int = 1, size: int = 7, episode_length: int = 15) -> AnlVectorEnv:
-    return AnlVectorEnv(_maze2d_spec(), size, episode_length, num_envs)
+def make_maze2d_vector(num_envs: int = 1, size: int = 7, episode_length: int = 15, copy: bool = True) -> AnlVectorEnv:
+    return AnlVectorEnv(_maze2d_spec(), size, episode_length, num_envs, copy)
 
 
 def make_maze3d(landmarks: int = 5, textures: str = "seen", perception: str = "hog",
@@ -289,9 +295,10 @@ def make_maze3d(landmarks: int = 5, textures: str = "seen", perception: str = "h
 
 
 def make_maze3d_vector(num_envs: int = 1, landmarks: int = 5, textures: str = "seen", perception: str = "hog",
-                       perception_checkpoint: str | None = None, episode_length: int = 30) -> AnlVectorEnv:
+                       perception_checkpoint: str | None = None, episode_length: int = 30,
+                       copy: bool = True) -> AnlVectorEnv:
     spec, size = _maze3d_spec(landmarks, textures, perception, perception_checkpoint)
-    return AnlVectorEnv(spec, size, episode_length, num_envs)
+    return AnlVectorEnv(spec, size, episode_length, num_envs, copy)
 
 
 def _register(env_id: str, single: str, vector: str) -> None:

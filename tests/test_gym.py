@@ -1,5 +1,6 @@
 """The Gymnasium adapter: the env checker, seeding, the paper's reward, the vector form against single envs."""
 import importlib.util
+import json
 
 import numpy as np
 import pytest
@@ -133,3 +134,14 @@ def test_render_gives_the_episode_frame():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape == first.shape
     assert not np.array_equal(first, frame)
+
+
+def test_cli_bench_gym():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    result = CliRunner().invoke(main, ["bench", "gym", "--batch", "4", "-l", "3", "-n", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    figures = json.loads(result.output)
+    assert figures["batch"] == 4 and figures["ratio"] > 0 and figures["ratio_views"] > 0
