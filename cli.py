@@ -496,11 +496,11 @@ def _format_gym_bench(result: dict) -> str:
 
 
 @bench.command(name="gym")
-@click.option("--batch", type=click.IntRange(min=1), default=256, show_default=True, help="environments")
-@click.option("-m", "size", type=click.IntRange(min=1), default=7, show_default=True, help="map size")
-@click.option("-l", "episode_length", type=click.IntRange(min=1), default=15, show_default=True,
-              help="episode length (actions)")
-@click.option("-n", "episodes", type=click.IntRange(min=1), default=20, show_default=True,
+@click.option("--batch", type=click.IntRange(1, limits.FILTER3D_BATCH_MAX), default=256, show_default=True,
+              help="environments")
+@click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
+@click.option("-n", "episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=20, show_default=True,
               help="batched episodes per repeat")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly

@@ -36,7 +36,7 @@ LEARNING_RATE_MAX = 1.0
 MINUTES_MAX = 1e6
 EVAL_EVERY_MAX_SECONDS = 1e8
 RENDER_BATCH_MAX = 65_536
-FILTER3D_BATCH_MAX = 4096  # beliefs of 70 x 70 x 4 states: a few buffers of 320 MB at most
+FILTER3D_BATCH_MAX = 4096  # environments of one batched step: 70 x 70 x 4 beliefs take a few buffers of 320 MB at most
 
 _BYTES_PER_KIB = 1024
 _FLOAT_BYTES = 4
