@@ -177,6 +177,13 @@ def mazes(env, size, count, generator, seed, output):
 
 
 def _format_eval_line(result: dict) -> str:
+    if result["env"] == "maze3d":
+        return (
+            f"maze3d landmarks={result['landmarks']} textures={result['textures']} method={result['method']} "
+            f"perception={result['perception']} episodes={result['episodes']} acc={result['acc']:.3f} "
+            f"acc_within1={result['acc_within1']:.3f} entropy={result['mean_entropy_final']:.2f} "
+            f"time={result['seconds']:.2f}s"
+        )
     ceiling = f" ceiling={_figure(result['ceiling'], '.4f')}" if "ceiling" in result else ""
     return (
         f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "
@@ -186,13 +193,21 @@ def _format_eval_line(result: dict) -> str:
 
 
 @main.command(name="eval")
-@click.argument("env", type=click.Choice(ENV_NAMES))
-@click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
-@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
+@click.argument("env", type=click.Choice(ENV_NAMES), required=False, default="maze3d")
+@click.option("-m", "size", type=MAZE_SIZE, default=None, help="map size (odd; maze2d, default 7)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
+              help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--method", default="anl", show_default=True,
-              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal")
-@click.option("--mazes", "mazes_file", type=str, default=None, help="maze file (default: the shipped test set)")
-@click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d)")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
+              help="maze3d: landmark faces per maze (default 5)")
+@click.option("--unseen-textures", is_flag=True, help="maze3d: every texture of the test worlds from the unseen split")
+@click.option("--perception", type=click.Choice(["learned", "hog", "render"]), default=None,
+              help="maze3d: the perceptual model (default: learned for anl, from its checkpoint; hog for the baselines)")
+@click.option("--mazes", "mazes_file", type=str, default=None,
+              help="maze file (default: the shipped test set; maze3d: 19x19 designs, textured as the shipped ones)")
+@click.option("--checkpoint", type=str, default=None,
+              help="policy checkpoint (--method anl); in maze3d also the weights of --perception learned")
 @click.option("--lookahead", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_l: planned sequence length (--method aml)")
 @click.option("--greedy", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_g: actions taken per plan (--method aml)")
 @click.option("--max-states", type=click.IntRange(1, limits.MAX_STATES_MAX), default=None, help="AML n_m: plan once at most this many states (--method aml)")
@@ -202,19 +217,21 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
-def evaluate(env, size, episode_length, method, mazes_file, checkpoint, lookahead, greedy, max_states, ties, episodes,
-             seed, as_json):
-    """Evaluate a localization method on a maze set."""
-    memory = limits.eval_bytes(size, episode_length, episodes)
-    if method == "aml":
-        memory += limits.aml_plan_bytes(lookahead or 1, max_states or 1, size)
-    limits.check_memory(memory, f"eval m={size} l={episode_length}")
-    from anl_ti.evaluate import EvalRequest, run_eval
+def evaluate(env, size, episode_length, method, landmarks, unseen_textures, perception, mazes_file, checkpoint,
+             lookahead, greedy, max_states, ties, episodes, seed, as_json):
+    """Evaluate a localization method on a maze set (default env: maze3d, as in `anl eval --unseen-textures`)."""
+    from anl_ti.evaluate import eval_request, run_eval
 
-    request = EvalRequest(
-        env, size, episode_length, method, mazes_file, episodes, seed, checkpoint, lookahead, greedy, max_states, ties,
+    request = eval_request(
+        env, size, episode_length, method, landmarks=None if landmarks is None else int(landmarks),
+        unseen_textures=unseen_textures, perception=perception, checkpoint=checkpoint, worlds_file=mazes_file,
+        episodes=episodes, seed=seed, lookahead=lookahead, greedy=greedy, max_states=max_states, ties=ties,
     )
-    with _progress_bar(episodes * episode_length, "eval", as_json) as advance:
+    memory = limits.eval_bytes(request.size, request.episode_length, episodes)
+    if method == "aml":
+        memory += limits.aml_plan_bytes(lookahead or 1, max_states or 1, request.size)
+    limits.check_memory(memory, f"eval {env} m={request.size} l={request.episode_length}")
+    with _progress_bar(episodes * request.episode_length, "eval", as_json) as advance:
         result = run_eval(request, advance)
     _print_result(result, as_json, _format_eval_line(result))
 

@@ -5,6 +5,7 @@ The environment, the perception and filter, and the metrics come from an
 """
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -96,7 +97,7 @@ def evaluate(
     if not 1 <= config.episodes <= len(worlds):
         raise AnlError(f"episodes must be between 1 and {len(worlds)} (the maze set's size), got {config.episodes}")
     length = config.episode_length
-    flags = {name: np.zeros(config.episodes, dtype=bool) for name in spec.reported_metrics}
+    flags = {name: np.zeros(config.episodes) for name in spec.reported}
     settled_at = np.full(config.episodes, NOT_SETTLED)
     # Compile (or load) the kernels on one episode so that the timing is of the work.
     run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64), config.seed, None)
@@ -110,7 +111,7 @@ def evaluate(
         if settled is not None:
             settled_at[begin:end] = settled.numpy()
     seconds = time.perf_counter() - start
-    accurate = flags["acc"]
+    accurate = flags["acc"].astype(bool)
     mean_steps = float(settled_at[accurate].mean()) if accurate.any() and spec.settled else float("nan")
     return EvalResult(
         episodes=config.episodes,
@@ -138,12 +139,13 @@ class EvalRequest:
     greedy: int | None = None
     max_states: int | None = None
     ties: str | None = None
+    env_options: tuple = ()  # (name, value) pairs of the env kind's options (Maze3D: landmarks, textures, perception)
 
 
 def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Build the method, load the worlds, evaluate; the result as a flat dict."""
     init_taichi()
-    spec = env_spec(request.env)
+    spec = env_spec(request.env, **dict(request.env_options))
     if request.worlds_file is None:
         worlds = spec.test_worlds(request.size)
     else:
@@ -151,16 +153,65 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
     method = build_method(MethodSpec(
         request.method, request.size, request.episode_length, request.checkpoint,
         request.lookahead, request.greedy, request.max_states, request.ties, env=request.env,
+        env_options=request.env_options,
     ))
     config = EvalConfig(episode_length=request.episode_length, episodes=request.episodes, seed=request.seed)
     result = evaluate(spec, method, worlds, config, progress)
     # A method may add figures of its own (e.g. the planner's ceiling).
     extra = method.summary() if hasattr(method, "summary") else {}
+    # The env kind's options that say which setting ran (not where a model's weights came from).
+    setting = {name: value for name, value in request.env_options if not name.endswith("checkpoint")}
     return {
         "env": request.env,
+        **setting,
         "m": request.size,
         "l": request.episode_length,
         "method": request.method,
         **result.as_dict(),
         **extra,
     }
+
+
+# What `anl eval` means with no env argument: the mission's headline, `anl eval --unseen-textures`.
+DEFAULT_EVAL_ENV = "maze3d"
+MAZE2D_DEFAULTS = {"size": 7, "episode_length": 15}
+MAZE3D_EPISODE_LENGTH = 30
+MAZE3D_DEFAULT_LANDMARKS = 5
+
+
+def eval_request(
+    env: str, size: int | None, episode_length: int | None, method: str, *, landmarks: int | None = None,
+    unseen_textures: bool = False, perception: str | None = None, checkpoint: str | None = None, **rest,
+) -> EvalRequest:
+    """The request `anl eval` makes: each env kind's defaults filled in, options it does not take refused."""
+    if env != "maze3d":
+        given = [name for name, value in (("landmarks", landmarks), ("unseen_textures", unseen_textures),
+                                          ("perception", perception)) if value]
+        if given:
+            flags = ", ".join("--" + name.replace("_", "-") for name in given)
+            raise AnlError(f"{flags}: for maze3d only, not {env}")
+        return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
+                           method, checkpoint=checkpoint, **rest)
+    from anl_ti.envs.maze3d_spec import GRID_SIZE
+    from anl_ti.models.checkpoint import maze3d_checkpoint_path
+
+    if size not in (None, GRID_SIZE):
+        raise AnlError(f"maze3d worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
+    landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
+    perception = perception or ("learned" if method == "anl" else "hog")
+    if method == "anl" and perception != "learned":
+        raise AnlError("--method anl sees through its own learned perception: drop --perception, or pick a baseline")
+    policy_checkpoint = None
+    if method == "anl":
+        policy_checkpoint = checkpoint or str(maze3d_checkpoint_path(landmarks))
+        if checkpoint is None and not Path(policy_checkpoint).is_file():
+            raise AnlError(f"no shipped Maze3D checkpoint for {landmarks} landmarks yet; pass --checkpoint FILE, or "
+                           "--method markov|aml-fast|aml-slow with --perception hog|render")
+    elif checkpoint is not None and perception != "learned":
+        raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
+    options = (("landmarks", landmarks), ("textures", "unseen" if unseen_textures else "seen"),
+               ("perception", perception))
+    if perception == "learned":
+        options += (("perception_checkpoint", policy_checkpoint or checkpoint),)
+    return EvalRequest(env, GRID_SIZE, episode_length or MAZE3D_EPISODE_LENGTH, method, checkpoint=policy_checkpoint,
+                       env_options=options, **rest)

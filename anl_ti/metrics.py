@@ -39,3 +39,9 @@ def maze3d_metrics(true_states: torch.Tensor, belief: torch.Tensor, peaks: Belie
     right_orientation = orientation == true_states[:, 2]
     distance = torch.maximum((row - true_states[:, 0]).abs(), (col - true_states[:, 1]).abs())  # (B,) Chebyshev
     return {"acc": right_orientation & (distance == 0), "acc_within1": right_orientation & (distance <= WITHIN_ONE_CELL)}
+
+
+def belief_entropy(belief: torch.Tensor) -> torch.Tensor:
+    """(B,) entropy in nats of (B, 4, H, W) beliefs."""
+    flat = belief.flatten(1).double()
+    return -(flat * flat.clamp_min(torch.finfo(torch.float64).tiny).log()).sum(dim=1)

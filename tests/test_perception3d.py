@@ -15,6 +15,7 @@ from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, pa
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
+from reference_hog import reference_hog
 
 # 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
 TINY = Maze3DConfig(world=WorldConfig(grid_size=12, design_size=5, corridor_cells=3), landmarks=0, design_pool="random")
@@ -191,3 +192,12 @@ def test_state_features_describe_the_view_at_each_state(name, env):
     assert float(features.log_likelihood(torch.tensor(1.0))) == 0.0
     wall_state = torch.tensor([[0]])  # (0, 0) is on the border wall
     assert torch.all(features.of_states(torch.tensor([1]), wall_state) == 0)
+
+
+def test_hog_kernel_equals_the_plain_torch_descriptor(frames):
+    rng = np.random.default_rng(6)
+    noise = torch.from_numpy(rng.integers(0, 256, size=(3, 60, 108, 3), dtype=np.uint8))
+    flat = torch.zeros(1, 60, 108, 3, dtype=torch.uint8)
+    flat[:, :, 54:] = 200  # a vertical edge: angles of 0 only
+    batch = torch.cat([frames, noise, flat])
+    torch.testing.assert_close(hog_descriptors(batch), reference_hog(batch), atol=1e-4, rtol=1e-4)

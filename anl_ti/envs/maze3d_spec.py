@@ -19,9 +19,10 @@ from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import load_maze_set
-from anl_ti.metrics import maze3d_metrics
+from anl_ti.metrics import belief_entropy, maze3d_metrics
 from anl_ti.models.policy3d import ARCHITECTURE, Policy3D
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
+from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
 from anl_ti.world.test_worlds import test_episode_set
 from anl_ti.world.textures import SPLITS
@@ -114,6 +115,15 @@ def validation_episodes(options: Maze3DOptions, size: int, count: int) -> Episod
     return test_episode_set(TRAINING_SPLIT, options.landmarks, load_maze3d_designs("validation").designs, count)
 
 
+def make_state_features(options: Maze3DOptions):
+    """env -> StateFeatures: the perception's description of the view at every state (AML's world model)."""
+    perception = make_perception(options)
+    return functools.partial(state_features, perception)
+
+
+Options = Maze3DOptions  # the registry's name for a kind's options
+
+
 def spec(options: Maze3DOptions) -> EnvSpec:
     return EnvSpec(
         name="maze3d",
@@ -128,4 +138,6 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         reported_metrics=("acc", "acc_within1"),
         training_worlds=functools.partial(training_episodes, options),
         validation_worlds=functools.partial(validation_episodes, options),
+        make_state_features=functools.partial(make_state_features, options),
+        figures=(("mean_entropy_final", belief_entropy),),
     )

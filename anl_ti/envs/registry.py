@@ -8,12 +8,21 @@ import importlib
 
 from anl_ti.errors import AnlError
 
-SPEC_MODULES = {"maze2d": "anl_ti.envs.maze2d_spec"}
+SPEC_MODULES = {"maze2d": "anl_ti.envs.maze2d_spec", "maze3d": "anl_ti.envs.maze3d_spec"}
 ENV_NAMES = tuple(SPEC_MODULES)
 
 
-def env_spec(name: str):
-    """The `EnvSpec` registered as `name`."""
+def env_spec(name: str, **options):
+    """The `EnvSpec` registered as `name`. A kind with options (Maze3D: landmarks, textures, perception)
+    has `Options` and `spec(options)` in its module; one without has a module-level SPEC."""
     if name not in SPEC_MODULES:
         raise AnlError(f"unknown environment '{name}' (choose from {', '.join(ENV_NAMES)})")
-    return importlib.import_module(SPEC_MODULES[name]).SPEC
+    module = importlib.import_module(SPEC_MODULES[name])
+    if not hasattr(module, "Options"):
+        if options:
+            raise AnlError(f"{name} takes no options, got {', '.join(sorted(options))}")
+        return module.SPEC
+    try:
+        return module.spec(module.Options(**options))
+    except TypeError as exc:
+        raise AnlError(f"{name}: {exc}") from None

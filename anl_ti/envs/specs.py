@@ -34,10 +34,22 @@ class EnvSpec:
     settled: Callable[[torch.Tensor, BeliefPeaks], torch.Tensor] | None = None
     # A fused perception + filter (None: the two composed); it must give the composition's beliefs.
     make_updater: Callable[[], BeliefUpdater] | None = None
+    # What AML's planner predicts each state looks like, for continuous observations
+    # (None: the env kind plans on its own tables, as Maze2D's depth): () -> (env -> StateFeatures).
+    make_state_features: Callable[[], Callable[[Environment], Any]] | None = None
+    # Figures averaged over episodes beside the metric flags, by name (e.g. the final belief's entropy):
+    # belief (B, 4, H, W) -> (B,) float.
+    figures: tuple[tuple[str, Callable[[torch.Tensor], torch.Tensor]], ...] = ()
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The (B,) metric flags of the current beliefs of `env`, which `updater` returned."""
-        return self.metrics(env.true_states(), belief, updater.peaks(belief))
+        """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""
+        flags = self.metrics(env.true_states(), belief, updater.peaks(belief))
+        return {**flags, **{name: figure(belief) for name, figure in self.figures}}
+
+    @property
+    def reported(self) -> tuple[str, ...]:
+        """The names of what the evaluator reports, each a mean over episodes: metrics, then figures."""
+        return self.reported_metrics + tuple(name for name, _ in self.figures)
 
     def updater(self) -> BeliefUpdater:
         if self.make_updater is not None:

@@ -3,11 +3,22 @@ from dataclasses import dataclass, replace
 
 from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
-from anl_ti.methods.aml import AML_FAST, AML_SLOW, ActiveMarkovLocalization
+from anl_ti.methods.aml import AML_FAST, AML_SLOW, AMLConfig, ActiveMarkovLocalization
+from anl_ti.methods.aml3d import ActiveMarkovLocalization3D
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.methods.optimal_batch import OptimalConfig, OptimalLocalization
 from anl_ti.models.checkpoint import default_checkpoint_path, load_policy
+
+
+# The one method whose parameters the command line sets; the presets fix theirs.
+FREE_AML = "aml"
+AML_PRESETS = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW, FREE_AML: AML_FAST}
+# The paper's 3D settings: AML (Slow) looks 3 actions ahead and takes 3 (n_l = n_g = 3, n_m = 10).
+AML_SLOW_3D = AMLConfig(lookahead=3, greedy=3, max_states=10)
+AML_PRESETS_3D = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW_3D, FREE_AML: AML_FAST}
+# What works without a shipped checkpoint, named in the error.
+NO_CHECKPOINT_HINTS = {"maze3d": ", or --method markov|aml-fast|aml-slow with --perception hog|render"}
 
 
 @dataclass(frozen=True)
@@ -24,6 +35,10 @@ class MethodSpec:
     max_states: int | None = None
     ties: str | None = None
     env: str = "maze2d"  # the environment kind, for a policy's checkpoint
+    env_options: tuple = ()  # (name, value) pairs of the env kind's options (anl_ti.envs.registry)
+
+    def env_spec(self):
+        return env_spec(self.env, **dict(self.env_options))
 
     def aml_parameters(self) -> dict:
         given = {"lookahead": self.lookahead, "greedy": self.greedy, "max_states": self.max_states, "ties": self.ties}
@@ -35,34 +50,30 @@ def _markov(spec: MethodSpec):
 
 
 def _anl(spec: MethodSpec):
+    env = spec.env_spec()
     path = spec.checkpoint or default_checkpoint_path(spec.env, spec.size, spec.episode_length)
     if spec.checkpoint is None and not path.exists():
-        raise AnlError(f"no shipped checkpoint for m={spec.size} l={spec.episode_length}; pass --checkpoint FILE")
-    policy, _ = load_policy(path, env_spec(spec.env), spec.size, spec.episode_length)
+        raise AnlError(f"no shipped {spec.env} checkpoint for m={spec.size} l={spec.episode_length}; "
+                       f"pass --checkpoint FILE{NO_CHECKPOINT_HINTS.get(spec.env, '')}")
+    policy, _ = load_policy(path, env, spec.size, spec.episode_length)
     return PolicyAgent(policy)
 
 
 def _aml(spec: MethodSpec):
-    return ActiveMarkovLocalization(replace(AML_FAST, **spec.aml_parameters()), spec.name)
-
-
-def _aml_fast(spec: MethodSpec):
-    return ActiveMarkovLocalization(AML_FAST, spec.name)
-
-
-def _aml_slow(spec: MethodSpec):
-    return ActiveMarkovLocalization(AML_SLOW, spec.name)
+    """AML on the env kind's own tables (Maze2D) or on a perceptual model's state features (3D)."""
+    env = spec.env_spec()
+    presets = AML_PRESETS if env.make_state_features is None else AML_PRESETS_3D
+    config = replace(presets[FREE_AML], **spec.aml_parameters()) if spec.name == FREE_AML else presets[spec.name]
+    if env.make_state_features is None:
+        return ActiveMarkovLocalization(config, spec.name)
+    return ActiveMarkovLocalization3D(config, env.make_state_features(), spec.name)
 
 
 def _optimal(spec: MethodSpec):
     return OptimalLocalization(OptimalConfig())
 
 
-BUILDERS = {
-    "anl": _anl, "markov": _markov, "aml-fast": _aml_fast, "aml-slow": _aml_slow, "aml": _aml, "optimal": _optimal,
-}
-# The one method whose parameters the command line sets; the presets fix theirs.
-FREE_AML = "aml"
+BUILDERS = {"anl": _anl, "markov": _markov, "aml-fast": _aml, "aml-slow": _aml, "aml": _aml, "optimal": _optimal}
 CHECKPOINT_METHOD = "anl"  # the one method that reads a checkpoint
 
 

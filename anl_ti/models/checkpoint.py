@@ -37,6 +37,11 @@ def default_checkpoint_path(env: str, size: int, episode_length: int) -> Path:
     return CHECKPOINT_DIR / f"{env}-m{size}-l{episode_length}.pt"
 
 
+def maze3d_checkpoint_path(landmarks: int) -> Path:
+    """The shipped Maze3D checkpoint of K landmarks (policy and perceptual model)."""
+    return CHECKPOINT_DIR / f"maze3d-k{landmarks}.pt"
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
     """Write `payload` (env, architecture, size, episode_length, model, ...) in this format, atomically."""
     atomic_write(path, lambda f: f.write(checkpoint_bytes(payload)))
@@ -133,3 +138,22 @@ def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int)
     policy = policy_from_state(content["model"], spec, size, episode_length, str(path))
     policy.eval()
     return policy, content
+
+
+def load_perception_model(path: str | Path):
+    """The perceptual CNN a Maze3D checkpoint holds beside its policy (key "perception")."""
+    from anl_ti.models.perception3d import PerceptionCNN
+
+    content = read_checkpoint(path)
+    state = content.get("perception")
+    if not isinstance(state, dict):
+        raise AnlError(f"{path}: holds no perceptual model (a {content.get('env')} {content.get('architecture')} "
+                       "checkpoint); the learned perception needs a Maze3D ANL checkpoint")
+    _check_finite(str(path), state)
+    model = PerceptionCNN()
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, KeyError) as exc:
+        raise AnlError(f"{path}: the perceptual weights do not fit ({str(exc).strip().splitlines()[0]})") from None
+    model.eval()
+    return model

@@ -2,7 +2,7 @@
 
 The paper's Markov and AML baselines used ImageNet ResNet-18 features; those weights cannot
 be downloaded here, and the installed OpenCV (5.x) no longer ships `cv2.HOGDescriptor`, so
-the descriptor is computed in torch with the classic recipe (Dalal and Triggs): grey
+the descriptor is computed here (a Taichi kernel for the cell histograms) with the classic recipe (Dalal and Triggs): grey
 frame, [-1, 0, 1] gradients, 9 unsigned orientation bins with linear vote splitting,
 12 x 12-pixel cells, 2 x 2-cell blocks at a one-cell stride, each block L2-Hys normalised
 (normalise, clip at 0.2, normalise again). On a 60 x 108 frame: 5 x 9 cells, 4 x 8
@@ -11,19 +11,17 @@ median 948 against 1223 of 13,584 on 300 poses). The descriptor is mean-centred 
 all positive, so raw cosines crowd near 1), then it follows the learned model's path:
 exp(k (cos - 1)) at the memory points, with a fixed k, interpolated to every state.
 """
-import math
-
 import torch
 
 from anl_ti.perception.base import Perception, check_frames
 from anl_ti.perception.memory import MemoryGrid, unit
+from kernels import hog as kernels
 
 ORIENTATION_BINS = 9
 CELL_PIXELS = 12
 BLOCK_CELLS = 2
 HYS_CLIP = 0.2
 EPSILON = 1e-6
-GREY_WEIGHTS = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
 # k of exp(k (cos - 1)): the best mean log posterior of 8 and 16 in anl_ti/bench/perception.py.
 HOG_SHARPNESS = 16.0
 DESCRIBE_CHUNK = 1024
@@ -34,27 +32,14 @@ def _l2(x: torch.Tensor) -> torch.Tensor:
 
 
 def hog_descriptors(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, D) float32 HOG descriptors (module docstring)."""
-    grey = frames.float() @ torch.tensor(GREY_WEIGHTS)  # (N, H, W)
-    grad_row = torch.zeros_like(grey)
-    grad_col = torch.zeros_like(grey)
-    grad_row[:, 1:-1] = grey[:, 2:] - grey[:, :-2]
-    grad_col[:, :, 1:-1] = grey[:, :, 2:] - grey[:, :, :-2]
-    magnitude = torch.hypot(grad_row, grad_col)
-    angle = torch.atan2(grad_row, grad_col) % math.pi  # unsigned, [0, pi)
-    position = angle * (ORIENTATION_BINS / math.pi) - 0.5  # bin centres at (k + 0.5) pi / bins
-    lower = torch.floor(position)
-    upper_share = position - lower
-    lower_bin = lower.long() % ORIENTATION_BINS
-    upper_bin = (lower_bin + 1) % ORIENTATION_BINS
-    count, height, width = grey.shape
-    votes = torch.zeros(count, height, width, ORIENTATION_BINS)
-    votes.scatter_add_(3, lower_bin[..., None], (magnitude * (1 - upper_share))[..., None])
-    votes.scatter_add_(3, upper_bin[..., None], (magnitude * upper_share)[..., None])
+    """(N, H, W, 3) uint8 -> (N, D) float32 HOG descriptors (module docstring); the cell histograms
+    come from one Taichi launch (kernels/hog.py)."""
+    count, height, width, _ = frames.shape
     rows, cols = height // CELL_PIXELS, width // CELL_PIXELS
-    cells = votes[:, : rows * CELL_PIXELS, : cols * CELL_PIXELS].reshape(
-        count, rows, CELL_PIXELS, cols, CELL_PIXELS, ORIENTATION_BINS
-    ).sum(dim=(2, 4))  # (N, rows, cols, bins)
+    cells = torch.empty(count, rows, cols, ORIENTATION_BINS)  # (N, rows, cols, bins)
+    if count:
+        kernels.cell_histograms(frames.contiguous().view(-1), cells.view(-1), count, height, width, CELL_PIXELS,
+                                ORIENTATION_BINS)
     blocks = cells.unfold(1, BLOCK_CELLS, 1).unfold(2, BLOCK_CELLS, 1)  # (N, rows-1, cols-1, bins, 2, 2)
     blocks = blocks.reshape(count, rows - BLOCK_CELLS + 1, cols - BLOCK_CELLS + 1, -1)
     blocks = _l2(_l2(blocks).clamp(max=HYS_CLIP))

@@ -20,7 +20,7 @@ import torch
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
-from anl_ti.perception.hog import GREY_WEIGHTS
+from kernels.hog import GREY_WEIGHTS
 from anl_ti.perception.memory import unit
 
 THUMBNAIL_POOL = 4  # pixels per thumbnail pixel along each axis
