@@ -1,0 +1,69 @@
+"""`anl eval maze3d` through the CLI on tiny budgets: figures, seeds, the default env, bad input."""
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli import main
+
+KEYS = {"env", "landmarks", "textures", "method", "perception", "episodes", "acc", "acc_within1",
+        "mean_entropy_final", "seconds", "steps_per_second"}
+
+
+def run(*args):
+    return CliRunner().invoke(main, list(args))
+
+
+@pytest.fixture(scope="module")
+def markov_hog():
+    result = run("eval", "maze3d", "--method", "markov", "-n", "2", "--json")
+    assert result.exit_code == 0, result.output
+    return json.loads(result.output)
+
+
+def test_markov_with_hog_reports_the_3d_figures(markov_hog):
+    assert KEYS <= set(markov_hog)
+    assert markov_hog["env"] == "maze3d" and markov_hog["episodes"] == 2 and markov_hog["landmarks"] == 5
+    assert markov_hog["textures"] == "seen" and markov_hog["perception"] == "hog"
+    assert 0 <= markov_hog["acc"] <= markov_hog["acc_within1"] <= 1
+    assert markov_hog["mean_entropy_final"] > 0
+
+
+def test_same_seed_same_figures(markov_hog):
+    again = json.loads(run("eval", "maze3d", "--method", "markov", "-n", "2", "--json").output)
+    for key in ("acc", "acc_within1", "mean_entropy_final"):
+        assert again[key] == markov_hog[key]
+
+
+def test_aml_with_rendered_views_on_unseen_textures_and_a_maze_file(tmp_path):
+    designs = tmp_path / "designs.npy"
+    assert run("mazes", "maze2d", "-m", "19", "-n", "2", "--generator", "kruskal", "-o", str(designs)).exit_code == 0
+    result = run("eval", "maze3d", "--method", "aml-fast", "--perception", "render", "--unseen-textures",
+                 "--landmarks", "0", "--mazes", str(designs), "-n", "2", "-l", "3")
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("maze3d landmarks=0 textures=unseen method=aml-fast perception=render episodes=2 ")
+
+
+def test_the_used_by_form_runs_as_typed_and_names_what_works_without_a_checkpoint():
+    result = run("eval", "--unseen-textures")
+    assert result.exit_code == 2
+    assert result.output.startswith("anl: error:") and result.output.count("\n") == 1
+    assert "--perception hog|render" in result.output and "--checkpoint" in result.output
+
+
+@pytest.mark.parametrize("args, message", [
+    (["eval", "maze2d", "--landmarks", "5"], "for maze3d only"),
+    (["eval", "maze3d", "-m", "7", "--method", "markov"], "drop -m"),
+    (["eval", "maze3d", "--method", "anl", "--perception", "hog"], "drop --perception"),
+    (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "--perception hog has none"),
+    (["eval", "maze3d", "--method", "markov", "--perception", "learned"], "needs a checkpoint"),
+    (["eval", "maze3d", "--method", "markov", "--perception", "learned", "--checkpoint", "missing.pt"], "missing.pt"),
+    (["eval", "maze3d", "--landmarks", "3"], "--landmarks"),
+    (["eval", "maze3d", "--perception", "resnet"], "--perception"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, message):
+    result = run(*args)
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("anl: error:") and result.output.count("\n") == 1
+    assert message in result.output
