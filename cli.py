@@ -364,14 +364,20 @@ def _training_reporter():
 
 @main.command()
 @click.argument("env", type=click.Choice(ENV_NAMES))
-@click.option("-m", "size", type=TRAIN_SIZE, default=7, show_default=True,
-              help="map size (odd; 5x5 has too few designs to hold out a validation set)")
-@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
+@click.option("-m", "size", type=TRAIN_SIZE, default=None,
+              help="map size (odd; maze2d, default 7; 5x5 has too few designs to hold out a validation set)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
+              help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
+              help="maze3d: landmark faces per training maze (default 5)")
+@click.option("--init-perception", type=str, default=None,
+              help="maze3d: start the perceptual CNN from this file (a warm start, or another Maze3D checkpoint)")
 @click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
               help="worker processes")
-@click.option("--envs", "envs_per_worker", type=POSITIVE, default=32, show_default=True,
-              help="environments per worker in A3C (imitation rolls out --teacher-envs)")
-@click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget")
+@click.option("--envs", "envs_per_worker", type=POSITIVE, default=None,
+              help="environments per worker in A3C (default 32 in maze2d, 8 in maze3d, sharing one world per rollout; "
+                   "imitation rolls out --teacher-envs)")
+@click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (maze3d: default 180)")
 @click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
 @click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=1e-3,
               show_default=True, help="Adam learning rate")
@@ -380,38 +386,34 @@ def _training_reporter():
 @click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
-              default=60.0, show_default=True, help="seconds between validations")
-@click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=500,
-              show_default=True, help="validation episodes")
+              default=None, help="seconds between validations (default 60 in maze2d, 300 in maze3d)")
+@click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
+              help="validation episodes (default 500 in maze2d, 100 in maze3d)")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
-              help="checkpoint (default: maze2d-mM-lL.pt in the current directory); its log goes beside it as .csv")
+              help="checkpoint (default: maze2d-mM-lL.pt in the current directory; maze3d: checkpoints/maze3d-kK.pt, "
+                   "refused if it exists without --resume); its log goes beside it as .csv")
 @click.option("--resume", is_flag=True, help="continue the run saved in -o")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, workers, envs_per_worker, minutes, steps, learning_rate, teacher, teacher_minutes,
-          teacher_envs, bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
-    """Train the ANL policy with A3C; the best checkpoint by validation accuracy is kept."""
-    if steps is None and minutes is None:
-        raise AnlError("give a budget: --minutes T or --steps N")
-    limits.check_memory(limits.training_bytes(size, episode_length, workers, envs_per_worker),
-                        f"training m={size} with {workers} workers of {envs_per_worker} environments")
-    limits.check_memory(limits.eval_bytes(size, episode_length, validation_episodes),
-                        f"{validation_episodes} validation episodes")
-    from anl_ti.train.a3c import TrainConfig, train as run_training
-    from anl_ti.models.checkpoint import CHECKPOINT_DIR
+def train(env, size, episode_length, landmarks, init_perception, workers, envs_per_worker, minutes, steps,
+          learning_rate, teacher, teacher_minutes, teacher_envs, bf16, eval_every_seconds, validation_episodes, output,
+          resume, seed, as_json):
+    """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
+    from anl_ti.train.a3c import train as run_training, train_config
 
-    if output is None:
-        output = f"maze2d-m{size}-l{episode_length}.pt"
-        if Path(output).resolve().parent == CHECKPOINT_DIR:
-            raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
-                           "name the file with -o to write there")
-    config = TrainConfig(
-        size=size, episode_length=episode_length, env=env, output=output,
-        workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
-        teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, bf16=bf16,
-        eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, seed=seed, resume=resume,
+    config = train_config(
+        env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
+        init_perception=init_perception, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes,
+        steps=steps, learning_rate=learning_rate, teacher=teacher, teacher_minutes=teacher_minutes,
+        teacher_envs=teacher_envs, bf16=bf16, eval_every_seconds=eval_every_seconds,
+        validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
     )
+    size, episode_length = config.size, config.episode_length
+    limits.check_memory(limits.training_bytes(size, episode_length, workers, config.envs_per_worker),
+                        f"training m={size} with {workers} workers of {config.envs_per_worker} environments")
+    limits.check_memory(limits.eval_bytes(size, episode_length, config.validation_episodes),
+                        f"{config.validation_episodes} validation episodes")
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
     measured = "" if result.best_validation_episodes is None else f" (on {result.best_validation_episodes} validation episodes)"

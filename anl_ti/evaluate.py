@@ -14,6 +14,7 @@ import torch
 from anl_ti.envs.registry import env_spec
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
+from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.registry import MethodSpec, build_method
 from anl_ti.pipeline import Environment, Method
 from anl_ti.runtime import init_taichi
@@ -54,11 +55,13 @@ class EvalResult:
 StepObserver = Callable[[Environment, torch.Tensor | None, Any, torch.Tensor], None]
 
 
+@torch.no_grad()
 def run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_ids: np.ndarray, seed: int, progress,
               on_step: StepObserver | None = None):
     """One batch of episodes; returns the final metrics and each episode's first settled step (NOT_SETTLED: never).
-    `on_step` (e.g. an episode recorder) sees the reset and every step."""
-    updater = spec.updater()
+    `on_step` (e.g. an episode recorder) sees the reset and every step. A trained policy runs with its own
+    perception where its model has one (3D), a baseline with the spec's."""
+    updater = spec.updater_for(method.policy) if isinstance(method, PolicyAgent) else spec.updater()
     observation = env.reset(worlds=worlds)
     belief = updater.reset(env, observation)
     if on_step is not None:

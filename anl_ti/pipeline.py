@@ -104,6 +104,10 @@ class BeliefUpdater(Protocol):
     def peaks(self, belief: torch.Tensor) -> BeliefPeaks:
         """The peaks of a belief this updater returned (a fused one may know them already)."""
 
+    def refresh(self, env: Environment) -> None:
+        """At the start of every rollout after an episode's first: recompute what is per world from the
+        model's current weights (a perception being trained); nothing for a fixed one."""
+
 
 class PerceptionFilter:
     """A BeliefUpdater made of a Perception and a Filter."""
@@ -121,6 +125,18 @@ class PerceptionFilter:
 
     def peaks(self, belief: torch.Tensor) -> BeliefPeaks:
         return belief_peaks(belief)
+
+    def refresh(self, env: Environment) -> None:
+        """A fixed perception keeps what begin() computed."""
+
+
+class TrainedPerceptionFilter(PerceptionFilter):
+    """A PerceptionFilter whose perception is being trained through the belief: every rollout
+    recomputes the per-world part (memory features) with the current weights, so that each
+    backward pass has a graph of its own."""
+
+    def refresh(self, env: Environment) -> None:
+        self.perception.begin(env)
 
 
 @dataclass(frozen=True)

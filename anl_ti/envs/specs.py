@@ -37,6 +37,9 @@ class EnvSpec:
     # What AML's planner predicts each state looks like, for continuous observations
     # (None: the env kind plans on its own tables, as Maze2D's depth): () -> (env -> StateFeatures).
     make_state_features: Callable[[], Callable[[Environment], Any]] | None = None
+    # The updater whose perception is the model being trained (3D: the CNN inside the ANL model), for
+    # the A3C rollouts and the validation of that model (None: the spec's fixed perception).
+    make_trained_updater: Callable[[torch.nn.Module], BeliefUpdater] | None = None
     # Figures averaged over episodes beside the metric flags, by name (e.g. the final belief's entropy):
     # belief (B, 4, H, W) -> (B,) float.
     figures: tuple[tuple[str, Callable[[torch.Tensor], torch.Tensor]], ...] = ()
@@ -55,3 +58,7 @@ class EnvSpec:
         if self.make_updater is not None:
             return self.make_updater()
         return PerceptionFilter(self.make_perception(), self.make_filter())
+
+    def updater_for(self, model: torch.nn.Module) -> BeliefUpdater:
+        """The updater to run `model` with: its own perception where it has one, else the spec's."""
+        return self.make_trained_updater(model) if self.make_trained_updater is not None else self.updater()

@@ -87,6 +87,9 @@ class FusedDepthFilter:
             return BeliefPeaks(self._belief_max, self._belief_argmax)
         return belief_peaks(belief)
 
+    def refresh(self, env) -> None:
+        """The depth perception is fixed: nothing to recompute."""
+
     @property
     def belief(self) -> torch.Tensor:
         return self._beliefs[self._current]  # (B, O, H, W)

@@ -140,16 +140,21 @@ def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int)
     return policy, content
 
 
+PERCEPTION_ARCHITECTURE = "perception3d"  # a file of the perceptual CNN alone (a warm start)
+
+
 def load_perception_model(path: str | Path):
-    """The perceptual CNN a Maze3D checkpoint holds beside its policy (key "perception")."""
+    """The perceptual CNN of a Maze3D ANL checkpoint (its model's `perception.` weights) or of a
+    perception-only checkpoint (architecture perception3d: a warm start)."""
+    from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_state
     from anl_ti.models.perception3d import PerceptionCNN
 
     content = read_checkpoint(path)
-    state = content.get("perception")
-    if not isinstance(state, dict):
-        raise AnlError(f"{path}: holds no perceptual model (a {content.get('env')} {content.get('architecture')} "
-                       "checkpoint); the learned perception needs a Maze3D ANL checkpoint")
-    _check_finite(str(path), state)
+    architecture = content.get("architecture")
+    if architecture not in (ANL3D_ARCHITECTURE, PERCEPTION_ARCHITECTURE):
+        raise AnlError(f"{path}: a {content.get('env')} {architecture} checkpoint holds no perceptual model; "
+                       f"the learned perception needs a maze3d {ANL3D_ARCHITECTURE} (or {PERCEPTION_ARCHITECTURE}) one")
+    state = perception_state(content["model"]) if architecture == ANL3D_ARCHITECTURE else content["model"]
     model = PerceptionCNN()
     try:
         model.load_state_dict(state)

@@ -37,7 +37,9 @@ from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.fileio import write_together
 from anl_ti.limits import check_output_path
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.models.checkpoint import check_setting, checkpoint_bytes, policy_from_state, read_checkpoint
+from anl_ti.models.checkpoint import (
+    check_setting, checkpoint_bytes, load_perception_model, policy_from_state, read_checkpoint,
+)
 from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
@@ -67,6 +69,9 @@ class TrainConfig:
     episode_length: int
     output: str
     env: str = "maze2d"  # the env spec (anl_ti.envs.specs)
+    env_options: tuple = ()  # (name, value) pairs of the env kind's options (Maze3D: landmarks, ...)
+    # A file whose perceptual CNN starts the model's (a warm start or another Maze3D checkpoint; 3D only).
+    init_perception: str | None = None
     workers: int = 2
     envs_per_worker: int = 32  # A3C's environments per worker (imitation rolls out teacher_envs)
     rollout_steps: int = 20
@@ -143,6 +148,10 @@ def run_episode(
     length = config.episode_length
     while env.step_count < length:
         local.load_state_dict(shared.state_dict())
+        if env.step_count > 0:
+            # Truncated backpropagation through time: the last rollout's graph is spent.
+            belief = belief.detach()
+            updater.refresh(env)
         log_probs, entropies, values, rewards = [], [], [], []
         # One autocast region for the whole rollout: each weight is cast to bfloat16 once, not once per step.
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
@@ -193,7 +202,7 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
         seed = config.seed + rank * SEED_STRIDE
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
-        spec = env_spec(config.env)
+        spec = env_spec(config.env, **dict(config.env_options))
         training = spec.training_worlds(config.size, config.pool_size, config.validation_episodes, rng)
         local = spec.build_policy(config.size, config.episode_length)
         optimizer = shared_adam(shared, adam_state, config)
@@ -208,7 +217,7 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
                 stats[rank, STATS_ACCURATE] += accurate
             return
         env = spec.make_env(config.size, config.episode_length, config.envs_per_worker)
-        updater = spec.updater()
+        updater = spec.updater_for(local)
         warm = False
         while running():
             cpu_start, steps_start = time.process_time(), float(stats[rank, STATS_STEPS])
@@ -231,8 +240,10 @@ class _Run:
 
     def __init__(self, config: TrainConfig):
         self.config = config
-        self.spec = env_spec(config.env)
+        self.spec = env_spec(config.env, **dict(config.env_options))
         self.shared = self.spec.build_policy(config.size, config.episode_length)
+        if config.init_perception is not None and not config.resume:
+            self._init_perception(config.init_perception)
         self.adam_state = new_adam_state(self.shared)
         self.best_model = None
         self.best_acc = -1.0
@@ -248,6 +259,11 @@ class _Run:
         if config.resume:
             self._resume()
         self.shared.share_memory()
+
+    def _init_perception(self, path: str) -> None:
+        if not hasattr(self.shared, "perception"):
+            raise AnlError(f"--init-perception: a {self.spec.name} {self.spec.architecture} model has no perceptual CNN")
+        self.shared.perception.load_state_dict(load_perception_model(path).state_dict())
 
     def _resume(self) -> None:
         path = self.config.output
@@ -439,7 +455,7 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         raise AnlError("give a budget: --minutes T or --steps N")
     if config.workers < 1 or config.envs_per_worker < 1 or config.teacher_envs < 1:
         raise AnlError("workers and environments per worker must be positive")
-    env_spec(config.env)  # an unknown env fails here, not in the workers
+    env_spec(config.env, **dict(config.env_options))  # an unknown env or option fails here, not in the workers
     if config.teacher not in TEACHERS:
         raise AnlError(f"unknown teacher '{config.teacher}' (choose from {', '.join(t for t in TEACHERS if t)})")
     output = Path(config.output)
@@ -478,3 +494,49 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         best_validation_acc=run.best_acc if measured else None,
         best_validation_episodes=run.validation_episodes, output=str(output),
     )
+
+
+# Each env kind's defaults for what `anl train` leaves unset.
+TRAIN_DEFAULTS = {
+    "maze2d": {"size": 7, "episode_length": 15, "envs_per_worker": 32, "eval_every_seconds": 60.0,
+               "validation_episodes": 500},
+    # One world per rollout (its memory images are the expensive part), validations of 100 episodes
+    # every 5 minutes, 3 hours unless told otherwise.
+    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 8, "eval_every_seconds": 300.0,
+               "validation_episodes": 100, "minutes": 180.0},
+}
+MAZE3D_DEFAULT_LANDMARKS = 5
+
+
+def train_config(env: str, *, landmarks: int | None = None, init_perception: str | None = None,
+                 output: str | None = None, **given) -> TrainConfig:
+    """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
+    not take refused, the default output (maze2d: in the current directory, never the shipped folder;
+    maze3d: checkpoints/maze3d-kK.pt, which train() refuses to overwrite without --resume)."""
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR, maze3d_checkpoint_path
+
+    if env not in TRAIN_DEFAULTS:
+        raise AnlError(f"anl train has no defaults for {env}")
+    settings = {**TRAIN_DEFAULTS[env], **{key: value for key, value in given.items() if value is not None}}
+    if given.get("steps") is not None and given.get("minutes") is None:
+        settings.pop("minutes", None)  # a step budget alone replaces the default minutes
+    if env == "maze3d":
+        if given.get("size") not in (None, TRAIN_DEFAULTS["maze3d"]["size"]):
+            raise AnlError(f"maze3d worlds are {TRAIN_DEFAULTS['maze3d']['size']} cells wide: drop -m")
+        landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
+        if given.get("teacher") is not None:
+            raise AnlError("--teacher optimal plans on Maze2D's exact observations; maze3d has none")
+        options = (("landmarks", landmarks),)
+        output = output or str(maze3d_checkpoint_path(landmarks))
+    else:
+        if landmarks is not None or init_perception is not None:
+            raise AnlError(f"--landmarks and --init-perception are for maze3d, not {env}")
+        options = ()
+        if output is None:
+            output = f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
+            if Path(output).resolve().parent == CHECKPOINT_DIR:
+                raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
+                               "name the file with -o to write there")
+    if settings.get("steps") is None and settings.get("minutes") is None:
+        raise AnlError("give a budget: --minutes T or --steps N")
+    return TrainConfig(env=env, env_options=options, init_perception=init_perception, output=output, **settings)

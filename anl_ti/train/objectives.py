@@ -7,7 +7,9 @@ VALUE_LOSS_SCALE = 0.5
 
 def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
     """(B,) reward of a step, a new tensor: the belief's max `peak`, plus 1 where the episode is `accurate`
-    (the spec's "acc" flags, given at the episode's end only)."""
+    (the spec's "acc" flags, given at the episode's end only). A reward is a constant of the loss, also
+    where the belief carries a graph (a perception trained through it)."""
+    peak = peak.detach()
     return peak.clone() if accurate is None else peak + accurate.to(peak.dtype)
 
 
