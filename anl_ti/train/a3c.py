@@ -59,7 +59,7 @@ JOIN_TIMEOUT_S = 10.0
 
 def csv_fields(spec: EnvSpec) -> tuple[str, ...]:
     """The training log's columns: one validation column per reported metric (Maze2D: acc, acc_argmax)."""
-    validation = tuple(f"validation_{name}" for name in spec.reported_metrics)
+    validation = tuple(f"validation_{name}" for name in spec.reported)
     return ("phase", "seconds", "steps", "steps_per_second", "train_acc", *validation, "best_validation_acc")
 
 
@@ -142,14 +142,16 @@ def run_episode(
     optimizer: torch.optim.Optimizer, config: TrainConfig, stats: torch.Tensor, rank: int,
 ) -> None:
     """One batch of episodes, with an update every `rollout_steps` steps."""
+    local.load_state_dict(shared.state_dict())  # before the reset: a trained perception begins with these weights
     observation = env.reset(worlds=worlds)
     belief = updater.reset(env, observation)
     history = start_history(env.batch_size)  # (B, 5)
     length = config.episode_length
     while env.step_count < length:
-        local.load_state_dict(shared.state_dict())
         if env.step_count > 0:
-            # Truncated backpropagation through time: the last rollout's graph is spent.
+            local.load_state_dict(shared.state_dict())
+            # Truncated backpropagation through time: the last rollout's graph is spent, and the per-world
+            # part of a trained perception is recomputed with the weights just loaded.
             belief = belief.detach()
             updater.refresh(env)
         log_probs, entropies, values, rewards = [], [], [], []
