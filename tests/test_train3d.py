@@ -1,0 +1,80 @@
+"""Maze3D training through the CLI on tiny budgets: the checkpoint holds policy and perception, the
+gradient reaches the perceptual CNN, eval loads it, resume continues; warm starts and bad files."""
+import json
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from anl_ti.models.anl3d import ARCHITECTURE, perception_state
+from anl_ti.models.checkpoint import PERCEPTION_ARCHITECTURE, save_checkpoint
+from anl_ti.models.perception3d import PerceptionCNN
+from cli import main
+
+TINY = ["-j", "1", "--envs", "2", "--validation", "2", "--eval-every", "600"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("train3d")
+    start = folder / "start.pt"
+    torch.manual_seed(0)
+    cnn = PerceptionCNN()
+    save_checkpoint(start, {"env": "maze3d", "architecture": PERCEPTION_ARCHITECTURE, "model": cnn.state_dict()})
+    path = folder / "tiny.pt"
+    result = CliRunner().invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "--init-perception", str(start),
+                                       "-o", str(path), "--json"])
+    assert result.exit_code == 0, result.output
+    return path, json.loads(result.stdout), cnn.state_dict()
+
+
+def test_the_checkpoint_holds_policy_and_perception_and_the_cnn_learned(trained):
+    path, figures, start = trained
+    content = torch.load(path, weights_only=True)
+    assert content["env"] == "maze3d" and content["architecture"] == ARCHITECTURE
+    assert figures["steps"] >= 40 and content["latest"]["steps"] == figures["steps"]
+    latest = perception_state(content["latest"]["model"])
+    assert set(latest) == set(start)
+    # A3C's gradient moved the warm-started CNN: the policy loss reaches it through the belief.
+    moved = [name for name in start if not torch.equal(latest[name], start[name])]
+    assert {"conv1.weight", "conv2.weight", "fc.weight"} <= set(moved)
+
+
+def test_eval_loads_it_and_resume_continues_the_step_count(trained, tmp_path):
+    path, figures, _ = trained
+    runner = CliRunner()
+    evaluated = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "-n", "2", "--json"])
+    assert evaluated.exit_code == 0, evaluated.output
+    assert json.loads(evaluated.stdout)["method"] == "anl"
+    copy = tmp_path / "resumed.pt"
+    copy.write_bytes(path.read_bytes())
+    resumed = runner.invoke(main, ["train", "maze3d", *TINY, "--steps", str(figures["steps"] + 20), "-o", str(copy),
+                                   "--resume", "--json"])
+    assert resumed.exit_code == 0, resumed.output
+    assert json.loads(resumed.stdout)["steps"] >= figures["steps"] + 20
+
+
+@pytest.mark.parametrize("keep", [0, 100, None])
+def test_truncated_or_foreign_checkpoints_are_one_line_errors(trained, tmp_path, keep):
+    path, _, _ = trained
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint" if keep is None else path.read_bytes()[:keep])
+    result = CliRunner().invoke(main, ["eval", "maze3d", "--checkpoint", str(bad), "-n", "2"])
+    assert result.exit_code == 2 and result.output.startswith("anl: error:") and result.output.count("\n") == 1
+
+
+def test_a_maze2d_checkpoint_is_no_maze3d_one():
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR
+
+    result = CliRunner().invoke(main, ["eval", "maze3d", "--checkpoint", str(CHECKPOINT_DIR / "maze2d-m7-l15.pt"),
+                                       "-n", "2"])
+    assert result.exit_code == 2 and "maze2d" in result.output and result.output.count("\n") == 1
+
+
+def test_options_of_the_other_env_are_refused():
+    runner = CliRunner()
+    for args in (["train", "maze2d", "--landmarks", "5", "--steps", "10"],
+                 ["train", "maze3d", "-m", "7", "--steps", "10"],
+                 ["train", "maze3d", "--teacher", "optimal", "--steps", "10"]):
+        result = runner.invoke(main, args)
+        assert result.exit_code == 2 and result.output.startswith("anl: error:"), (args, result.output)
