@@ -296,10 +296,16 @@ def render_maze3d(seed, landmarks, unseen_textures, output):
 
 @render.command(name="episode")
 @click.argument("env", type=click.Choice(ENV_NAMES))
-@click.option("-m", "size", type=MAZE_SIZE, default=7, show_default=True, help="map size (odd)")
-@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=15, show_default=True, help="episode length (actions)")
+@click.option("-m", "size", type=MAZE_SIZE, default=None, help="map size (odd; maze2d, default 7)")
+@click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
+              help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--method", default="anl", show_default=True,
-              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal")
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d)")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
+              help="maze3d: landmark faces per maze (default 5)")
+@click.option("--unseen-textures", is_flag=True, help="maze3d: every texture from the unseen split")
+@click.option("--perception", type=click.Choice(["learned", "hog", "render"]), default=None,
+              help="maze3d: the perceptual model (as in eval)")
 @click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
 @click.option("--seed", type=SEED, default=0, show_default=True, help="the method's seed, as in eval")
 @click.option("--episode", type=click.IntRange(0, TEST_SET_SIZE - 1), default=0, show_default=True,
@@ -308,13 +314,19 @@ def render_maze3d(seed, landmarks, unseen_textures, output):
               help="FILE.png (a contact sheet of every step), FILE.mp4 (a video) or FILE.gif (an animation)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
-def render_episode(env, size, episode_length, method, checkpoint, seed, episode, output, as_json):
+def render_episode(env, size, episode_length, method, landmarks, unseen_textures, perception, checkpoint, seed,
+                   episode, output, as_json):
     """One episode of a method, a frame per step: observation, likelihood, belief before and after, the map."""
+    from anl_ti.evaluate import eval_request
     from anl_ti.render.episode import EpisodeRequest, check_output, render_episode as run_render
 
     check_output(output)
     limits.check_output_path(output, "episode render")
-    result = run_render(EpisodeRequest(env, size, episode_length, method, checkpoint, seed, episode), output)
+    setting = eval_request(env, size, episode_length, method, landmarks=None if landmarks is None else int(landmarks),
+                           unseen_textures=unseen_textures, perception=perception, checkpoint=checkpoint)
+    size, episode_length = setting.size, setting.episode_length
+    result = run_render(EpisodeRequest(env, size, episode_length, method, setting.checkpoint, seed, episode,
+                                       setting.env_options), output)
     line = (f"{env} m={size} l={episode_length} method={method} episode={episode} seed={seed} "
             f"frames={result['frames']} acc={result['acc']} max_belief={result['max_belief']:.3f} -> {output}")
     _print_result(result, as_json, line)

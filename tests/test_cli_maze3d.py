@@ -67,3 +67,14 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     assert result.exit_code == 2, result.output
     assert result.output.startswith("anl: error:") and result.output.count("\n") == 1
     assert message in result.output
+
+
+def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
+    output = tmp_path / "episode.png"
+    result = run("render", "episode", "maze3d", "--method", "markov", "--perception", "hog", "-l", "2", "-o", str(output))
+    assert result.exit_code == 0, result.output
+    assert "frames=3" in result.output
+    import cv2
+
+    sheet = cv2.imread(str(output))
+    assert sheet is not None and sheet.shape[1] > 108  # the frame's panel is at least the frame's width

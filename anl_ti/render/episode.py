@@ -118,6 +118,7 @@ class EpisodeRequest:
     checkpoint: str | None = None
     seed: int = 0
     episode: int = 0  # which episode of the shipped test worlds
+    env_options: tuple = ()  # (name, value) pairs of the env kind's options (Maze3D: landmarks, textures, perception)
 
 
 @dataclass(frozen=True)
@@ -130,12 +131,12 @@ class RecordedEpisode:
 def record_episode(request: EpisodeRequest) -> RecordedEpisode:
     """Run episode `request.episode` of the spec's test worlds with the method, recording every step."""
     init_taichi()
-    spec = env_spec(request.env)
+    spec = env_spec(request.env, **dict(request.env_options))
     worlds = spec.test_worlds(request.size)
     if not 0 <= request.episode < len(worlds):
         raise AnlError(f"episode must be between 0 and {len(worlds) - 1}, got {request.episode}")
     method = build_method(MethodSpec(request.method, request.size, request.episode_length, request.checkpoint,
-                                     env=request.env))
+                                     env=request.env, env_options=request.env_options))
     env = spec.make_env(worlds.size, request.episode_length, 1)
     recorder = EpisodeRecorder(spec)
     episode = slice(request.episode, request.episode + 1)
