@@ -78,3 +78,19 @@ def test_options_of_the_other_env_are_refused():
                  ["train", "maze3d", "--teacher", "optimal", "--steps", "10"]):
         result = runner.invoke(main, args)
         assert result.exit_code == 2 and result.output.startswith("anl: error:"), (args, result.output)
+
+
+def test_a_warm_start_phase_runs_first_is_logged_and_not_repeated_on_resume(tmp_path):
+    path = tmp_path / "warm.pt"
+    runner = CliRunner()
+    first = runner.invoke(main, ["train", "maze3d", *TINY, "--warmup-minutes", "0.02", "--steps", "20", "-o", str(path)])
+    assert first.exit_code == 0, first.output
+    content = torch.load(path, weights_only=True)
+    assert content["latest"]["warmed_up"] is True
+    phases = [line.split(",")[0] for line in path.with_suffix(".csv").read_text().splitlines()[1:]]
+    assert phases[0] == "warmup" and "a3c" in phases
+    resumed = runner.invoke(main, ["train", "maze3d", *TINY, "--warmup-minutes", "0.02", "--steps", "100", "-o",
+                                   str(path), "--resume"])
+    assert resumed.exit_code == 0, resumed.output
+    phases = [line.split(",")[0] for line in path.with_suffix(".csv").read_text().splitlines()[1:]]
+    assert phases.count("warmup") == 1

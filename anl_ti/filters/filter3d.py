@@ -55,8 +55,14 @@ class MotionTransition(torch.autograd.Function):
 
 def correct(belief_bar: torch.Tensor, likelihood: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
     """(B, 4, H, W) Bel = Bel_bar * Lik / Z on free cells ((B, 1, H, W) bool `free`), with the fallbacks;
-    differentiable in belief_bar and likelihood, never NaN."""
+    differentiable in belief_bar and likelihood, never NaN.
+
+    The likelihood is first divided by its own maximum (Bayes' rule does not see its scale): a
+    likelihood of exp(k (cos - 1)) can be ~1e-35 everywhere, where Z and the gradient's 1 / Z^2
+    would leave float32."""
     likelihood = likelihood * free
+    peak = likelihood.detach().flatten(1).amax(dim=1).clamp_min(torch.finfo(likelihood.dtype).tiny)  # (B,)
+    likelihood = likelihood / peak[:, None, None, None]
     product = belief_bar * likelihood
     dims = (1, 2, 3)
     total = product.sum(dims, keepdim=True)  # (B, 1, 1, 1)

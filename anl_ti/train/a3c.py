@@ -47,12 +47,14 @@ from anl_ti.train.objectives import step_reward, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 TEACHERS = (None, "optimal")
-A3C_PHASE, IMITATION_PHASE = "a3c", "imitation"
+A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
+WARMUP_REPORT_ROUNDS = 10  # a progress report every this many warm-start rounds
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
 STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
 # A worker's steps and CPU seconds after its first batch of episodes (which also compiles the kernels).
 STATS_TIMED_STEPS, STATS_CPU_SECONDS = 3, 4
-STATS_FIELDS = 5
+STATS_SKIPPED = 5  # updates dropped for a non-finite gradient
+STATS_FIELDS = 6
 WATCH_INTERVAL_S = 0.5
 JOIN_TIMEOUT_S = 10.0
 
@@ -72,6 +74,8 @@ class TrainConfig:
     env_options: tuple = ()  # (name, value) pairs of the env kind's options (Maze3D: landmarks, ...)
     # A file whose perceptual CNN starts the model's (a warm start or another Maze3D checkpoint; 3D only).
     init_perception: str | None = None
+    # Minutes of the supervised warm start of the perceptual CNN before A3C (3D only; anl_ti.train.perception_warmup).
+    warmup_minutes: float = 0.0
     workers: int = 2
     envs_per_worker: int = 32  # A3C's environments per worker (imitation rolls out teacher_envs)
     rollout_steps: int = 20
@@ -107,6 +111,7 @@ class TrainResult:
     best_validation_acc: float | None  # as stored in the checkpoint; None before any validation
     best_validation_episodes: int | None  # the size of the validation set that measured it
     output: str
+    skipped_updates: int = 0  # A3C updates dropped for a non-finite gradient
 
 
 # --------------------------------------------------------------------- workers
@@ -181,9 +186,13 @@ def run_episode(
         optimizer.zero_grad()
         local.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
-        hand_gradients(local, shared)
-        optimizer.step()
+        norm = torch.nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
+        # A non-finite gradient would turn every shared weight into NaN: that update is dropped.
+        if torch.isfinite(norm):
+            hand_gradients(local, shared)
+            optimizer.step()
+        else:
+            stats[rank, STATS_SKIPPED] += 1
         stats[rank, STATS_STEPS] += len(rewards) * env.batch_size
     stats[rank, STATS_EPISODES] += env.batch_size
     stats[rank, STATS_ACCURATE] += int(accurate.sum())
@@ -253,6 +262,8 @@ class _Run:
         self.steps = 0
         self.seconds = 0.0
         self.imitated = False
+        self.warmed_up = False
+        self.skipped_updates = 0  # A3C updates dropped for a non-finite gradient, this invocation
         self.stop_requested = False  # set by SIGTERM
         self.rate = None  # steps/s of the phase running (or last run), once its workers have stepped
         self.validation_episodes = None  # the set that measured best_acc
@@ -284,6 +295,7 @@ class _Run:
         self.steps = int(latest["steps"])
         self.seconds = float(latest["seconds"])
         self.imitated = bool(latest.get("imitated", False))
+        self.warmed_up = bool(latest.get("warmed_up", False))
 
     def save(self) -> None:
         """The checkpoint and its log, both whole or neither."""
@@ -305,6 +317,7 @@ class _Run:
                 "steps": self.steps,
                 "seconds": self.seconds,
                 "imitated": self.imitated,
+                "warmed_up": self.warmed_up,
             },
         })
         write_together([(self.config.output, checkpoint), (self.log_path, self.log_text.encode())])
@@ -397,7 +410,7 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
         for rank in range(config.workers)
     ]
     start = time.perf_counter()
-    steps_before, seconds_before = run.steps, run.seconds
+    steps_before, seconds_before, skipped_before = run.steps, run.seconds, run.skipped_updates
     rate = 0.0
     for process in processes:
         process.start()
@@ -413,6 +426,7 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
             _check_workers(processes, errors)
             totals = stats.sum(dim=0)
             run.steps = steps_before + int(totals[STATS_STEPS])
+            run.skipped_updates = skipped_before + int(totals[STATS_SKIPPED])
             run.seconds = seconds_before + time.perf_counter() - start
             if first_step_time is None and run.steps > steps_before:
                 first_step_time, first_steps = time.perf_counter(), run.steps
@@ -445,6 +459,37 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
             process.join(JOIN_TIMEOUT_S)
             if process.is_alive():
                 process.terminate()
+
+
+def _warmup_phase(run: _Run, validate: _Validator, report) -> None:
+    """The supervised warm start of the shared model's perceptual CNN, in this process on every core
+    the workers would use; its minutes count in the run's time. Validated and saved at its end."""
+    from anl_ti.train.perception_warmup import WarmupConfig, warm_up
+
+    config = run.config
+    if not hasattr(run.shared, "perception"):
+        raise AnlError(f"--warmup-minutes: a {run.spec.name} {run.spec.architecture} model has no perceptual CNN")
+    training = run.spec.training_worlds(config.size, config.pool_size, config.validation_episodes,
+                                        np.random.default_rng(config.seed))
+    seconds_before = run.seconds
+
+    def progress(figures: dict) -> None:
+        run.seconds = seconds_before + figures["seconds"]
+        if run.stop_requested:
+            raise KeyboardInterrupt
+        if report is not None and figures["round"] % WARMUP_REPORT_ROUNDS == 0:
+            report("progress", {"steps": run.steps, "steps_per_second": None, "train_acc": math.nan,
+                                "seconds": run.seconds, "best_validation_acc": run.best_acc})
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.workers)
+    try:
+        warm_up(run.shared.perception, WarmupConfig(minutes=config.warmup_minutes, seed=config.seed),
+                training.draw, progress)
+    finally:
+        torch.set_num_threads(threads)
+    run.warmed_up = True
+    validate(WARMUP_PHASE, math.nan, 0.0)
 
 
 def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
@@ -482,6 +527,8 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
 
     previous_handler = signal.signal(signal.SIGTERM, request_stop)
     try:
+        if config.warmup_minutes > 0 and not run.warmed_up:
+            _warmup_phase(run, validate, report)
         if config.teacher is not None and not run.imitated:
             _workers_phase(run, validate, report, IMITATION_PHASE)
         if not _budget_done(config, run.steps, run.seconds):
@@ -494,7 +541,7 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     return TrainResult(
         steps=run.steps, seconds=run.seconds, steps_per_second=run.rate, steps_per_cpu_second=cpu_rate,
         best_validation_acc=run.best_acc if measured else None,
-        best_validation_episodes=run.validation_episodes, output=str(output),
+        best_validation_episodes=run.validation_episodes, output=str(output), skipped_updates=run.skipped_updates,
     )
 
 
@@ -505,7 +552,7 @@ TRAIN_DEFAULTS = {
     # One world per rollout (its memory images are the expensive part), validations of 100 episodes
     # every 5 minutes, 3 hours unless told otherwise.
     "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 8, "eval_every_seconds": 300.0,
-               "validation_episodes": 100, "minutes": 180.0},
+               "validation_episodes": 100, "minutes": 180.0, "warmup_minutes": 40.0},
 }
 MAZE3D_DEFAULT_LANDMARKS = 5
 
@@ -530,9 +577,11 @@ def train_config(env: str, *, landmarks: int | None = None, init_perception: str
             raise AnlError("--teacher optimal plans on Maze2D's exact observations; maze3d has none")
         options = (("landmarks", landmarks),)
         output = output or str(maze3d_checkpoint_path(landmarks))
+        if init_perception is not None and given.get("warmup_minutes") is None:
+            settings["warmup_minutes"] = 0.0  # a given CNN replaces the default warm start
     else:
-        if landmarks is not None or init_perception is not None:
-            raise AnlError(f"--landmarks and --init-perception are for maze3d, not {env}")
+        if landmarks is not None or init_perception is not None or given.get("warmup_minutes") is not None:
+            raise AnlError(f"--landmarks, --init-perception and --warmup-minutes are for maze3d, not {env}")
         options = ()
         if output is None:
             output = f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"

@@ -32,7 +32,6 @@ LOG_FLOOR = 1e-30
 
 @dataclass(frozen=True)
 class WarmupConfig:
-    landmarks: tuple[int, ...] = (0, 5, 10)  # each round's world has one of these K, drawn
     queries: int = 64  # frames per round, all in the round's world
     learning_rate: float = 1e-3
     minutes: float | None = None
