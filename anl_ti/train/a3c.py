@@ -527,7 +527,8 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
 
     previous_handler = signal.signal(signal.SIGTERM, request_stop)
     try:
-        if config.warmup_minutes > 0 and not run.warmed_up:
+        # A warm start opens a run; a run resumed after A3C steps keeps the perception it has.
+        if config.warmup_minutes > 0 and not run.warmed_up and run.steps == 0:
             _warmup_phase(run, validate, report)
         if config.teacher is not None and not run.imitated:
             _workers_phase(run, validate, report, IMITATION_PHASE)
