@@ -94,3 +94,20 @@ def test_a_warm_start_phase_runs_first_is_logged_and_not_repeated_on_resume(tmp_
     assert resumed.exit_code == 0, resumed.output
     phases = [line.split(",")[0] for line in path.with_suffix(".csv").read_text().splitlines()[1:]]
     assert phases.count("warmup") == 1
+
+
+def test_the_committed_warm_start_loads_and_beats_a_uniform_guess():
+    """checkpoints/training/maze3d-warmup-perception.pt: -6.31 mean log posterior on 200 validation frames
+    (uniform -9.52); on 16 frames of one world it stays well above uniform."""
+    import math
+
+    from anl_ti.datasets import load_maze3d_designs
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR, load_perception_model
+    from anl_ti.train.perception_warmup import score
+    from anl_ti.world.test_worlds import test_episode_set
+
+    model = load_perception_model(CHECKPOINT_DIR / "training" / "maze3d-warmup-perception.pt")
+    episodes = test_episode_set("seen", 5, load_maze3d_designs("validation").designs[:1], count=16)
+    figures = score(model, episodes, 5)
+    uniform = -math.log(13_584)
+    assert figures["log_posterior"] > uniform + 2.0
