@@ -21,8 +21,9 @@ The outermost loop runs over environments in parallel; one environment's
 states are visited serially, so its belief stays in cache for the normalising
 pass and one launch finishes its update.
 """
-from anl_ti.conventions import NUM_ORIENTATIONS, WALL, Action
+from anl_ti.conventions import NUM_ORIENTATIONS, WALL
 from anl_ti.runtime import ti
+from kernels.filter2d import TURN_LEFT, TURN_RIGHT, source_orientation, step_of, turned
 
 FLAT = ti.types.ndarray(ndim=1)
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
@@ -31,8 +32,6 @@ FLAT_I32 = ti.types.ndarray(dtype=ti.i32, ndim=1)
 FLAT_F32 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 FLAT_F64 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
-TURN_LEFT = int(Action.TURN_LEFT)
-TURN_RIGHT = int(Action.TURN_RIGHT)
 ACROSS_TAPS = (-1, 0, 1)
 ALONG_TAPS = (0, 1, 2)
 ACROSS_COUNT = len(ACROSS_TAPS)
@@ -42,44 +41,6 @@ TAPS = ACROSS_COUNT * ALONG_COUNT
 NEIGHBOURHOOD = tuple((i, j) for i in (-1, 0, 1) for j in (-1, 0, 1, 2) if (i, j) != (0, 0))
 # An entry time that means "no contact during this move".
 NO_CONTACT = 2.0
-
-
-@ti.func
-def step_of(orientation):
-    """(d_row, d_col) of one FORWARD step: 0 east, 1 north, 2 west, 3 south."""
-    d_row = 0
-    d_col = 0
-    if orientation == 0:
-        d_col = 1
-    elif orientation == 1:
-        d_row = -1
-    elif orientation == 2:
-        d_col = -1
-    else:
-        d_row = 1
-    return d_row, d_col
-
-
-@ti.func
-def source_orientation(orientation, action):
-    """The orientation plane whose mass a turn brings into `orientation`."""
-    result = orientation
-    if action == TURN_LEFT:
-        result = (orientation + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS
-    elif action == TURN_RIGHT:
-        result = (orientation + 1) % NUM_ORIENTATIONS
-    return result
-
-
-@ti.func
-def turned(orientation, action):
-    """The orientation a turn takes `orientation` to."""
-    result = orientation
-    if action == TURN_LEFT:
-        result = (orientation + 1) % NUM_ORIENTATIONS
-    elif action == TURN_RIGHT:
-        result = (orientation + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS
-    return result
 
 
 # ---------------------------------------------------------------- motion stencil
