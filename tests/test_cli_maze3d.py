@@ -1,7 +1,6 @@
 """`anl eval maze3d` through the CLI on tiny budgets: figures, seeds, the default env, bad input."""
 import json
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 

@@ -26,7 +26,7 @@ from anl_ti.pipeline import TrainedPerceptionFilter
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
 from anl_ti.world.test_worlds import test_episode_set
-from anl_ti.world.textures import SPLITS
+from anl_ti.world.textures import SPLITS, make_texture_bank
 
 GRID_SIZE = Maze3DConfig().world.grid_size
 TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
@@ -92,13 +92,11 @@ class TrainingEpisodes:
         self.rng = rng
         self.designs = load_maze3d_designs("train").designs
         self.config = Maze3DConfig(landmarks=options.landmarks, textures=TRAINING_SPLIT)
+        self.bank = make_texture_bank(self.config.texture_seed)
 
     def draw(self, count: int) -> EpisodeSet:
-        from anl_ti.world.textures import make_texture_bank
-
         design = self.designs[self.rng.integers(len(self.designs))]
-        bank = make_texture_bank(self.config.texture_seed)
-        world = build_world(design, self.config.world, bank, self.options.landmarks, TRAINING_SPLIT, self.rng)
+        world = build_world(design, self.config.world, self.bank, self.options.landmarks, TRAINING_SPLIT, self.rng)
         starts = np.array([[*position, orientation] for position, orientation in
                            (random_start(world, self.config.agent_radius, self.rng) for _ in range(count))])
         seed = int(self.rng.integers(np.iinfo(np.int64).max))
