@@ -382,15 +382,18 @@ def _training_reporter():
               help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per training maze (default 5)")
+@click.option("--perception", type=click.Choice(["render", "learned", "hog"]), default=None,
+              help="maze3d: what the policy sees through: render (the views at every state of the known map; "
+                   "default), learned (the CNN, trained end to end), hog")
 @click.option("--init-perception", type=str, default=None,
               help="maze3d: start the perceptual CNN from this file (a warm start, or another Maze3D checkpoint)")
 @click.option("--warmup-minutes", type=_FiniteFloat(0, limits.MINUTES_MAX), default=None,
-              help="maze3d: minutes of the supervised warm start of the perceptual CNN before A3C, counted in the "
-                   "budget (default 40 of the 180, 0 with --init-perception)")
+              help="maze3d, --perception learned: minutes of the supervised warm start of the CNN before A3C, "
+                   "counted in the budget (default 40 of the 180, 0 with --init-perception)")
 @click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
               help="worker processes")
 @click.option("--envs", "envs_per_worker", type=POSITIVE, default=None,
-              help="environments per worker in A3C (default 32 in maze2d, 8 in maze3d, sharing one world per rollout; "
+              help="environments per worker in A3C (default 32; maze3d: sharing one world per episode; "
                    "imitation rolls out --teacher-envs)")
 @click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (maze3d: default 180)")
 @click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
@@ -411,7 +414,7 @@ def _training_reporter():
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, landmarks, init_perception, warmup_minutes, workers, envs_per_worker, minutes, steps,
+def train(env, size, episode_length, landmarks, perception, init_perception, warmup_minutes, workers, envs_per_worker, minutes, steps,
           learning_rate, teacher, teacher_minutes, teacher_envs, bf16, eval_every_seconds, validation_episodes, output,
           resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
@@ -419,7 +422,7 @@ def train(env, size, episode_length, landmarks, init_perception, warmup_minutes,
 
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
-        init_perception=init_perception, warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes,
+        perception=perception, init_perception=init_perception, warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes,
         steps=steps, learning_rate=learning_rate, teacher=teacher, teacher_minutes=teacher_minutes,
         teacher_envs=teacher_envs, bf16=bf16, eval_every_seconds=eval_every_seconds,
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,

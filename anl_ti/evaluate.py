@@ -196,21 +196,24 @@ def eval_request(
         return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
                            method, checkpoint=checkpoint, **rest)
     from anl_ti.envs.maze3d_spec import GRID_SIZE
-    from anl_ti.models.checkpoint import maze3d_checkpoint_path
+    from anl_ti.models.checkpoint import checkpoint_perception, maze3d_checkpoint_path
 
     if size not in (None, GRID_SIZE):
         raise AnlError(f"maze3d worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
     landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
-    perception = perception or ("learned" if method == "anl" else "hog")
-    if method == "anl" and perception != "learned":
-        raise AnlError("--method anl sees through its own learned perception: drop --perception, or pick a baseline")
     policy_checkpoint = None
     if method == "anl":
         policy_checkpoint = checkpoint or str(maze3d_checkpoint_path(landmarks))
         if checkpoint is None and not Path(policy_checkpoint).is_file():
             raise AnlError(f"no shipped Maze3D checkpoint for {landmarks} landmarks yet; pass --checkpoint FILE, or "
                            "--method markov|aml-fast|aml-slow with --perception hog|render")
-    elif checkpoint is not None and perception != "learned":
+        trained_through = checkpoint_perception(policy_checkpoint)
+        if perception not in (None, trained_through):
+            raise AnlError(f"--method anl sees through the perception its checkpoint was trained with "
+                           f"({trained_through}): drop --perception {perception}, or pick a baseline")
+        perception = trained_through
+    perception = perception or "hog"
+    if method != "anl" and checkpoint is not None and perception != "learned":
         raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
     options = (("landmarks", landmarks), ("textures", "unseen" if unseen_textures else "seen"),
                ("perception", perception))

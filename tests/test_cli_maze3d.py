@@ -54,7 +54,6 @@ def test_the_used_by_form_runs_as_typed_and_names_what_works_without_a_checkpoin
 @pytest.mark.parametrize("args, message", [
     (["eval", "maze2d", "--landmarks", "5"], "for maze3d only"),
     (["eval", "maze3d", "-m", "7", "--method", "markov"], "drop -m"),
-    (["eval", "maze3d", "--method", "anl", "--perception", "hog"], "drop --perception"),
     (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "--perception hog has none"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned"], "needs a checkpoint"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned", "--checkpoint", "missing.pt"], "missing.pt"),

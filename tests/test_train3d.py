@@ -1,12 +1,13 @@
 """Maze3D training through the CLI on tiny budgets: the checkpoint holds policy and perception, the
-gradient reaches the perceptual CNN, eval loads it, resume continues; warm starts and bad files."""
+gradient reaches the perceptual CNN, eval loads it, resume continues; warm starts and bad files;
+a policy trained through the fixed `render` perception holds the policy alone and evaluates through it."""
 import json
 
 import pytest
 import torch
 from click.testing import CliRunner
 
-from anl_ti.models.anl3d import ARCHITECTURE, perception_state
+from anl_ti.models.anl3d import ARCHITECTURE, architecture_for, perception_state
 from anl_ti.models.checkpoint import PERCEPTION_ARCHITECTURE, save_checkpoint
 from anl_ti.models.perception3d import PerceptionCNN
 from cli import main
@@ -22,7 +23,8 @@ def trained(tmp_path_factory):
     cnn = PerceptionCNN()
     save_checkpoint(start, {"env": "maze3d", "architecture": PERCEPTION_ARCHITECTURE, "model": cnn.state_dict()})
     path = folder / "tiny.pt"
-    result = CliRunner().invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "--init-perception", str(start),
+    result = CliRunner().invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "--perception", "learned",
+                                       "--init-perception", str(start),
                                        "-o", str(path), "--json"])
     assert result.exit_code == 0, result.output
     return path, json.loads(result.stdout), cnn.state_dict()
@@ -83,12 +85,14 @@ def test_options_of_the_other_env_are_refused():
 def test_a_warm_start_phase_runs_first_is_logged_and_not_repeated_on_resume(tmp_path):
     path = tmp_path / "warm.pt"
     runner = CliRunner()
-    first = runner.invoke(main, ["train", "maze3d", *TINY, "--warmup-minutes", "0.02", "--steps", "20", "-o", str(path)])
+    first = runner.invoke(main, ["train", "maze3d", *TINY, "--perception", "learned", "--warmup-minutes", "0.02",
+                                   "--steps", "20", "-o", str(path)])
     assert first.exit_code == 0, first.output
     content = torch.load(path, weights_only=True)
     assert content["latest"]["warmed_up"] is True
     phases = [line.split(",")[0] for line in path.with_suffix(".csv").read_text().splitlines()[1:]]
     assert phases[0] == "warmup" and "a3c" in phases
+    # The resumed run keeps the learned perception without being told again.
     resumed = runner.invoke(main, ["train", "maze3d", *TINY, "--warmup-minutes", "0.02", "--steps", "100", "-o",
                                    str(path), "--resume"])
     assert resumed.exit_code == 0, resumed.output
@@ -111,3 +115,24 @@ def test_the_committed_warm_start_loads_and_beats_a_uniform_guess():
     figures = score(model, episodes, 5)
     uniform = -math.log(13_584)
     assert figures["log_posterior"] > uniform + 2.0
+
+
+def test_a_policy_trained_through_render_holds_no_cnn_and_evaluates_through_render(tmp_path):
+    path = tmp_path / "render.pt"
+    runner = CliRunner()
+    trained = runner.invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "-o", str(path), "--json"])
+    assert trained.exit_code == 0, trained.output
+    content = torch.load(path, weights_only=True)
+    assert content["architecture"] == architecture_for("render") != ARCHITECTURE
+    assert content["model"] and not perception_state(content["model"])
+    evaluated = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "-n", "2", "--json"])
+    assert evaluated.exit_code == 0, evaluated.output
+    assert json.loads(evaluated.stdout)["perception"] == "render"
+    mismatch = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "--perception", "hog", "-n", "2"])
+    assert mismatch.exit_code == 2 and "render" in mismatch.output and mismatch.output.count("\n") == 1
+
+
+def test_a_warm_start_is_refused_without_a_cnn(tmp_path):
+    result = CliRunner().invoke(main, ["train", "maze3d", *TINY, "--steps", "10", "--perception", "render",
+                                       "--warmup-minutes", "1", "-o", str(tmp_path / "x.pt")])
+    assert result.exit_code == 2 and "render" in result.output and result.output.count("\n") == 1

@@ -20,9 +20,9 @@ from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import load_maze_set
 from anl_ti.metrics import belief_entropy, maze3d_metrics
-from anl_ti.models.anl3d import ANL3D, ARCHITECTURE
+from anl_ti.models.anl3d import ANL3D, LEARNED, architecture_for
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
-from anl_ti.pipeline import TrainedPerceptionFilter
+from anl_ti.pipeline import PerceptionFilter, TrainedPerceptionFilter
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
 from anl_ti.world.test_worlds import test_episode_set
@@ -114,9 +114,12 @@ def validation_episodes(options: Maze3DOptions, size: int, count: int) -> Episod
     return test_episode_set(TRAINING_SPLIT, options.landmarks, load_maze3d_designs("validation").designs, count)
 
 
-def trained_updater(model: ANL3D) -> TrainedPerceptionFilter:
-    """The model's own perceptual CNN against the memory images, then the 3D filter."""
-    return TrainedPerceptionFilter(build_perception("learned", model=model.perception), Filter3D())
+def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
+    """The model's own perceptual CNN against the memory images, then the 3D filter; a model
+    without a CNN sees through the options' fixed perception."""
+    if model.perception is None:
+        return PerceptionFilter(make_perception(options), Filter3D())
+    return TrainedPerceptionFilter(build_perception(LEARNED, model=model.perception), Filter3D())
 
 
 def make_state_features(options: Maze3DOptions):
@@ -136,9 +139,9 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         load_worlds=functools.partial(file_episodes, options),
         make_perception=functools.partial(make_perception, options),
         make_filter=Filter3D,
-        architecture=ARCHITECTURE,
-        build_policy=ANL3D,
-        make_trained_updater=trained_updater,
+        architecture=architecture_for(options.perception),
+        build_policy=functools.partial(ANL3D, perception=options.perception),
+        make_trained_updater=functools.partial(trained_updater, options),
         metrics=maze3d_metrics,
         reported_metrics=("acc", "acc_within1"),
         training_worlds=functools.partial(training_episodes, options),

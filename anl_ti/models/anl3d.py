@@ -1,11 +1,13 @@
-"""The 3D Active Neural Localization model: the policy and the perceptual CNN, trained together.
+"""The 3D Active Neural Localization model: the policy and the perceptual model it sees through.
 
-A3C updates one set of weights: the policy (anl_ti/models/policy3d.py) and the
-perceptual model (anl_ti/models/perception3d.py) whose likelihoods, through the
-belief update, are the policy's input. `forward` is the policy's, so the model
-is a `Policy` of the pipeline; `perception` is what a learned perception reads
-(`anl_ti.perception.learned.LearnedPerception(model.perception)`). Checkpoints
-hold both under the prefixes `policy.` and `perception.`.
+With the `learned` perception, A3C updates one set of weights: the policy
+(anl_ti/models/policy3d.py) and the perceptual CNN (anl_ti/models/perception3d.py)
+whose likelihoods, through the belief update, are the policy's input; checkpoints
+hold both under the prefixes `policy.` and `perception.` (architecture "anl3d").
+With a fixed perception (`render`: the views at every state of the known map;
+`hog`) the model is the policy alone, `perception` is None, and the architecture
+names the perception ("anl3d-render"), so that a checkpoint says what it sees through.
+`forward` is the policy's, so the model is a `Policy` of the pipeline.
 """
 import torch
 from torch import nn
@@ -13,15 +15,30 @@ from torch import nn
 from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.models.policy3d import Policy3D
 
-ARCHITECTURE = "anl3d"
+ARCHITECTURE = "anl3d"  # the policy and the learned CNN
+LEARNED = "learned"
+FIXED_PERCEPTIONS = ("render", "hog")  # perceptions without weights a policy can be trained through
 PERCEPTION_PREFIX = "perception."
 
 
+def architecture_for(perception: str) -> str:
+    """The checkpoint architecture of an ANL3D model seeing through `perception`."""
+    return ARCHITECTURE if perception == LEARNED else f"{ARCHITECTURE}-{perception}"
+
+
+def perception_of(architecture: str) -> str | None:
+    """The perception an ANL3D architecture sees through; None for another architecture."""
+    for perception in (LEARNED, *FIXED_PERCEPTIONS):
+        if architecture_for(perception) == architecture:
+            return perception
+    return None
+
+
 class ANL3D(nn.Module):
-    def __init__(self, grid_size: int, episode_length: int):
+    def __init__(self, grid_size: int, episode_length: int, perception: str = LEARNED):
         super().__init__()
         self.policy = Policy3D(grid_size, episode_length)
-        self.perception = PerceptionCNN()
+        self.perception = PerceptionCNN() if perception == LEARNED else None
 
     def forward(
         self, belief: torch.Tensor, maps: torch.Tensor, history: torch.Tensor, observation, time_step: torch.Tensor,

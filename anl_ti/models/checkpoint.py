@@ -162,3 +162,15 @@ def load_perception_model(path: str | Path):
         raise AnlError(f"{path}: the perceptual weights do not fit ({str(exc).strip().splitlines()[0]})") from None
     model.eval()
     return model
+
+
+def checkpoint_perception(path: str | Path) -> str:
+    """The perception a Maze3D ANL checkpoint's policy was trained through (learned, render, hog)."""
+    from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_of
+
+    content = read_checkpoint(path)
+    perception = perception_of(content.get("architecture", ""))
+    if content.get("env") != "maze3d" or perception is None:
+        raise AnlError(f"{path}: a {content.get('env')} {content.get('architecture')} checkpoint, "
+                       f"not a maze3d {ANL3D_ARCHITECTURE} one")
+    return perception

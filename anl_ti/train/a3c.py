@@ -37,6 +37,7 @@ from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.fileio import write_together
 from anl_ti.limits import check_output_path
 from anl_ti.methods.anl import PolicyAgent
+from anl_ti.models.anl3d import FIXED_PERCEPTIONS, LEARNED
 from anl_ti.models.checkpoint import (
     check_setting, checkpoint_bytes, load_perception_model, policy_from_state, read_checkpoint,
 )
@@ -274,7 +275,7 @@ class _Run:
         self.shared.share_memory()
 
     def _init_perception(self, path: str) -> None:
-        if not hasattr(self.shared, "perception"):
+        if getattr(self.shared, "perception", None) is None:
             raise AnlError(f"--init-perception: a {self.spec.name} {self.spec.architecture} model has no perceptual CNN")
         self.shared.perception.load_state_dict(load_perception_model(path).state_dict())
 
@@ -467,7 +468,7 @@ def _warmup_phase(run: _Run, validate: _Validator, report) -> None:
     from anl_ti.train.perception_warmup import WarmupConfig, warm_up
 
     config = run.config
-    if not hasattr(run.shared, "perception"):
+    if getattr(run.shared, "perception", None) is None:
         raise AnlError(f"--warmup-minutes: a {run.spec.name} {run.spec.architecture} model has no perceptual CNN")
     training = run.spec.training_worlds(config.size, config.pool_size, config.validation_episodes,
                                         np.random.default_rng(config.seed))
@@ -552,18 +553,23 @@ TRAIN_DEFAULTS = {
                "validation_episodes": 500},
     # One world per rollout (its memory images are the expensive part), validations of 100 episodes
     # every 5 minutes, 3 hours unless told otherwise.
-    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 8, "eval_every_seconds": 300.0,
-               "validation_episodes": 100, "minutes": 180.0, "warmup_minutes": 40.0},
+    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 300.0,
+               "validation_episodes": 100, "minutes": 180.0},
 }
 MAZE3D_DEFAULT_LANDMARKS = 5
+# The perception a Maze3D policy is trained through unless told: the views at every state of the known
+# map (anl_ti/perception/render.py); `learned` trains the CNN end to end, after a warm start of
+# MAZE3D_WARMUP_MINUTES. checkpoints/README.md has both runs' figures.
+MAZE3D_DEFAULT_PERCEPTION = "render"
+MAZE3D_WARMUP_MINUTES = 40.0
 
 
-def train_config(env: str, *, landmarks: int | None = None, init_perception: str | None = None,
-                 output: str | None = None, **given) -> TrainConfig:
+def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
+                 init_perception: str | None = None, output: str | None = None, **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
     not take refused, the default output (maze2d: in the current directory, never the shipped folder;
     maze3d: checkpoints/maze3d-kK.pt, which train() refuses to overwrite without --resume)."""
-    from anl_ti.models.checkpoint import CHECKPOINT_DIR, maze3d_checkpoint_path
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path
 
     if env not in TRAIN_DEFAULTS:
         raise AnlError(f"anl train has no defaults for {env}")
@@ -576,13 +582,23 @@ def train_config(env: str, *, landmarks: int | None = None, init_perception: str
         landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
         if given.get("teacher") is not None:
             raise AnlError("--teacher optimal plans on Maze2D's exact observations; maze3d has none")
-        options = (("landmarks", landmarks),)
         output = output or str(maze3d_checkpoint_path(landmarks))
-        if init_perception is not None and given.get("warmup_minutes") is None:
-            settings["warmup_minutes"] = 0.0  # a given CNN replaces the default warm start
+        if perception is None and given.get("resume") and Path(output).is_file():
+            perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
+        perception = perception or MAZE3D_DEFAULT_PERCEPTION
+        if perception not in (LEARNED, *FIXED_PERCEPTIONS):
+            raise AnlError(f"unknown perception '{perception}' (choose from {LEARNED}, {', '.join(FIXED_PERCEPTIONS)})")
+        options = (("landmarks", landmarks), ("perception", perception))
+        if perception != LEARNED:
+            if init_perception is not None or given.get("warmup_minutes"):
+                raise AnlError(f"--init-perception and --warmup-minutes warm-start the learned CNN; "
+                               f"--perception {perception} has none")
+        elif given.get("warmup_minutes") is None:
+            # A given CNN replaces the default warm start.
+            settings["warmup_minutes"] = 0.0 if init_perception is not None else MAZE3D_WARMUP_MINUTES
     else:
-        if landmarks is not None or init_perception is not None or given.get("warmup_minutes") is not None:
-            raise AnlError(f"--landmarks, --init-perception and --warmup-minutes are for maze3d, not {env}")
+        if any(value is not None for value in (landmarks, perception, init_perception, given.get("warmup_minutes"))):
+            raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d, not {env}")
         options = ()
         if output is None:
             output = f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
