@@ -1,4 +1,5 @@
-"""Histograms of oriented gradients per cell, for B frames in one launch (anl_ti/perception/hog.py).
+"""Histograms of oriented gradients per cell, for B frames in one launch (anl_ti/perception/hog.py),
+and the grey block means of the `render` perception's thumbnails (anl_ti/perception/render.py).
 
 For each frame (the outer, parallel loop) every pixel's grey value gradient
 ([-1, 0, 1] in each direction, 0 on the frame's border rows or columns) votes
@@ -6,6 +7,7 @@ its magnitude into the two unsigned orientation bins nearest its angle, split
 linearly, of the cell the pixel is in. Arrays are flat:
   frames  (N, H, W, 3) uint8 RGB
   cells   (N, rows, cols, bins) float32, rows = H // cell, cols = W // cell
+  pooled  (N, rows, cols) float32, rows = H // pool, cols = W // pool
 """
 import math
 
@@ -57,3 +59,19 @@ def cell_histograms(
                     target = out + ((row // cell) * cols + col // cell) * bins
                     cells[target + lower_bin] += magnitude * (1.0 - upper_share)
                     cells[target + upper_bin] += magnitude * upper_share
+
+
+@ti.kernel
+def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32):
+    """The mean grey value of every pool x pool block of each frame (the blocks that fit)."""
+    rows = height // pool
+    cols = width // pool
+    for n in range(count):
+        base = n * height * width * 3
+        for block in range(rows * cols):
+            top = (block // cols) * pool
+            left = (block % cols) * pool
+            total = 0.0  # a local sum: += on the output would be an atomic add per pixel
+            for k in range(pool * pool):
+                total += grey(frames, base, top + k // pool, left + k % pool, width)
+            pooled[n * rows * cols + block] = total / (pool * pool)

@@ -13,8 +13,10 @@ from anl_ti.perception.hog import hog_descriptors
 from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
+from anl_ti.perception.render import THUMBNAIL_POOL, thumbnails
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
+from kernels.hog import GREY_WEIGHTS
 from reference_hog import reference_hog
 
 # 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
@@ -201,3 +203,14 @@ def test_hog_kernel_equals_the_plain_torch_descriptor(frames):
     flat[:, :, 54:] = 200  # a vertical edge: angles of 0 only
     batch = torch.cat([frames, noise, flat])
     torch.testing.assert_close(hog_descriptors(batch), reference_hog(batch), atol=1e-4, rtol=1e-4)
+
+
+def test_render_thumbnails_match_a_plain_torch_reference(frames):
+    """The Taichi block means against grey (BT.601) pooled by reshape, then mean-centred, unit length."""
+    count, height, width, _ = frames.shape
+    rows, cols = height // THUMBNAIL_POOL, width // THUMBNAIL_POOL
+    grey = frames[:, : rows * THUMBNAIL_POOL, : cols * THUMBNAIL_POOL].double() @ torch.tensor(GREY_WEIGHTS).double()
+    pooled = grey.reshape(count, rows, THUMBNAIL_POOL, cols, THUMBNAIL_POOL).mean(dim=(2, 4)).flatten(1)
+    expected = unit(pooled - pooled.mean(dim=1, keepdim=True)).float()
+    torch.testing.assert_close(thumbnails(frames), expected, atol=1e-5, rtol=0)
+    assert thumbnails(frames[:0]).shape == (0, rows * cols)

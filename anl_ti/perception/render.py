@@ -20,7 +20,7 @@ import torch
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
-from kernels.hog import GREY_WEIGHTS
+from kernels.hog import grey_block_means
 from anl_ti.perception.memory import unit
 
 THUMBNAIL_POOL = 4  # pixels per thumbnail pixel along each axis
@@ -31,11 +31,12 @@ RENDER_SHARPNESS = 25.0
 
 
 def thumbnails(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred grey thumbnails."""
+    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred grey thumbnails; the block means in
+    one Taichi launch (kernels/hog.py), which is what keeps begin() cheap for ~13,600 views."""
     count, height, width, _ = frames.shape
-    rows, cols = height // THUMBNAIL_POOL, width // THUMBNAIL_POOL
-    grey = frames[:, : rows * THUMBNAIL_POOL, : cols * THUMBNAIL_POOL].float() @ torch.tensor(GREY_WEIGHTS)
-    pooled = grey.reshape(count, rows, THUMBNAIL_POOL, cols, THUMBNAIL_POOL).mean(dim=(2, 4)).flatten(1)
+    pooled = torch.empty(count, (height // THUMBNAIL_POOL) * (width // THUMBNAIL_POOL))  # (N, D)
+    if count:
+        grey_block_means(frames.contiguous().view(-1), pooled.view(-1), count, height, width, THUMBNAIL_POOL)
     return unit(pooled - pooled.mean(dim=1, keepdim=True))
 
 
