@@ -397,8 +397,10 @@ def _training_reporter():
                    "imitation rolls out --teacher-envs)")
 @click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (maze3d: default 180)")
 @click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
-@click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=1e-3,
-              show_default=True, help="Adam learning rate")
+@click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=None,
+              help="Adam learning rate (default 0.001; maze3d 0.0003)")
+@click.option("--entropy", "entropy_weight", type=_FiniteFloat(0, limits.ENTROPY_WEIGHT_MAX), default=None,
+              help="weight of the policy's entropy bonus (default 0.01; maze3d 0.05)")
 @click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
 @click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
 @click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
@@ -415,7 +417,8 @@ def _training_reporter():
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, landmarks, perception, init_perception, warmup_minutes, workers, envs_per_worker, minutes, steps,
-          learning_rate, teacher, teacher_minutes, teacher_envs, bf16, eval_every_seconds, validation_episodes, output,
+          learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, bf16, eval_every_seconds,
+          validation_episodes, output,
           resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.train.a3c import train as run_training, train_config
@@ -423,7 +426,7 @@ def train(env, size, episode_length, landmarks, perception, init_perception, war
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
         perception=perception, init_perception=init_perception, warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes,
-        steps=steps, learning_rate=learning_rate, teacher=teacher, teacher_minutes=teacher_minutes,
+        steps=steps, learning_rate=learning_rate, entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
         teacher_envs=teacher_envs, bf16=bf16, eval_every_seconds=eval_every_seconds,
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
     )

@@ -33,6 +33,7 @@ MAX_STATES_MAX = 4 * MAZE_SIZE_MAX * MAZE_SIZE_MAX  # every state of the largest
 WORKERS_MAX = 256
 VALIDATION_MAX = 10_000  # the validation set is generated in Python, twice this many candidates
 LEARNING_RATE_MAX = 1.0
+ENTROPY_WEIGHT_MAX = 10.0  # a bonus this large drowns the returns: the policy stays uniform
 MINUTES_MAX = 1e6
 EVAL_EVERY_MAX_SECONDS = 1e8
 RENDER_BATCH_MAX = 65_536

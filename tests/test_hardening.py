@@ -129,6 +129,8 @@ RANGES = [
     ["train", "maze2d", "--steps", "10", "--lr", "nan"],
     ["train", "maze2d", "--steps", "10", "--lr", "-1"],
     ["train", "maze2d", "--steps", "10", "--lr", "1e30"],
+    ["train", "maze2d", "--steps", "10", "--entropy", "-1"],
+    ["train", "maze2d", "--steps", "10", "--entropy", "inf"],
     ["train", "maze2d", "--steps", "10", "--teacher", "optimal", "--teacher-minutes", "-1"],
     ["train", "maze2d", "--steps", "10", "--teacher", "optimal", "--teacher-minutes", "nan"],
     ["train", "maze2d", "--steps", "10", "--eval-every", "0"],

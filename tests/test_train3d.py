@@ -136,3 +136,14 @@ def test_a_warm_start_is_refused_without_a_cnn(tmp_path):
     result = CliRunner().invoke(main, ["train", "maze3d", *TINY, "--steps", "10", "--perception", "render",
                                        "--warmup-minutes", "1", "-o", str(tmp_path / "x.pt")])
     assert result.exit_code == 2 and "render" in result.output and result.output.count("\n") == 1
+
+
+def test_each_env_kind_has_its_own_step_size_and_entropy_bonus_and_a_given_one_wins():
+    from anl_ti.train.a3c import TrainConfig, train_config
+
+    maze2d, maze3d = train_config("maze2d", steps=10), train_config("maze3d", steps=10)
+    assert (maze2d.learning_rate, maze2d.entropy_weight) == (TrainConfig.learning_rate, TrainConfig.entropy_weight)
+    assert maze3d.learning_rate < maze2d.learning_rate and maze3d.entropy_weight > maze2d.entropy_weight
+    assert maze3d.env_options == (("landmarks", 5), ("perception", "render"))
+    given = train_config("maze3d", steps=10, learning_rate=0.01, entropy_weight=0.2)
+    assert (given.learning_rate, given.entropy_weight) == (0.01, 0.2)
