@@ -236,34 +236,64 @@ def evaluate(env, size, episode_length, method, landmarks, unseen_textures, perc
     _print_result(result, as_json, _format_eval_line(result))
 
 
+TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md"}
+
+
+def _table_line(cell, env: str) -> str:
+    """One cell's progress line on stderr."""
+    if cell.result is None:
+        done = f"skipped: {cell.note}"
+    else:
+        within = f" acc_within1={cell.result['acc_within1']:.3f}" if env == "maze3d" else ""
+        done = f"acc={cell.result['acc']:.3f}{within} time={cell.result['seconds']:.2f}s"
+    if env == "maze3d":
+        return f"{cell.row} textures={cell.textures} landmarks={cell.landmarks} {done}"
+    return f"{cell.method} m={cell.size} l={cell.episode_length} {done}"
+
+
 @main.command()
-@click.argument("env", type=click.Choice(["maze2d"]))
-@click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True, help="episodes per cell")
+@click.argument("env", type=click.Choice(["maze2d", "maze3d"]))
+@click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True,
+              help="episodes per cell (maze3d: AML on 1000 episodes takes hours on 2 cores; "
+                   "a few dozen, or fewer rows, for a quick look)")
 @click.option("--methods", type=str, default=None,
               help="comma-separated rows, each once (default: all this checkout can run)")
+@click.option("--method", "method_names", multiple=True,
+              help="a row (repeatable; after the rows of --methods); maze3d rows are METHOD:PERCEPTION "
+                   "(markov, aml-fast, aml-slow with hog, render, learned; a bare METHOD gives its default rows) or anl")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), multiple=True,
+              help="maze3d: only the columns of these landmark counts (repeatable; default all)")
+@click.option("--textures", type=click.Choice(["seen", "unseen"]), multiple=True,
+              help="maze3d: only the columns of these texture splits (repeatable; default both)")
 @click.option("--seed", type=SEED, default=0, show_default=True)
-@click.option("--out", "output", type=click.Path(dir_okay=False), default="maze2d-table.md", show_default=True,
-              help="Markdown file; the CSV goes beside it")
+@click.option("--out", "output", type=click.Path(dir_okay=False), default=None,
+              show_default="maze2d-table.md, maze3d-table.md", help="Markdown file; the CSV goes beside it")
 @_fails_cleanly
-def table(env, episodes, methods, seed, output):
-    """Every method on every setting, beside the paper's Table 1 (printed, and written as Markdown and CSV)."""
-    from anl_ti.table import (
-        TableConfig, check_methods, check_output, default_methods, format_markdown, run_table, write_table,
-    )
+def table(env, episodes, methods, method_names, landmarks, textures, seed, output):
+    """Every method on every setting, beside the paper's Table 1 (maze2d) or Table 2 (maze3d); printed, and
+    written as Markdown and CSV."""
+    from anl_ti.results_table import check_output
 
-    rows = default_methods() if methods is None else tuple(name.strip() for name in methods.split(",") if name.strip())
-    check_methods(rows)
+    names = None
+    if methods is not None or method_names:
+        names = tuple(name.strip() for name in (methods or "").split(",") if name.strip()) + tuple(method_names)
+    output = output or TABLE_OUTPUTS[env]
+    if env == "maze3d":
+        from anl_ti.table3d import format_markdown, run_table, table_config, write_table
+
+        config = table_config(names, episodes, seed, textures=tuple(textures),
+                              landmarks=tuple(int(count) for count in landmarks))
+    else:
+        if landmarks or textures:
+            flags = ", ".join(flag for flag, given in (("--landmarks", landmarks), ("--textures", textures)) if given)
+            raise AnlError(f"{flags}: for maze3d only, not {env}")
+        from anl_ti.table import TableConfig, check_methods, default_methods, format_markdown, run_table, write_table
+
+        rows = default_methods() if names is None else names
+        check_methods(rows)
+        config = TableConfig(methods=rows, episodes=episodes, seed=seed)
     check_output(output)
-    config = TableConfig(methods=rows, episodes=episodes, seed=seed)
-
-    def report(cell):
-        if cell.result is None:
-            done = f"skipped: {cell.note}"
-        else:
-            done = f"acc={cell.result['acc']:.3f} time={cell.result['seconds']:.2f}s"
-        click.echo(f"{cell.method} m={cell.size} l={cell.episode_length} {done}", err=True)
-
-    cells = run_table(config, report)
+    cells = run_table(config, lambda cell: click.echo(_table_line(cell, env), err=True))
     csv_path = write_table(cells, config, output)
     click.echo(format_markdown(cells, config), nl=False)
     click.echo(f"-> {output}, {csv_path}", err=True)

@@ -1,0 +1,287 @@
+"""`anl table maze3d`: the baselines and ANL on the Maze3D test worlds, beside the paper's Table 2.
+
+A row is a method seen through a perceptual model, named `METHOD:PERCEPTION` (e.g.
+`markov:hog`), or `anl`, the shipped checkpoint of each column, which sees through the
+perception it was trained with. A column is (texture split, landmarks K). Every cell runs
+as `anl eval maze3d --landmarks K [--unseen-textures] --method M --perception P` does
+(`anl_ti.evaluate.eval_request`, `run_eval`). A `learned` row takes its CNN from the
+shipped ANL checkpoint of its K where that one is an `anl3d` model (policy and CNN), else
+from the committed warm start checkpoints/training/maze3d-warmup-perception.pt. The cells,
+the Markdown and the CSV come from anl_ti/results_table.py.
+"""
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from anl_ti import results_table
+from anl_ti.errors import AnlError
+from anl_ti.evaluate import eval_request, run_eval
+from anl_ti.methods.registry import AML_PRESETS_3D
+from anl_ti.models.anl3d import LEARNED
+from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path
+from anl_ti.paper import MAZE2D_LABELS, MAZE3D_LABELS, MAZE3D_SETTINGS, MAZE3D_TABLE
+from anl_ti.perception.registry import PERCEPTIONS
+from anl_ti.world.maze_world import LANDMARK_COUNTS
+from anl_ti.world.test_worlds import TEST_EPISODES
+from anl_ti.world.textures import SPLITS
+
+ENV = "maze3d"
+CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its perception is the checkpoint's
+BASELINES = ("markov", "aml-fast", "aml-slow")
+ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
+DEFAULT_ROWS = (
+    "markov:hog", "markov:render", "markov:learned",
+    "aml-fast:hog", "aml-fast:render", "aml-slow:hog", "aml-slow:render",
+    CHECKPOINT_METHOD,
+)
+# The supervised warm start of the perceptual CNN (checkpoints/README.md): the learned rows' weights
+# where no shipped checkpoint holds a CNN.
+WARM_START = CHECKPOINT_DIR / "training" / "maze3d-warmup-perception.pt"
+WARM_START_NOTE = "the supervised warm start: no shipped checkpoint of these K holds a CNN"
+SHIPPED_NOTE = "the shipped ANL model, policy and CNN"
+PERCEPTION_LABELS = {"hog": "hog", "render": "render", LEARNED: "learned CNN"}
+WITHIN_ONE = ("acc_within1", "within 1")
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    rows: tuple[str, ...] = DEFAULT_ROWS
+    episodes: int = TEST_EPISODES
+    seed: int = 0
+    settings: tuple[tuple[str, int], ...] = MAZE3D_SETTINGS
+
+
+@dataclass(frozen=True)
+class Cell(results_table.Cell):
+    """A Maze3D cell: the row is METHOD:PERCEPTION (or anl), the column (texture split, landmarks)."""
+
+    @property
+    def method(self) -> str:
+        return parse_row(self.row)[0]
+
+    @property
+    def textures(self) -> str:
+        return self.column[0]
+
+    @property
+    def landmarks(self) -> int:
+        return self.column[1]
+
+
+def parse_row(row: str) -> tuple[str, str | None]:
+    """(method, perception) of a row name; the perception of `anl` is its checkpoint's (None here)."""
+    if row == CHECKPOINT_METHOD:
+        return row, None
+    method, separator, perception = row.partition(ROW_SEPARATOR)
+    if row.startswith(CHECKPOINT_METHOD + ROW_SEPARATOR):
+        raise AnlError(f"row '{row}': anl sees through the perception its checkpoint was trained with; "
+                       f"give '{CHECKPOINT_METHOD}'")
+    if not separator or method not in BASELINES or perception not in PERCEPTIONS:
+        raise AnlError(f"unknown row '{row}' (choose METHOD{ROW_SEPARATOR}PERCEPTION with METHOD one of "
+                       f"{', '.join(BASELINES)} and PERCEPTION one of {', '.join(PERCEPTIONS)}, a bare METHOD "
+                       f"for its rows, or {CHECKPOINT_METHOD})")
+    return method, perception
+
+
+def expand_rows(names: tuple[str, ...]) -> tuple[str, ...]:
+    """The rows asked: a bare baseline name stands for its default rows (e.g. markov: hog, render, learned)."""
+    rows = []
+    for name in names:
+        if name in BASELINES:
+            rows += [row for row in DEFAULT_ROWS if parse_row(row)[0] == name]
+        else:
+            parse_row(name)
+            rows.append(name)
+    return tuple(rows)
+
+
+def check_rows(rows: tuple[str, ...]) -> None:
+    if not rows:
+        raise AnlError("no rows given")
+    for row in rows:
+        parse_row(row)
+    repeated = [row for k, row in enumerate(rows) if row in rows[:k]]
+    if repeated:
+        raise AnlError(f"row '{repeated[0]}' is given twice; each row once")
+
+
+def select_settings(textures: tuple[str, ...] = (), landmarks: tuple[int, ...] = ()) -> tuple[tuple[str, int], ...]:
+    """The paper's columns, only those of the texture splits and landmark counts given (all where none)."""
+    unknown_split = [split for split in textures if split not in SPLITS]
+    if unknown_split:
+        raise AnlError(f"unknown texture split '{unknown_split[0]}' (choose from {', '.join(SPLITS)})")
+    unknown_count = [count for count in landmarks if count not in LANDMARK_COUNTS]
+    if unknown_count:
+        raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {unknown_count[0]}")
+    return tuple((split, count) for split, count in MAZE3D_SETTINGS
+                 if (not textures or split in textures) and (not landmarks or count in landmarks))
+
+
+def table_config(names: tuple[str, ...] | None = None, episodes: int = TEST_EPISODES, seed: int = 0,
+                 textures: tuple[str, ...] = (), landmarks: tuple[int, ...] = ()) -> TableConfig:
+    """The table `anl table maze3d` asks for (names None: the default rows), checked before any work."""
+    rows = DEFAULT_ROWS if names is None else expand_rows(names)
+    check_rows(rows)
+    if not 1 <= episodes <= TEST_EPISODES:
+        raise AnlError(f"episodes must be between 1 and {TEST_EPISODES} (the test set's size), got {episodes}")
+    return TableConfig(rows=rows, episodes=episodes, seed=seed, settings=select_settings(textures, landmarks))
+
+
+def learned_weights(landmarks: int) -> Path | None:
+    """Where a learned row's CNN comes from: the shipped checkpoint of K where it holds one (anl3d),
+    else the committed warm start; None when neither is there."""
+    shipped = maze3d_checkpoint_path(landmarks)
+    if shipped.is_file() and checkpoint_perception(shipped) == LEARNED:
+        return shipped
+    return WARM_START if WARM_START.is_file() else None
+
+
+def shown_path(path: Path) -> str:
+    """A checkpoint's path as the notes name it: from the repository root where it is inside."""
+    try:
+        return str(Path(path).resolve().relative_to(CHECKPOINT_DIR.parent))
+    except ValueError:
+        return str(path)
+
+
+def _counts(columns: list[int]) -> str:
+    return "K = " + ", ".join(str(count) for count in dict.fromkeys(columns))
+
+
+class Maze3DLayout(results_table.TableLayout):
+    cell_type = Cell
+    title = "Maze3D: this project beside the paper"
+    extras = (WITHIN_ONE,)
+    key_fields = ("method", "perception", "landmarks", "textures")
+    result_fields = ("episodes", "acc", "acc_within1", "mean_entropy_final", "seconds", "steps_per_second",
+                     "perception_weights")
+
+    def __init__(self, config: TableConfig):
+        self.config = config
+
+    @property
+    def rows(self) -> tuple[str, ...]:
+        return self.config.rows
+
+    @property
+    def columns(self) -> tuple[tuple[str, int], ...]:
+        return self.config.settings
+
+    def intro(self) -> str:
+        return (
+            "Each cell, in bold: accuracy (the final belief's most likely state is the agent's cell and orientation), "
+            "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
+            f"{self.config.episodes} episodes on the 20 fixed test worlds of the column (seed {self.config.seed}); "
+            "after it, in brackets, the paper's Table 2 (accuracy; seconds per 1000 episodes). Columns: the test "
+            "worlds' textures (seen: the training split; unseen: held out), landmarks K. Seconds are wall-clock on "
+            f"{os.cpu_count()} CPU cores that other jobs may share (load average {os.getloadavg()[0]:.1f} when the "
+            "table was written)."
+        )
+
+    def column_header(self, column: tuple[str, int]) -> str:
+        return f"{column[0]}, K = {column[1]}"
+
+    def row_label(self, row: str) -> str:
+        method, perception = parse_row(row)
+        label = MAZE2D_LABELS[method]
+        return label if perception is None else f"{label}, {PERCEPTION_LABELS[perception]}"
+
+    def paper(self, row: str, column: tuple[str, int]) -> tuple[float, float] | None:
+        return MAZE3D_TABLE.get(parse_row(row)[0], {}).get(column)
+
+    def skip_reason(self, row: str, column: tuple[str, int]) -> str | None:
+        method, perception = parse_row(row)
+        landmarks = column[1]
+        if method == CHECKPOINT_METHOD:
+            path = maze3d_checkpoint_path(landmarks)
+            return None if path.is_file() else f"no checkpoint {path.parent.name}/{path.name}"
+        if perception == LEARNED and learned_weights(landmarks) is None:
+            return (f"no perceptual weights for K = {landmarks} (neither an {LEARNED} "
+                    f"{shown_path(maze3d_checkpoint_path(landmarks))} nor {shown_path(WARM_START)})")
+        return None
+
+    def evaluate(self, row: str, column: tuple[str, int]) -> dict:
+        method, perception = parse_row(row)
+        textures, landmarks = column
+        checkpoint, weights = None, None
+        if method == CHECKPOINT_METHOD:
+            checkpoint = maze3d_checkpoint_path(landmarks)
+            weights = checkpoint if checkpoint_perception(checkpoint) == LEARNED else None
+        elif perception == LEARNED:
+            checkpoint = weights = learned_weights(landmarks)
+        request = eval_request(
+            ENV, None, None, method, landmarks=landmarks, unseen_textures=textures == "unseen", perception=perception,
+            checkpoint=None if checkpoint is None else str(checkpoint), episodes=self.config.episodes,
+            seed=self.config.seed,
+        )
+        return {**run_eval(request), "perception_weights": "" if weights is None else shown_path(weights)}
+
+    def key_values(self, cell: Cell) -> tuple:
+        perception = parse_row(cell.row)[1] or (cell.result or {}).get("perception", "")
+        return (cell.method, perception, cell.landmarks, cell.textures)
+
+    def notes(self, cells: list[Cell]) -> list[str]:
+        rows = list(dict.fromkeys(cell.row for cell in cells))
+        methods = {parse_row(row)[0] for row in rows}
+        notes = [
+            "Perceptual models. `hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
+            "against the memory images' (anl_ti/perception/hog.py). `render`: the views rendered at every free "
+            "state of the known map, compared with the frame pixel by pixel (anl_ti/perception/render.py): what a "
+            "perfect map of the textures gives, a bound on what one view tells. `learned`: the perceptual CNN of "
+            "anl_ti/models/perception3d.py against the memory images.",
+            f"The paper's {MAZE3D_LABELS['markov']} and AML rows perceive through ImageNet ResNet-18 features; no "
+            "ImageNet weights can be downloaded here, so `hog` stands in for them (and `render` bounds what any "
+            "features could give); in brackets beside our baselines are the paper's ResNet-18 figures.",
+        ]
+        notes += [_weights_note(row, [cell for cell in cells if cell.row == row])
+                  for row in rows if parse_row(row)[1] == LEARNED]
+        if methods & {"aml-fast", "aml-slow"}:
+            fast, slow = AML_PRESETS_3D["aml-fast"], AML_PRESETS_3D["aml-slow"]
+            notes.append(f"AML (Fast): n_l = {fast.lookahead}, n_g = {fast.greedy}, n_m = {fast.max_states}; "
+                         f"AML (Slow): n_l = {slow.lookahead}, n_g = {slow.greedy}, n_m = {slow.max_states}, "
+                         "the paper's 3D settings.")
+        if CHECKPOINT_METHOD in methods:
+            notes.append(_anl_note([cell for cell in cells if cell.row == CHECKPOINT_METHOD]))
+        return notes
+
+
+def _by_landmarks(cells: list[Cell], key: str) -> dict[str, list[int]]:
+    """The landmark counts of the cells that ran, grouped by a field of their result."""
+    groups: dict[str, list[int]] = {}
+    for cell in cells:
+        if cell.result is not None:
+            groups.setdefault(cell.result[key], []).append(cell.landmarks)
+    return groups
+
+
+def _weights_note(row: str, cells: list[Cell]) -> str:
+    sources = _by_landmarks(cells, "perception_weights")
+    if not sources:
+        return f"`{row}`: no cell ran."
+    warm_start = shown_path(WARM_START)
+    parts = [f"{path} ({WARM_START_NOTE if path == warm_start else SHIPPED_NOTE}) for {_counts(counts)}"
+             for path, counts in sources.items()]
+    return f"`{row}`: the CNN's weights from " + "; ".join(parts) + "."
+
+
+def _anl_note(cells: list[Cell]) -> str:
+    through = "; ".join(f"`{perception}` for {_counts(counts)}"
+                        for perception, counts in _by_landmarks(cells, "perception").items())
+    return ("`anl`: the shipped checkpoints/maze3d-kK.pt of each column, its policy seeing through the "
+            f"perception it was trained with{': ' + through if through else ''}.")
+
+
+def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None) -> list[Cell]:
+    """Evaluate every row on every column, in row order; `report` sees each cell when done."""
+    check_rows(config.rows)
+    return results_table.run_table(Maze3DLayout(config), report)
+
+
+def format_markdown(cells: list[Cell], config: TableConfig) -> str:
+    return results_table.format_markdown(Maze3DLayout(config), cells)
+
+
+def write_table(cells: list[Cell], config: TableConfig, markdown_path: str | Path) -> Path:
+    """Write the Markdown table and its CSV beside it, both whole or neither; returns the CSV's path."""
+    return results_table.write_table(Maze3DLayout(config), cells, markdown_path)
