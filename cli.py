@@ -532,6 +532,35 @@ def bench_filter3d(batches, as_json):
     _print_result(result, as_json, _format_filter3d_bench(result))
 
 
+def _format_eval3d_bench(result: dict) -> str:
+    return "\n".join(
+        f"eval3d {result['method']} {row['perception']} K={result['landmarks']} {result['episodes']} episodes in "
+        f"{result['worlds']} worlds: batched B={row['batched']['batch']} {row['batched']['episodes_per_second']:.2f} "
+        f"episodes/s, loop B={row['loop']['batch']} {row['loop']['episodes_per_second']:.2f} episodes/s, "
+        f"x{row['ratio']:.1f} (acc {row['batched']['acc']:.3f} / {row['loop']['acc']:.3f}; {result['threads']} threads)"
+        for row in result["eval3d"]
+    )
+
+
+@bench.command(name="eval3d")
+@click.option("--perception", "perceptions", type=click.Choice(["hog", "render", "learned"]), multiple=True,
+              help="perceptual model (repeatable; default hog, render; learned: the committed warm start's CNN)")
+@click.option("--worlds", type=POSITIVE, default=2, show_default=True, help="test worlds the episodes run in (at most 20)")
+@click.option("--episodes-per-world", type=POSITIVE, default=3, show_default=True,
+              help="the first episodes of each world (at most 50)")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default="10", show_default=True)
+@click.option("--method", type=click.Choice(["markov", "aml-fast", "aml-slow"]), default="markov", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_eval3d(perceptions, worlds, episodes_per_world, landmarks, method, as_json):
+    """Maze3D evaluation episodes/s: B environments at once against one at a time, on the same episodes."""
+    from anl_ti.bench.eval3d import DEFAULT_PERCEPTIONS, Eval3DBenchConfig, bench_eval3d as run_bench
+
+    result = run_bench(Eval3DBenchConfig(perceptions=tuple(perceptions) or DEFAULT_PERCEPTIONS, worlds=worlds,
+                                         episodes_per_world=episodes_per_world, landmarks=int(landmarks), method=method))
+    _print_result(result, as_json, _format_eval3d_bench(result))
+
+
 def _format_render_bench(result: dict) -> str:
     return "\n".join(
         f"render B={row['batch']}: taichi {row['taichi_frames_per_second']:.0f} frames/s, "
