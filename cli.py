@@ -554,10 +554,12 @@ def _format_eval3d_bench(result: dict) -> str:
 @_fails_cleanly
 def bench_eval3d(perceptions, worlds, episodes_per_world, landmarks, method, as_json):
     """Maze3D evaluation episodes/s: B environments at once against one at a time, on the same episodes."""
-    from anl_ti.bench.eval3d import DEFAULT_PERCEPTIONS, Eval3DBenchConfig, bench_eval3d as run_bench
+    from anl_ti.bench.eval3d import DEFAULT_PERCEPTIONS, Eval3DBenchConfig, bench_eval3d as run_bench, check_config
 
-    result = run_bench(Eval3DBenchConfig(perceptions=tuple(perceptions) or DEFAULT_PERCEPTIONS, worlds=worlds,
-                                         episodes_per_world=episodes_per_world, landmarks=int(landmarks), method=method))
+    config = Eval3DBenchConfig(perceptions=tuple(perceptions) or DEFAULT_PERCEPTIONS, worlds=worlds,
+                               episodes_per_world=episodes_per_world, landmarks=int(landmarks), method=method)
+    check_config(config)
+    result = run_bench(config)
     _print_result(result, as_json, _format_eval3d_bench(result))
 
 

@@ -105,6 +105,10 @@ RANGES = [
     ["table", "maze2d", "-n", "1001", "--methods", "markov", "--out", "t.md"],
     ["table", "maze2d", "--seed", "-1", "--methods", "markov", "--out", "t.md"],
     ["table", "maze2d", "--seed", SEED_2_64, "--methods", "markov", "--out", "t.md"],
+    ["table", "maze3d", "-n", "0", "--method", "markov:hog", "--out", "t.md"],
+    ["table", "maze3d", "-n", "1001", "--method", "markov:hog", "--out", "t.md"],
+    ["table", "maze3d", "--landmarks", "3", "--method", "markov:hog", "--out", "t.md"],
+    ["table", "maze3d", "--seed", "-1", "--method", "markov:hog", "--out", "t.md"],
     # render
     ["render", "maze3d", "--seed", "-1", "-o", "x.png"],
     ["render", "maze3d", "--seed", SEED_TOO_BIG, "-o", "x.png"],
@@ -152,6 +156,10 @@ RANGES = [
     ["bench", "optimal", "--setting", "8", "15", "-n", "2"],
     ["bench", "optimal", "-n", "0"],
     ["bench", "optimal", "-n", "5000"],
+    ["bench", "eval3d", "--worlds", "0"],
+    ["bench", "eval3d", "--worlds", "21"],
+    ["bench", "eval3d", "--episodes-per-world", "51"],
+    ["bench", "eval3d", "--landmarks", "3"],
     # click's own usage errors, one line too
     ["mazes", "maze2d"],
     ["eval", "maze3d"],
@@ -167,6 +175,7 @@ def _no_work(*args, **kwargs):
 @pytest.fixture
 def no_work(monkeypatch):
     """Every command's work replaced by a failure: a refusal must come before it."""
+    import anl_ti.bench.eval3d as bench_eval3d
     import anl_ti.bench.filter as bench_filter
     import anl_ti.bench.optimal as bench_optimal
     import anl_ti.bench.render as bench_render
@@ -174,9 +183,11 @@ def no_work(monkeypatch):
     import anl_ti.maze as maze
     import anl_ti.render.sheet as sheet
     import anl_ti.table as table
+    import anl_ti.table3d as table3d
     import anl_ti.train.a3c as a3c
 
     for module, name in ((maze, "generate_maze_set"), (evaluate, "evaluate"), (table, "run_table"),
+                         (table3d, "run_table"), (bench_eval3d, "bench_eval3d"),
                          (sheet, "render_sheet"), (a3c, "_workers_phase"), (a3c, "_Validator"),
                          (bench_filter, "bench_filter"), (bench_render, "bench_render"), (bench_optimal, "warm_up")):
         monkeypatch.setattr(module, name, _no_work)
