@@ -13,7 +13,7 @@ from anl_ti.perception.hog import hog_descriptors
 from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
-from anl_ti.perception.render import THUMBNAIL_POOL, thumbnails
+from anl_ti.perception.render import CELL_CENTRE, CELL_POINTS, THUMBNAIL_POOL, thumbnails
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
 from kernels.hog import GREY_WEIGHTS
@@ -121,17 +121,39 @@ def test_gradients_reach_the_cnn_through_frames_and_memory_images(env, frames):
         assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
 
 
-def test_render_finds_a_state_from_its_own_view(env):
-    perception = build_perception("render")
+@pytest.mark.parametrize("points", [CELL_CENTRE, CELL_POINTS])
+def test_render_finds_a_state_from_its_own_view(env, points):
+    perception = build_perception("render", points=points)
     perception.begin(env)
-    # A frame at the centre of a free cell of each world (no landmarks: other states may see the same view).
+    # A frame from the first point of a free cell of each world (no landmarks: other states may see the same view).
     states = [(*map(int, np.argwhere(env.scenes.occupancy[b] == 0)[5 + 7 * b]), b + 2) for b in range(BATCH)]
-    poses = env._render_poses(np.array([[r + 0.5, c + 0.5] for r, c, _ in states]), np.array([o for *_, o in states]))
+    offset = np.asarray(points[0])
+    poses = env._render_poses(np.array([[r, c] + offset for r, c, _ in states]), np.array([o for *_, o in states]))
     frames = torch.from_numpy(env.renderer.render(poses, env.scenes))
     likelihood = perception.likelihood(frames, env)
     for b, (row, col, orientation) in enumerate(states):
-        assert likelihood[b, orientation, row, col] == pytest.approx(1.0, abs=1e-4)
+        # One of the state's V points is the frame's own view (exp(k (1 - 1)) = 1); the others see less.
+        assert 1.0 / len(points) - 1e-4 <= likelihood[b, orientation, row, col] <= 1.0 + 1e-4
         assert likelihood[b, orientation, row, col] == likelihood[b].max()
+    if points == CELL_CENTRE:
+        assert likelihood[torch.arange(BATCH), [s[2] for s in states], [s[0] for s in states],
+                          [s[1] for s in states]] == pytest.approx(1.0, abs=1e-4)
+
+
+def test_render_renders_a_world_once_for_consecutive_episodes_in_it(env, monkeypatch):
+    import anl_ti.perception.render as render
+
+    perception = build_perception("render", points=CELL_CENTRE)
+    calls = []
+    original = render.state_views
+    monkeypatch.setattr(render, "state_views", lambda *args: calls.append(1) or original(*args))
+    perception.begin(env)
+    perception.begin(env)
+    assert len(calls) == 1
+    fresh = Maze3D(TINY, BATCH)
+    fresh.reset(seed=4)
+    perception.begin(fresh)
+    assert len(calls) == 2
 
 
 def test_hog_peaks_at_a_memory_image_of_the_same_view(env):

@@ -82,10 +82,16 @@ def make_perception(options: Maze3DOptions):
     return build_perception(options.perception)
 
 
+# Training draws in one world before the next is built: a fixed perception (`render`) renders
+# its views of a world once, which costs about as much as one episode of 32 environments.
+EPISODES_PER_WORLD = 4
+
+
 class TrainingEpisodes:
-    """Training draws: each draw is `count` episodes in ONE fresh world (a training design,
-    textures and landmarks re-drawn from the seen split), so that the memory images and
-    their features are computed once per draw; random starts; the noise seed drawn too."""
+    """Training draws: each draw is `count` episodes in ONE world (a training design, textures
+    and landmarks re-drawn from the seen split), so that the memory images and their features
+    are computed once per draw; a world serves EPISODES_PER_WORLD draws; random starts; the
+    noise seed drawn too."""
 
     def __init__(self, options: Maze3DOptions, rng: np.random.Generator):
         self.options = options
@@ -93,10 +99,17 @@ class TrainingEpisodes:
         self.designs = load_maze3d_designs("train").designs
         self.config = Maze3DConfig(landmarks=options.landmarks, textures=TRAINING_SPLIT)
         self.bank = make_texture_bank(self.config.texture_seed)
+        self.world = None
+        self.draws_in_world = 0
 
     def draw(self, count: int) -> EpisodeSet:
-        design = self.designs[self.rng.integers(len(self.designs))]
-        world = build_world(design, self.config.world, self.bank, self.options.landmarks, TRAINING_SPLIT, self.rng)
+        if self.world is None or self.draws_in_world == EPISODES_PER_WORLD:
+            design = self.designs[self.rng.integers(len(self.designs))]
+            self.world = build_world(design, self.config.world, self.bank, self.options.landmarks, TRAINING_SPLIT,
+                                     self.rng)
+            self.draws_in_world = 0
+        self.draws_in_world += 1
+        world = self.world
         starts = np.array([[*position, orientation] for position, orientation in
                            (random_start(world, self.config.agent_radius, self.rng) for _ in range(count))])
         seed = int(self.rng.integers(np.iinfo(np.int64).max))

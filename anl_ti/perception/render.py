@@ -1,18 +1,23 @@
-"""`render`: a model-based reference: the view rendered at every free state, compared pixel by pixel.
+"""`render`: a model-based reference: the views rendered at every free state, compared pixel by pixel.
 
-begin(env) renders the frame at the centre of every free cell in all 4 orientations
-(about 13,600 frames on a 70 x 70 Maze3D world) with the env's own ray caster, and keeps
-each as a small grey thumbnail: 4 x 4-pixel means of the luma (60 x 108 -> 15 x 27),
-mean-centred and scaled to unit length. likelihood(frames, env) makes the same thumbnail
-of each frame and takes its cosine (the pixels' correlation) with every state's, one
-batched matrix product, mapped to exp(k (cos - 1)) with a fixed k: a likelihood at every
-state directly, no memory grid, no interpolation. It is what a perfect map of the
-textures gives, so it bounds what a perceptual model can reach from one view.
+begin(env) renders, with the env's own ray caster, the frames of every free cell in all 4
+orientations at the 4 points (0.25 | 0.75, 0.25 | 0.75) of the cell (about 54,000 frames on
+a 70 x 70 Maze3D world), and keeps each as a small grey thumbnail: 4 x 4-pixel means of the
+luma (60 x 108 -> 15 x 27), mean-centred and scaled to unit length. likelihood(frames, env)
+makes the same thumbnail of each frame, takes its cosine (the pixels' correlation) with
+every view, one batched matrix product, maps it to exp(k (cos - 1)) with a fixed k, and
+averages the 4 points of each state: the likelihood of a pose uniform in the cell, at
+every state directly, no memory grid, no interpolation.
 
-Memory: 405 floats per state, about 22 MB per world; rendering runs in chunks of
+Why 4 points and not the centre alone: the agent stands anywhere in its cell, and a view
+changes fast with position; near a cell's edge it resembles the neighbour's centre view more
+than its own, so centre views alone put the argmax a cell off (Markov 0.74, within one cell
+0.85, on 100 validation episodes), 4 points per cell mostly do not (0.89, 0.98).
+
+Memory: 405 floats per view, about 88 MB per world; rendering runs in chunks of
 RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -28,6 +33,8 @@ RENDER_CHUNK = 16384  # frames per render launch (about 320 MB of 60 x 108 RGB)
 POOL_CHUNK = 2048
 # k of exp(k (cos - 1)): near the best mean log posterior of 10, 20, 30, 40 in anl_ti/bench/perception.py.
 RENDER_SHARPNESS = 25.0
+CELL_CENTRE = ((0.5, 0.5),)  # where in its cell a state is seen from: (row, col) offsets
+CELL_POINTS = ((0.25, 0.25), (0.25, 0.75), (0.75, 0.25), (0.75, 0.75))  # a 2 x 2 grid of the cell
 
 
 def thumbnails(frames: torch.Tensor) -> torch.Tensor:
@@ -44,15 +51,16 @@ def thumbnails(frames: torch.Tensor) -> torch.Tensor:
 class StateViews:
     """A description of the view at every free state of each distinct world of a batch."""
 
-    views: torch.Tensor  # (U, R + 1, D): row r of world u; the last row is zero (no state)
+    views: torch.Tensor  # (U, V, R + 1, D): row r of world u seen from point v; the last row is zero (no state)
     state: torch.Tensor  # (U, R) int64 flat state o * H * W + row * W + col of each row; S (spare) on padding
     row: torch.Tensor  # (U, S) int64 the row of every flat state; R (the zero row) on walls
     world: torch.Tensor  # (B,) int64 world of each environment
 
 
-def state_views(env, describe) -> StateViews:
-    """Render the centre of every free cell in all 4 orientations, once per distinct world, and
-    describe each frame: `describe(frames (N, h, w, 3) uint8) -> (N, D)`."""
+def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
+    """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
+    the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
+    uint8) -> (N, D)`."""
     representatives, world = unique_worlds(env)
     occupancy = env_occupancy(env)[representatives]  # (U, H, W)
     _, height, width = occupancy.shape
@@ -66,18 +74,21 @@ def state_views(env, describe) -> StateViews:
         cells = np.repeat(cells, NUM_ORIENTATIONS, axis=0)  # (4 F, 2): each cell in 4 orientations
         orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
         state[u, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
-        parts = []
-        for start in range(0, len(cells), RENDER_CHUNK):
-            stop = min(start + RENDER_CHUNK, len(cells))
-            poses = env._render_poses(cells[start:stop] + 0.5, orientations[start:stop])
-            frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
-            env.renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
-            parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
-        described.append(torch.cat(parts))
-    views = torch.zeros(len(free), per_world + 1, described[0].shape[1])
+        from_points = []
+        for point in points:
+            parts = []
+            for start in range(0, len(cells), RENDER_CHUNK):
+                stop = min(start + RENDER_CHUNK, len(cells))
+                poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
+                frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
+                env.renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
+                parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
+            from_points.append(torch.cat(parts))
+        described.append(torch.stack(from_points))  # (V, 4 F, D)
+    views = torch.zeros(len(free), len(points), per_world + 1, described[0].shape[2])
     row = torch.full((len(free), states + 1), per_world, dtype=torch.int64)
     for u, rows in enumerate(described):
-        views[u, : len(rows)] = rows
+        views[u, :, : rows.shape[1]] = rows
         row[u].scatter_(0, state[u], torch.arange(per_world))
     return StateViews(views, state, row[:, :states].contiguous(), world)
 
@@ -85,13 +96,20 @@ def state_views(env, describe) -> StateViews:
 class RenderPerception(Perception):
     name = "render"
 
-    def __init__(self, sharpness: float = RENDER_SHARPNESS):
+    def __init__(self, sharpness: float = RENDER_SHARPNESS, points=CELL_POINTS):
         self.sharpness = sharpness
+        self.points = points
         self.views: StateViews | None = None
+        self._worlds = None  # the worlds the views were rendered for
 
     def begin(self, env) -> None:
+        # A training worker runs several episodes in one world: its views are rendered once.
+        if self.views is not None and self._worlds is not None and _same_worlds(self._worlds, env.worlds):
+            self.views = replace(self.views, world=unique_worlds(env)[1])
+            return
         with torch.no_grad():
-            self.views = state_views(env, thumbnails)
+            self.views = state_views(env, thumbnails, self.points)
+        self._worlds = list(env.worlds)
 
     def likelihood(self, frames, env) -> torch.Tensor:
         self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
@@ -103,10 +121,17 @@ class RenderPerception(Perception):
             values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
             for world in range(views.views.shape[0]):  # one product per world
                 rows = (views.world == world).nonzero().squeeze(1)
-                values[rows] = similarity_likelihood(seen[rows] @ views.views[world, :-1].T, self.sharpness)
+                cosine = seen[rows] @ views.views[world, :, :-1].flatten(0, 1).T  # (b, V R)
+                likelihood = similarity_likelihood(cosine, self.sharpness).view(len(rows), len(self.points), -1)
+                values[rows] = likelihood.mean(dim=1)  # a pose uniform over the cell's points
             state = views.state[views.world]  # (B, R)
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
             return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
 
     def describe(self, frames: torch.Tensor) -> torch.Tensor:
         return thumbnails(frames)
+
+
+def _same_worlds(first, second) -> bool:
+    """The same world objects in the same order (worlds are rebuilt, never changed in place)."""
+    return len(first) == len(second) and all(a is b for a, b in zip(first, second))

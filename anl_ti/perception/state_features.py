@@ -35,4 +35,4 @@ def state_features(perception, env) -> StateFeatures:
     -> (N, D)` unit rows and `log_likelihood(cosine)`)."""
     with torch.no_grad():
         views = state_views(env, perception.describe)
-    return StateFeatures(views.views, views.row, views.world, perception.log_likelihood)
+    return StateFeatures(views.views[:, 0], views.row, views.world, perception.log_likelihood)  # the centre views
