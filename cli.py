@@ -430,13 +430,13 @@ def _training_reporter():
 @click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=None,
               help="Adam learning rate (default 0.001; maze3d 0.0003)")
 @click.option("--entropy", "entropy_weight", type=_FiniteFloat(0, limits.ENTROPY_WEIGHT_MAX), default=None,
-              help="weight of the policy's entropy bonus (default 0.01; maze3d 0.05)")
+              help="weight of the policy's entropy bonus (default 0.01; maze3d 0.1)")
 @click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
 @click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
 @click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
-              default=None, help="seconds between validations (default 60 in maze2d, 300 in maze3d)")
+              default=None, help="seconds between validations (default 60 in maze2d, 600 in maze3d)")
 @click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
               help="validation episodes (default 500 in maze2d, 100 in maze3d)")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,

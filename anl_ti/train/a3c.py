@@ -556,8 +556,8 @@ TRAIN_DEFAULTS = {
     # Maze3D: a smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the
     # untrained critic's large advantages saturate the policy within minutes on turning in place
     # (it sees four views of one cell: a sharp belief soon, and a local optimum).
-    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 300.0,
-               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.05},
+    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
+               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1},
 }
 MAZE3D_DEFAULT_LANDMARKS = 5
 # The perception a Maze3D policy is trained through unless told: the views at every state of the known
