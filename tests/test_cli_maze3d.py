@@ -44,7 +44,10 @@ def test_aml_with_rendered_views_on_unseen_textures_and_a_maze_file(tmp_path):
     assert result.output.startswith("maze3d landmarks=0 textures=unseen method=aml-fast perception=render episodes=2 ")
 
 
-def test_the_used_by_form_runs_as_typed_and_names_what_works_without_a_checkpoint():
+def test_the_used_by_form_names_what_works_without_a_checkpoint(monkeypatch, tmp_path):
+    import anl_ti.models.checkpoint as checkpoint
+
+    monkeypatch.setattr(checkpoint, "maze3d_checkpoint_path", lambda landmarks: tmp_path / f"maze3d-k{landmarks}.pt")
     result = run("eval", "--unseen-textures")
     assert result.exit_code == 2
     assert result.output.startswith("anl: error:") and result.output.count("\n") == 1

@@ -162,7 +162,7 @@ RANGES = [
     ["bench", "eval3d", "--landmarks", "3"],
     # click's own usage errors, one line too
     ["mazes", "maze2d"],
-    ["eval", "maze3d"],
+    ["eval", "maze3d", "--landmarks", "7"],
     ["nonsense"],
     ["eval", "maze2d", "--no-such-option"],
 ]
