@@ -493,7 +493,8 @@ def _format_filter_bench(result: dict) -> str:
     update = result["belief_update"]
     lines.append(
         f"belief update B={update['batch']} {update['grid']}x{update['grid']}: {update['ns_per_cell']:.2f} ns/cell, "
-        f"torch copy {update['copy_ns_per_cell']:.2f} ns/cell, x{update['ratio_to_copy']:.1f} the floor"
+        f"torch copy {update['copy_ns_per_cell']:.2f} ns/cell, x{update['ratio_to_copy']:.1f} the floor; "
+        f"the env's own step (motion, depth) {update['env_step_ns_per_cell']:.2f} ns/cell"
     )
     return "\n".join(lines)
 

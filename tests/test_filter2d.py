@@ -150,3 +150,12 @@ def test_fused_step_equals_reference_composition(size, open_share):
         assert belief_max[b] == pytest.approx(expected.max(), rel=1e-5)
         assert expected.reshape(-1)[belief_argmax[b]] == pytest.approx(expected.max(), rel=1e-5)
         assert stale[b] == seen
+
+
+def test_the_filter_bench_times_the_update_alone_beside_the_env_step_and_a_copy():
+    from anl_ti.bench.filter import FilterBenchConfig, _belief_update_timing
+
+    timing = _belief_update_timing(FilterBenchConfig(belief_batch=2, belief_grid=9, repeats=3))
+    assert (timing["batch"], timing["grid"]) == (2, 9)
+    for name in ("ns_per_cell", "copy_ns_per_cell", "env_step_ns_per_cell", "ratio_to_copy"):
+        assert timing[name] > 0, name

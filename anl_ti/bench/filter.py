@@ -45,7 +45,9 @@ def _reference_steps_per_second(size: int, length: int, episodes: int, seed: int
 
 
 def _belief_update_timing(config: FilterBenchConfig) -> dict:
-    """Seconds per belief cell of one fused step at B x 70 x 70, and of a torch copy of the same bytes."""
+    """Seconds per belief cell of one fused belief update at B x 70 x 70 (the updater alone, on
+    observations the environment made beforehand), of the environment's own step (motion and depth,
+    the simulator's work, timed apart), and of a torch copy of the belief's bytes."""
     grid, batch = config.belief_grid, config.belief_batch
     rng = np.random.default_rng(config.seed)
     designs = np.full((batch, grid, grid), WALL, dtype=np.uint8)
@@ -60,14 +62,17 @@ def _belief_update_timing(config: FilterBenchConfig) -> dict:
     actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=(config.repeats, batch)).astype(np.int32))
     cells = batch * NUM_ORIENTATIONS * grid * grid
 
-    def step(belief: torch.Tensor, k: int) -> torch.Tensor:
-        observation, _, _ = env.step(actions[k])
-        return updater.step(belief, actions[k], observation, env)
-
-    belief = step(belief, 0)  # compile
+    observations = []
+    start = time.perf_counter()
+    for k in range(config.repeats):
+        observations.append(env.step(actions[k])[0])
+    env_step = (time.perf_counter() - start) / config.repeats
+    # The updater reads the env's true poses only for its peaks; its motion and likelihood come from
+    # the actions and observations, so replaying them after the env has stepped times the filter alone.
+    belief = updater.step(belief, actions[0], observations[0], env)  # compile
     start = time.perf_counter()
     for k in range(1, config.repeats):
-        belief = step(belief, k)
+        belief = updater.step(belief, actions[k], observations[k], env)
     kernel = (time.perf_counter() - start) / (config.repeats - 1)
     source, target = belief, belief.clone()
     target.copy_(source)
@@ -78,7 +83,7 @@ def _belief_update_timing(config: FilterBenchConfig) -> dict:
     return {
         "batch": batch, "grid": grid,
         "ns_per_cell": kernel / cells * 1e9, "copy_ns_per_cell": floor / cells * 1e9,
-        "ratio_to_copy": kernel / floor,
+        "ratio_to_copy": kernel / floor, "env_step_ns_per_cell": env_step / cells * 1e9,
     }
 
 
