@@ -15,6 +15,7 @@ from pathlib import Path
 import click
 
 from anl_ti import limits
+from anl_ti.conventions import LIGHTS
 from anl_ti.datasets import TEST_SET_SIZE
 from anl_ti.envs.registry import ENV_NAMES
 from anl_ti.errors import AnlError
@@ -176,7 +177,15 @@ def mazes(env, size, count, generator, seed, output):
     click.echo(f"{env} m={size} n={count} generator={generator} seed={seed} -> {output}")
 
 
+def _first_person_figures(result: dict) -> str:
+    return (f"method={result['method']} perception={result['perception']} episodes={result['episodes']} "
+            f"acc={result['acc']:.3f} acc_within1={result['acc_within1']:.3f} "
+            f"entropy={result['mean_entropy_final']:.2f} time={result['seconds']:.2f}s")
+
+
 def _format_eval_line(result: dict) -> str:
+    if result["env"] == "office":
+        return f"office lights={result['lights']} {_first_person_figures(result)}"
     if result["env"] == "maze3d":
         return (
             f"maze3d landmarks={result['landmarks']} textures={result['textures']} method={result['method']} "
@@ -202,8 +211,10 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per maze (default 5)")
 @click.option("--unseen-textures", is_flag=True, help="maze3d: every texture of the test worlds from the unseen split")
+@click.option("--lights", type=click.Choice(LIGHTS), default=None,
+              help="office: the test frames lit with the lights on (default) or off; the map is always known lit")
 @click.option("--perception", type=click.Choice(["learned", "hog", "render"]), default=None,
-              help="maze3d: the perceptual model (default: learned for anl, from its checkpoint; hog for the baselines)")
+              help="maze3d, office: the perceptual model (default: the one of the anl checkpoint; hog for the baselines)")
 @click.option("--mazes", "mazes_file", type=str, default=None,
               help="maze file (default: the shipped test set; maze3d: 19x19 designs, textured as the shipped ones)")
 @click.option("--checkpoint", type=str, default=None,
@@ -217,23 +228,56 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
-def evaluate(env, size, episode_length, method, landmarks, unseen_textures, perception, mazes_file, checkpoint,
+def evaluate(env, size, episode_length, method, landmarks, unseen_textures, lights, perception, mazes_file, checkpoint,
              lookahead, greedy, max_states, ties, episodes, seed, as_json):
     """Evaluate a localization method on a maze set (default env: maze3d, as in `anl eval --unseen-textures`)."""
-    from anl_ti.evaluate import eval_request, run_eval
+    from anl_ti.evaluate import eval_request
 
     request = eval_request(
         env, size, episode_length, method, landmarks=None if landmarks is None else int(landmarks),
-        unseen_textures=unseen_textures, perception=perception, checkpoint=checkpoint, worlds_file=mazes_file,
-        episodes=episodes, seed=seed, lookahead=lookahead, greedy=greedy, max_states=max_states, ties=ties,
+        unseen_textures=unseen_textures, lights=lights, perception=perception, checkpoint=checkpoint,
+        worlds_file=mazes_file, episodes=episodes, seed=seed, lookahead=lookahead, greedy=greedy,
+        max_states=max_states, ties=ties,
     )
     memory = limits.eval_bytes(request.size, request.episode_length, episodes)
     if method == "aml":
         memory += limits.aml_plan_bytes(lookahead or 1, max_states or 1, request.size)
-    limits.check_memory(memory, f"eval {env} m={request.size} l={request.episode_length}")
-    with _progress_bar(episodes * request.episode_length, "eval", as_json) as advance:
-        result = run_eval(request, advance)
-    _print_result(result, as_json, _format_eval_line(result))
+    _run_and_print(request, memory, as_json, _format_eval_line)
+
+
+def _run_and_print(request, memory: int, as_json: bool, format_line, heading: dict | None = None) -> None:
+    """Check the memory an evaluation needs, run it with a progress bar, print its result after `heading`."""
+    from anl_ti.evaluate import run_eval
+
+    limits.check_memory(memory, f"eval {request.env} m={request.size} l={request.episode_length}")
+    with _progress_bar(request.episodes * request.episode_length, "eval", as_json) as advance:
+        result = {**(heading or {}), **run_eval(request, advance)}
+    _print_result(result, as_json, format_line(result))
+
+
+def _format_transfer_line(result: dict) -> str:
+    return f"{result['transfer']} lights={result['lights']} checkpoint={result['checkpoint']} " \
+           f"{_first_person_figures(result)}"
+
+
+@main.command()
+@click.argument("transfer", type=click.Choice(["maze3d-to-office"]))
+@click.option("--checkpoint", type=str, default=None,
+              help="a Maze3D ANL checkpoint (default: the shipped checkpoints/maze3d-k10.pt)")
+@click.option("--lights", type=click.Choice(LIGHTS), default="on", show_default=True,
+              help="the office's test frames lit with the lights on or off (its map is always known lit)")
+@click.option("-n", "episodes", type=POSITIVE, default=1000, show_default=True, help="episodes (at most 1000)")
+@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def transfer(transfer, checkpoint, lights, episodes, seed, as_json):
+    """Evaluate a Maze3D ANL checkpoint on the office without fine-tuning."""
+    from anl_ti.evaluate import transfer_request
+
+    request = transfer_request(transfer, checkpoint, lights, episodes=episodes, seed=seed)
+    memory = limits.eval_bytes(request.size, request.episode_length, episodes)
+    _run_and_print(request, memory, as_json, _format_transfer_line,
+                   {"transfer": transfer, "checkpoint": request.checkpoint})
 
 
 TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md"}

@@ -24,6 +24,9 @@ ORIENTATION_STEP = ((0, 1), (-1, 0), (0, -1), (1, 0))
 FREE = 0
 WALL = 1
 
+# A 3D world's lights, as frames are rendered: on (as its map is known) or off.
+LIGHTS = ("on", "off")
+
 # A Maze2D depth of 1: the next cell ahead is a wall, so FORWARD leaves the state in place.
 BLOCKED_AHEAD_DEPTH = 1
 

@@ -182,31 +182,25 @@ MAZE3D_EPISODE_LENGTH = 30
 MAZE3D_DEFAULT_LANDMARKS = 5
 
 
-def eval_request(
-    env: str, size: int | None, episode_length: int | None, method: str, *, landmarks: int | None = None,
-    unseen_textures: bool = False, perception: str | None = None, checkpoint: str | None = None, **rest,
-) -> EvalRequest:
-    """The request `anl eval` makes: each env kind's defaults filled in, options it does not take refused."""
-    if env != "maze3d":
-        given = [name for name, value in (("landmarks", landmarks), ("unseen_textures", unseen_textures),
-                                          ("perception", perception)) if value]
-        if given:
-            flags = ", ".join("--" + name.replace("_", "-") for name in given)
-            raise AnlError(f"{flags}: for maze3d only, not {env}")
-        return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
-                           method, checkpoint=checkpoint, **rest)
-    from anl_ti.envs.maze3d_spec import GRID_SIZE
-    from anl_ti.models.checkpoint import checkpoint_perception, maze3d_checkpoint_path
+FIRST_PERSON_ENVS = ("maze3d", "office")  # the env kinds seen through a perceptual model
+BASELINE_HINT = "--method markov|aml-fast|aml-slow with --perception hog|render"
 
-    if size not in (None, GRID_SIZE):
-        raise AnlError(f"maze3d worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
-    landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
-    policy_checkpoint = None
-    if method == "anl":
-        policy_checkpoint = checkpoint or str(maze3d_checkpoint_path(landmarks))
-        if checkpoint is None and not Path(policy_checkpoint).is_file():
-            raise AnlError(f"no shipped Maze3D checkpoint for {landmarks} landmarks yet; pass --checkpoint FILE, or "
-                           "--method markov|aml-fast|aml-slow with --perception hog|render")
+
+def _refuse_options(env: str, given: dict, allowed_for: str) -> None:
+    """One line naming every option given that `env` does not take."""
+    named = [name for name, value in given.items() if value]
+    if named:
+        flags = ", ".join("--" + name.replace("_", "-") for name in named)
+        raise AnlError(f"{flags}: for {allowed_for} only, not {env}")
+
+
+def _perception_options(method: str, perception: str | None, checkpoint: str | None,
+                        policy_checkpoint: str | None) -> tuple:
+    """(perception, name) pairs of a first-person env: --method anl sees through its checkpoint's perception,
+    a baseline through --perception (default hog), a learned one with the CNN of its checkpoint."""
+    from anl_ti.models.checkpoint import checkpoint_perception
+
+    if policy_checkpoint is not None:
         trained_through = checkpoint_perception(policy_checkpoint)
         if perception not in (None, trained_through):
             raise AnlError(f"--method anl sees through the perception its checkpoint was trained with "
@@ -215,9 +209,65 @@ def eval_request(
     perception = perception or "hog"
     if method != "anl" and checkpoint is not None and perception != "learned":
         raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
-    options = (("landmarks", landmarks), ("textures", "unseen" if unseen_textures else "seen"),
-               ("perception", perception))
+    options = (("perception", perception),)
     if perception == "learned":
         options += (("perception_checkpoint", policy_checkpoint or checkpoint),)
+    return options
+
+
+def eval_request(
+    env: str, size: int | None, episode_length: int | None, method: str, *, landmarks: int | None = None,
+    unseen_textures: bool = False, perception: str | None = None, checkpoint: str | None = None,
+    lights: str | None = None, **rest,
+) -> EvalRequest:
+    """The request `anl eval` makes: each env kind's defaults filled in, options it does not take refused."""
+    if env not in FIRST_PERSON_ENVS:
+        _refuse_options(env, {"landmarks": landmarks, "unseen_textures": unseen_textures}, "maze3d")
+        _refuse_options(env, {"perception": perception}, "maze3d and office")
+        _refuse_options(env, {"lights": lights}, "office")
+        return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
+                           method, checkpoint=checkpoint, **rest)
+    from anl_ti.envs.maze3d_spec import GRID_SIZE
+    from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
+
+    if size not in (None, GRID_SIZE):
+        raise AnlError(f"{env} worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
+    if env == "office":
+        _refuse_options(env, {"landmarks": landmarks, "unseen_textures": unseen_textures}, "maze3d")
+        default_checkpoint = office_checkpoint_path()
+        missing = (f"no office checkpoint at {default_checkpoint} yet; pass --checkpoint FILE (a Maze3D one "
+                   f"transfers: anl transfer maze3d-to-office), or {BASELINE_HINT}")
+        setting = (("lights", lights or "on"),)
+    else:
+        _refuse_options(env, {"lights": lights}, "office")
+        landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
+        default_checkpoint = maze3d_checkpoint_path(landmarks)
+        missing = f"no shipped Maze3D checkpoint for {landmarks} landmarks yet; pass --checkpoint FILE, or {BASELINE_HINT}"
+        setting = (("landmarks", landmarks), ("textures", "unseen" if unseen_textures else "seen"))
+    policy_checkpoint = None
+    if method == "anl":
+        policy_checkpoint = checkpoint or str(default_checkpoint)
+        if checkpoint is None and not Path(policy_checkpoint).is_file():
+            raise AnlError(missing)
+    options = setting + _perception_options(method, perception, checkpoint, policy_checkpoint)
     return EvalRequest(env, GRID_SIZE, episode_length or MAZE3D_EPISODE_LENGTH, method, checkpoint=policy_checkpoint,
                        env_options=options, **rest)
+
+
+TRANSFER_LANDMARKS = 10  # `anl transfer maze3d-to-office` defaults to the shipped K = 10 Maze3D checkpoint
+TRANSFERS = ("maze3d-to-office",)
+
+
+def transfer_request(transfer: str, checkpoint: str | None, lights: str | None = None, **rest) -> EvalRequest:
+    """`anl transfer maze3d-to-office`: a Maze3D ANL checkpoint evaluated on the office, no fine-tuning."""
+    from anl_ti.models.checkpoint import maze3d_checkpoint_path, read_checkpoint
+
+    if transfer not in TRANSFERS:
+        raise AnlError(f"unknown transfer '{transfer}' (choose from {', '.join(TRANSFERS)})")
+    path = checkpoint or str(maze3d_checkpoint_path(TRANSFER_LANDMARKS))
+    if checkpoint is None and not Path(path).is_file():
+        raise AnlError(f"no Maze3D checkpoint at {path}; pass --checkpoint FILE (a maze3d ANL checkpoint)")
+    trained_on = read_checkpoint(path).get("env")
+    if trained_on != "maze3d":
+        raise AnlError(f"{path}: a {trained_on} checkpoint; maze3d-to-office transfers a maze3d one")
+    return eval_request("office", None, None, "anl", checkpoint=path, lights=lights, **rest)

@@ -20,6 +20,12 @@ depend only on (seed, episode id), never on the batch it runs in.
 Memory images are first-person frames at the centre of every free cell whose
 row and column are multiples of `memory_stride`, in all 4 orientations, all
 environments in one render launch (about 1/16 of the states for a stride of 4).
+
+Lights: `scenes` are the worlds as their maps are known, lights on; memory images and
+every view a perceptual model renders of the map come from them. Observations are
+rendered from `observed_scenes`: the same geometry and textures lit as the config's
+`lights` says ("off": each world's `lights_off`, the paper's office test without lights),
+so switching the lights off changes the test frames only.
 """
 import functools
 import math
@@ -28,11 +34,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
-from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, Action
+from anl_ti.conventions import LIGHTS, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS, random_design
-from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, stack_worlds
+from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, relit, stack_worlds
 from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster
 
@@ -57,6 +63,7 @@ class Maze3DConfig:
     step_noise: float = 0.05  # standard deviation of each displacement component, as a share of the step
     agent_radius: float = 0.25  # cells (10 cm)
     memory_stride: int = 4  # memory images at every 4th cell in row and column
+    lights: str = "on"  # observations lit with the worlds' lights on or off (LIGHTS); the map is always lit
 
     def __post_init__(self):
         self.world.validate()
@@ -71,6 +78,8 @@ class Maze3DConfig:
                            f"use design_pool='random' for {self.world.design_size}x{self.world.design_size} designs")
         if not 0 < self.agent_radius < 0.5:
             raise AnlError(f"agent radius must be in (0, 0.5) cells, got {self.agent_radius}")
+        if self.lights not in LIGHTS:
+            raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(LIGHTS)})")
         if self.episode_length < 1 or self.memory_stride < 1:
             raise AnlError("episode length and memory stride must be positive")
 
@@ -192,7 +201,8 @@ class Maze3D:
         self.bank: TextureBank = make_texture_bank(config.texture_seed)
         self.renderer = shared_ray_caster(config.texture_seed, config.camera)
         self.worlds: list[World] = []
-        self.scenes = None
+        self.scenes = None  # the worlds as their maps are known (lights on)
+        self.observed_scenes = None  # what observations are rendered from (the config's lights)
         self.positions = np.zeros((batch_size, 2))  # (B, 2) float64 row, col
         self.orientations = np.zeros(batch_size, dtype=np.int64)  # (B,)
         self.step_count = 0
@@ -235,6 +245,7 @@ class Maze3D:
         scenes = stack_worlds(worlds)
         given_starts = None if starts is None else self._checked_starts(starts, scenes.occupancy)
         self.worlds, self.scenes = worlds, scenes
+        self.observed_scenes = scenes if self.config.lights == "on" else relit(scenes, worlds, self.config.lights)
         self._maps = torch.from_numpy(scenes.occupancy)  # (B, H, W) uint8
         if given_starts is None:
             for b, rng in enumerate(self._rngs):
@@ -309,7 +320,8 @@ class Maze3D:
     def render(self) -> torch.Tensor:
         """(B, H, W, 3) uint8 frames at the current poses."""
         frames = torch.empty(self.batch_size, self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
-        return self.renderer.render(self._render_poses(self.positions, self.orientations), self.scenes, out=frames)
+        poses = self._render_poses(self.positions, self.orientations)
+        return self.renderer.render(poses, self.observed_scenes, out=frames)
 
     def memory_images(self, envs=None) -> MemoryImages:
         """Frames at every `memory_stride`-th free cell centre, 4 orientations, for the given

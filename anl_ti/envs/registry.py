@@ -8,12 +8,14 @@ import importlib
 
 from anl_ti.errors import AnlError
 
-SPEC_MODULES = {"maze2d": "anl_ti.envs.maze2d_spec", "maze3d": "anl_ti.envs.maze3d_spec"}
+SPEC_MODULES = {"maze2d": "anl_ti.envs.maze2d_spec", "maze3d": "anl_ti.envs.maze3d_spec",
+                "office": "anl_ti.envs.office_spec"}
 ENV_NAMES = tuple(SPEC_MODULES)
 
 
 def env_spec(name: str, **options):
-    """The `EnvSpec` registered as `name`. A kind with options (Maze3D: landmarks, textures, perception)
+    """The `EnvSpec` registered as `name`. A kind with options (Maze3D: landmarks, textures, perception;
+    the office: lights, perception)
     has `Options` and `spec(options)` in its module; one without has a module-level SPEC."""
     if name not in SPEC_MODULES:
         raise AnlError(f"unknown environment '{name}' (choose from {', '.join(ENV_NAMES)})")

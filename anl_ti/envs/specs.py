@@ -43,6 +43,9 @@ class EnvSpec:
     # Figures averaged over episodes beside the metric flags, by name (e.g. the final belief's entropy):
     # belief (B, 4, H, W) -> (B,) float.
     figures: tuple[tuple[str, Callable[[torch.Tensor], torch.Tensor]], ...] = ()
+    # Other env kinds whose checkpoints run here unchanged (the same grid, policy and perceptions):
+    # the office runs Maze3D's.
+    policy_envs: tuple[str, ...] = ()
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
         """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""

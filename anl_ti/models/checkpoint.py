@@ -37,6 +37,11 @@ def default_checkpoint_path(env: str, size: int, episode_length: int) -> Path:
     return CHECKPOINT_DIR / f"{env}-m{size}-l{episode_length}.pt"
 
 
+def office_checkpoint_path() -> Path:
+    """Where `anl train office` writes, and what `anl eval office --method anl` reads by default."""
+    return CHECKPOINT_DIR / "office.pt"
+
+
 def maze3d_checkpoint_path(landmarks: int) -> Path:
     """The shipped Maze3D checkpoint of K landmarks (policy and perceptual model)."""
     return CHECKPOINT_DIR / f"maze3d-k{landmarks}.pt"
@@ -108,8 +113,8 @@ def read_checkpoint(path: str | Path) -> dict:
 
 
 def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, source: str) -> None:
-    """Fail unless `content` was trained for this env, architecture and setting."""
-    if (content.get("env"), content.get("architecture")) != (spec.name, spec.architecture):
+    """Fail unless `content` was trained for this env (or one whose policies it runs), architecture and setting."""
+    if content.get("env") not in (spec.name, *spec.policy_envs) or content.get("architecture") != spec.architecture:
         raise AnlError(
             f"{source}: a {content.get('env')} {content.get('architecture')} checkpoint, "
             f"but {spec.name} runs {spec.architecture}"
@@ -141,6 +146,7 @@ def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int)
 
 
 PERCEPTION_ARCHITECTURE = "perception3d"  # a file of the perceptual CNN alone (a warm start)
+ANL3D_ENVS = ("maze3d", "office")  # the env kinds whose policies are ANL3D models
 
 
 def load_perception_model(path: str | Path):
@@ -165,12 +171,12 @@ def load_perception_model(path: str | Path):
 
 
 def checkpoint_perception(path: str | Path) -> str:
-    """The perception a Maze3D ANL checkpoint's policy was trained through (learned, render, hog)."""
+    """The perception a Maze3D (or office) ANL checkpoint's policy was trained through (learned, render, hog)."""
     from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_of
 
     content = read_checkpoint(path)
     perception = perception_of(content.get("architecture", ""))
-    if content.get("env") != "maze3d" or perception is None:
+    if content.get("env") not in ANL3D_ENVS or perception is None:
         raise AnlError(f"{path}: a {content.get('env')} {content.get('architecture')} checkpoint, "
                        f"not a maze3d {ANL3D_ARCHITECTURE} one")
     return perception

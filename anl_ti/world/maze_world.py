@@ -20,19 +20,22 @@ office can give each room its own floor. A maze world takes all of its textures
 (common wall, floor, ceiling, landmarks) from one split of the bank, so the
 `unseen` split changes the look of the whole maze. Lighting is per world: an ambient level
 plus a list of point lights (row, col, height, intensity, radius), so "lights
-off" is a parameter of the world, not of the renderer.
+off" is a parameter of the world, not of the renderer: `World.lighting` is the world with its
+lights on (as its map is known), `World.lights_off` the same world with them off (a maze
+world: a dim ambient; the office: its windows' light, anl_ti/world/office.py).
 """
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from anl_ti.conventions import FREE, NUM_ORIENTATIONS, WALL, Orientation
+from anl_ti.conventions import FREE, LIGHTS, NUM_ORIENTATIONS, WALL, Orientation
 from anl_ti.errors import AnlError
 from anl_ti.maze import GENERATORS, random_design
 from anl_ti.world.textures import TextureBank
 from kernels.raycast import LIGHT_FIELDS, Scenes
 
 LANDMARK_COUNTS = (0, 5, 10)
+LIGHTS_OFF_AMBIENT = 0.3  # a maze world with its lights off: ambient light only, dimmed
 BASE_SURFACES = ("wall", "floor", "ceiling")  # one texture each per maze world
 
 
@@ -94,7 +97,7 @@ class Landmark:
 
 @dataclass(frozen=True)
 class World:
-    design: np.ndarray  # (m, m) uint8, 1 = wall
+    design: np.ndarray  # (m, m) uint8, 1 = wall: the maze design (the office: its floor plan)
     occupancy: np.ndarray  # (G, G) uint8, 1 = wall
     face_texture: np.ndarray  # (G, G, 4) int32, by face normal orientation
     floor_texture: np.ndarray  # (G, G) int32
@@ -102,6 +105,7 @@ class World:
     landmarks: tuple[Landmark, ...]
     lighting: Lighting
     wall_texture: int  # the common wall texture: every face that is no landmark
+    lights_off: Lighting = field(default_factory=lambda: Lighting(ambient=LIGHTS_OFF_AMBIENT))
 
     def free_cells(self) -> np.ndarray:
         """(F, 2) int64 (row, col) of every free grid cell."""
@@ -229,18 +233,37 @@ def random_world(
     return build_world(design, config, bank, landmark_count, texture_split, rng)
 
 
-def stack_worlds(worlds: list[World]) -> Scenes:
-    """The renderer's arrays for a list of worlds of one grid shape."""
-    light_capacity = max(1, max(len(w.lighting.lights) for w in worlds))
-    lights = np.zeros((len(worlds), light_capacity, len(LIGHT_FIELDS)), dtype=np.float32)
-    for index, world in enumerate(worlds):
-        lights[index, : len(world.lighting.lights)] = world.lighting.lights
+def world_lighting(world: World, lights: str) -> Lighting:
+    """The world's lighting with its lights on or off (LIGHTS)."""
+    if lights not in LIGHTS:
+        raise AnlError(f"unknown lights '{lights}' (choose from {', '.join(LIGHTS)})")
+    return world.lighting if lights == "on" else world.lights_off
+
+
+def stack_lighting(lightings: list[Lighting]) -> dict:
+    """The renderer's lighting arrays (ambient, lights, light_count) for one lighting per world."""
+    light_capacity = max(1, max(len(lighting.lights) for lighting in lightings))
+    lights = np.zeros((len(lightings), light_capacity, len(LIGHT_FIELDS)), dtype=np.float32)
+    for index, lighting in enumerate(lightings):
+        lights[index, : len(lighting.lights)] = lighting.lights
+    return {
+        "ambient": np.array([lighting.ambient for lighting in lightings], dtype=np.float32),
+        "lights": lights,
+        "light_count": np.array([len(lighting.lights) for lighting in lightings], dtype=np.int32),
+    }
+
+
+def stack_worlds(worlds: list[World], lights: str = "on") -> Scenes:
+    """The renderer's arrays for a list of worlds of one grid shape, lit with their lights on or off."""
     return Scenes(
         occupancy=np.stack([w.occupancy for w in worlds]),
         face_texture=np.stack([w.face_texture for w in worlds]),
         floor_texture=np.stack([w.floor_texture for w in worlds]),
         ceiling_texture=np.stack([w.ceiling_texture for w in worlds]),
-        ambient=np.array([w.lighting.ambient for w in worlds], dtype=np.float32),
-        lights=lights,
-        light_count=np.array([len(w.lighting.lights) for w in worlds], dtype=np.int32),
+        **stack_lighting([world_lighting(w, lights) for w in worlds]),
     )
+
+
+def relit(scenes: Scenes, worlds: list[World], lights: str) -> Scenes:
+    """`scenes` of these worlds (sharing their geometry and texture arrays) lit with their lights on or off."""
+    return scenes._replace(**stack_lighting([world_lighting(w, lights) for w in worlds]))

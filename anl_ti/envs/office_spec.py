@@ -1,0 +1,121 @@
+"""The office spec: the shipped office plan (anl_ti/world/office.py) in the Maze3D environment.
+
+The environment is Maze3D's (the same motion model, camera and 70 x 70 grid) on the one
+office world; `OfficeOptions.lights` says whether the observations are rendered with the
+lights on or off, while the perception's memory images and rendered views always see the
+office lit (the paper's setting: the map is known with the lights on). The policy, the
+perceptual models and the filter are Maze3D's, so a Maze3D ANL checkpoint runs here unchanged
+(`policy_envs`): `anl transfer maze3d-to-office`.
+
+Test episodes: 1000 seeded starts on the office (uniform where the agent's disc fits,
+orientation uniform; anl_ti/world/test_worlds.py `test_episodes`), the same for both lights.
+Training draws random starts on the office, lights on; validation has starts of its own seed.
+"""
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from anl_ti.envs import maze3d_spec
+from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.specs import EnvSpec
+from anl_ti.errors import AnlError
+from anl_ti.filters.filter3d import Filter3D
+from anl_ti.metrics import belief_entropy, maze3d_metrics
+from anl_ti.models.anl3d import ANL3D, architecture_for
+from anl_ti.perception.registry import PERCEPTIONS
+from anl_ti.conventions import LIGHTS
+from anl_ti.world.office import GRID_SIZE, office_world
+from anl_ti.world.test_worlds import TEST_EPISODES, test_episodes
+
+NAME = "office"
+VALIDATION_START_SEED = 1  # validation starts differ from the test starts (seed 0)
+
+
+@dataclass(frozen=True)
+class OfficeOptions:
+    lights: str = "on"  # the observations' lighting (the map is always known lit)
+    perception: str = "hog"  # a name of anl_ti.perception.registry
+    perception_checkpoint: str | None = None  # where a `learned` perception's weights come from
+
+    def __post_init__(self):
+        if self.lights not in LIGHTS:
+            raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(LIGHTS)})")
+        if self.perception not in PERCEPTIONS:
+            raise AnlError(f"unknown perception '{self.perception}' (choose from {', '.join(sorted(PERCEPTIONS))})")
+
+
+def _check_size(size: int) -> None:
+    if size != GRID_SIZE:
+        raise AnlError(f"the office is on a {GRID_SIZE}x{GRID_SIZE} grid, not {size}x{size}")
+
+
+def office_episodes(count: int = TEST_EPISODES, seed: int = 0, start_seed: int = 0) -> EpisodeSet:
+    """`count` episodes on the office from seeded starts (`start_seed`), motion noise from `seed`."""
+    world = office_world()
+    starts = test_episodes([world], count, seed=start_seed, agent_radius=Maze3DConfig.agent_radius)
+    return EpisodeSet((world,), starts.episode_ids, starts.world_index, starts.starts, seed)
+
+
+def make_office(options: OfficeOptions, size: int, episode_length: int, batch_size: int) -> Maze3D:
+    _check_size(size)
+    return Maze3D(Maze3DConfig(lights=options.lights, episode_length=episode_length), batch_size)
+
+
+def test_worlds(options: OfficeOptions, size: int) -> EpisodeSet:
+    _check_size(size)
+    return office_episodes()
+
+
+def load_worlds(options: OfficeOptions, path: str, size: int) -> EpisodeSet:
+    raise AnlError("the office is one shipped floor plan; --mazes is for maze2d and maze3d")
+
+
+class OfficeTrainingEpisodes:
+    """Training draws: `count` episodes in the office from random starts, the noise seed drawn too."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.world = office_world()
+
+    def draw(self, count: int) -> EpisodeSet:
+        radius = Maze3DConfig.agent_radius
+        starts = np.array([[*position, orientation] for position, orientation in
+                           (random_start(self.world, radius, self.rng) for _ in range(count))])
+        seed = int(self.rng.integers(np.iinfo(np.int64).max))
+        return EpisodeSet((self.world,), np.arange(count, dtype=np.int64), np.zeros(count, dtype=np.int64), starts, seed)
+
+
+def training_episodes(options: OfficeOptions, size: int, pool_size: int, validation_count: int,
+                      rng) -> OfficeTrainingEpisodes:
+    _check_size(size)
+    return OfficeTrainingEpisodes(rng)
+
+
+def validation_episodes(options: OfficeOptions, size: int, count: int) -> EpisodeSet:
+    _check_size(size)
+    return office_episodes(count, start_seed=VALIDATION_START_SEED)
+
+
+Options = OfficeOptions  # the registry's name for a kind's options
+
+
+def spec(options: OfficeOptions) -> EnvSpec:
+    return EnvSpec(
+        name=NAME,
+        make_env=functools.partial(make_office, options),
+        test_worlds=functools.partial(test_worlds, options),
+        load_worlds=functools.partial(load_worlds, options),
+        make_perception=functools.partial(maze3d_spec.make_perception, options),
+        make_filter=Filter3D,
+        architecture=architecture_for(options.perception),
+        build_policy=functools.partial(ANL3D, perception=options.perception),
+        make_trained_updater=functools.partial(maze3d_spec.trained_updater, options),
+        metrics=maze3d_metrics,
+        reported_metrics=("acc", "acc_within1"),
+        training_worlds=functools.partial(training_episodes, options),
+        validation_worlds=functools.partial(validation_episodes, options),
+        make_state_features=functools.partial(maze3d_spec.make_state_features, options),
+        figures=(("mean_entropy_final", belief_entropy),),
+        policy_envs=("maze3d",),
+    )
