@@ -345,7 +345,7 @@ def table(env, episodes, methods, method_names, landmarks, textures, seed, outpu
 
 @main.group()
 def render():
-    """Pictures: a Maze3D sheet, or one episode of a method as a sheet, a video or a GIF."""
+    """Pictures: a Maze3D or office sheet, or one episode of a method as a sheet, a video or a GIF."""
 
 
 @render.command(name="maze3d")
@@ -366,6 +366,23 @@ def render_maze3d(seed, landmarks, unseen_textures, output):
     textures = "unseen" if unseen_textures else "seen"
     write_sheet(SheetConfig(seed=seed, landmarks=int(landmarks), textures=textures), output)
     click.echo(f"maze3d seed={seed} landmarks={landmarks} textures={textures} -> {output}")
+
+
+@render.command(name="office")
+@click.option("--lights", type=click.Choice(LIGHTS), default=None,
+              help="frames with the lights on or off only (default: both, side by side)")
+@click.option("-o", "output", type=click.Path(dir_okay=False), required=True, help="output .png file")
+@_fails_cleanly
+def render_office(lights, output):
+    """Write a sheet: the office's plan and first-person frames at a few poses, lights on and off."""
+    if Path(output).suffix.lower() != ".png":
+        raise AnlError(f"{output}: the sheet is written as PNG; give a .png file name")
+    limits.check_output_path(output, "sheet")
+    from anl_ti.render.office_sheet import OfficeSheetConfig, write_office_sheet
+
+    shown = LIGHTS if lights is None else (lights,)
+    result = write_office_sheet(OfficeSheetConfig(lights=shown), output)
+    click.echo(f"office lights={','.join(shown)} poses={result['poses']} -> {output}")
 
 
 @render.command(name="episode")
@@ -609,12 +626,18 @@ def bench_eval3d(perceptions, worlds, episodes_per_world, landmarks, method, as_
 
 
 def _format_render_bench(result: dict) -> str:
-    return "\n".join(
+    lines = [
         f"render B={row['batch']}: taichi {row['taichi_frames_per_second']:.0f} frames/s, "
         f"numpy reference {row['reference_frames_per_second']:.0f} frames/s, x{row['ratio']:.0f} "
         f"({result['threads']} threads)"
         for row in result["render"]
-    )
+    ]
+    if "office" in result:
+        office = result["office"]
+        lines.append(f"render office B={office['batch']} ({office['lights']} lights): "
+                     f"{office['office_frames_per_second']:.0f} frames/s, maze3d {office['maze3d_frames_per_second']:.0f} "
+                     f"frames/s, x{office['ratio_to_maze3d']:.2f} maze3d")
+    return "\n".join(lines)
 
 
 @bench.command(name="render")

@@ -1,4 +1,5 @@
-"""Gymnasium adapter: `anl/Maze2D-v0` and `anl/Maze3D-v0` for `gymnasium.make` and `gymnasium.make_vec`.
+"""Gymnasium adapter: `anl/Maze2D-v0`, `anl/Maze3D-v0` and `anl/Office-v0` for `gymnasium.make` and
+`gymnasium.make_vec`.
 
 Install the `gym` extra (`pip install 'anl-ti[gym]'`). Importing this module
 registers the environments; each is built from an environment spec
@@ -9,13 +10,14 @@ adapter knows nothing of one kind's internals.
     import gymnasium, anl_ti.gym
     env = gymnasium.make("anl/Maze2D-v0", size=7, episode_length=15)
     envs = gymnasium.make_vec("anl/Maze2D-v0", num_envs=256)  # AnlVectorEnv: one batched env
+    office = gymnasium.make("anl/Office-v0", lights="off")  # the office, test frames without lights
 
 Observation (a Dict, for an H x W grid and episodes of L actions):
   belief       Box(0, 1 + 1e-6, (4, H, W), float32)  the Bayes filter's belief after the last observation,
                orientation 0 east, 1 north, 2 west, 3 south (anl_ti.conventions)
   map          Box(0, 1, (H, W), uint8)  the map design, 1 = wall
-  observation  Maze2D: Box(0, H, (), int32) the depth ahead; Maze3D: Box(0, 255, (60, 108, 3), uint8)
-               the first-person frame (RGB)
+  observation  Maze2D: Box(0, H, (), int32) the depth ahead; Maze3D and the office: Box(0, 255,
+               (60, 108, 3), uint8) the first-person frame (RGB)
   step         Discrete(L + 1)  actions taken so far
 Actions: Discrete(3), TURN_LEFT = 0, TURN_RIGHT = 1, FORWARD = 2.
 Reward (the paper's, as `anl_ti.train.objectives.step_reward` gives it to A3C):
@@ -58,6 +60,7 @@ from anl_ti.train.objectives import step_reward
 
 MAZE2D_ID = "anl/Maze2D-v0"
 MAZE3D_ID = "anl/Maze3D-v0"
+OFFICE_ID = "anl/Office-v0"
 MAZE3D_SPEC_MODULE = "anl_ti.envs.maze3d_spec"
 FRAME_SHAPE = (60, 108, 3)  # a Maze3D first-person frame: height, width, RGB
 FRAME_MAX = 255
@@ -75,7 +78,7 @@ def _frame_space(size: int) -> spaces.Space:
 
 
 # The single observation's space of each environment kind, from the grid side.
-OBSERVATION_SPACES = {"maze2d": _depth_space, "maze3d": _frame_space}
+OBSERVATION_SPACES = {"maze2d": _depth_space, "maze3d": _frame_space, "office": _frame_space}
 
 
 def observation_space(spec: EnvSpec, size: int, episode_length: int) -> spaces.Dict:
@@ -301,6 +304,26 @@ def make_maze3d_vector(num_envs: int = 1, landmarks: int = 5, textures: str = "s
     return AnlVectorEnv(spec, size, episode_length, num_envs, copy)
 
 
+def _office_spec(lights: str, perception: str, perception_checkpoint: str | None) -> tuple[EnvSpec, int]:
+    spec = env_spec("office", lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)
+    from anl_ti.world.office import GRID_SIZE
+
+    return spec, GRID_SIZE
+
+
+def make_office(lights: str = "on", perception: str = "hog", perception_checkpoint: str | None = None,
+                episode_length: int = 30, render_mode: str | None = None) -> AnlEnv:
+    spec, size = _office_spec(lights, perception, perception_checkpoint)
+    return AnlEnv(spec, size, episode_length, render_mode)
+
+
+def make_office_vector(num_envs: int = 1, lights: str = "on", perception: str = "hog",
+                       perception_checkpoint: str | None = None, episode_length: int = 30,
+                       copy: bool = True) -> AnlVectorEnv:
+    spec, size = _office_spec(lights, perception, perception_checkpoint)
+    return AnlVectorEnv(spec, size, episode_length, num_envs, copy)
+
+
 def _register(env_id: str, single: str, vector: str) -> None:
     if env_id not in gymnasium.registry:
         gymnasium.register(id=env_id, entry_point=f"{__name__}:{single}", vector_entry_point=f"{__name__}:{vector}")
@@ -308,3 +331,4 @@ def _register(env_id: str, single: str, vector: str) -> None:
 
 _register(MAZE2D_ID, "make_maze2d", "make_maze2d_vector")
 _register(MAZE3D_ID, "make_maze3d", "make_maze3d_vector")
+_register(OFFICE_ID, "make_office", "make_office_vector")

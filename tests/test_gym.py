@@ -42,6 +42,19 @@ def test_check_env_passes_on_maze3d():
     assert env.observation_space["observation"].shape == anl_gym.FRAME_SHAPE
 
 
+def test_check_env_passes_on_the_office_with_the_lights_off():
+    env = gymnasium.make(anl_gym.OFFICE_ID, lights="off", episode_length=3, render_mode="rgb_array")
+    check_env(env.unwrapped)
+    observation, info = env.reset(seed=3)
+    assert observation["map"].shape == (70, 70) and observation["observation"].shape == anl_gym.FRAME_SHAPE
+    from anl_ti.world.office import office_world
+
+    assert np.array_equal(observation["map"], office_world().occupancy)  # a seeded reset is in the office
+    vector = gymnasium.make_vec(anl_gym.OFFICE_ID, num_envs=2)
+    observations, _ = vector.reset(seed=3)
+    assert observations["belief"].shape == (2, 4, 70, 70)
+
+
 def test_same_seed_same_rollout_and_the_papers_reward():
     env = anl_gym.make_maze2d(SIZE, LENGTH)
     actions = np.random.default_rng(0).integers(3, size=LENGTH)

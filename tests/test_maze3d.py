@@ -253,8 +253,12 @@ def test_cli_render_bad_input_is_one_line_and_exit_2(arguments):
 def test_cli_bench_render_reports_both_renderers():
     result = CliRunner().invoke(main, ["bench", "render", "--batch", "2", "--json"])
     assert result.exit_code == 0, result.output
-    row = json.loads(result.output)["render"][0]
+    figures = json.loads(result.output)
+    row = figures["render"][0]
     assert row["batch"] == 2 and row["taichi_frames_per_second"] > 0 and row["reference_frames_per_second"] > 0
+    office = figures["office"]  # the office row, at the largest batch, beside Maze3D's
+    assert office["batch"] == 2 and office["lights"] > 0
+    assert office["ratio_to_maze3d"] == office["office_frames_per_second"] / office["maze3d_frames_per_second"] > 0
 
 
 def test_memory_images_of_some_environments_are_those_of_all(env):

@@ -186,3 +186,21 @@ def test_transfer_refuses_a_checkpoint_of_another_env(tmp_path):
     assert evaluated.exit_code == 0, evaluated.output
     maze2d = _invoke("transfer", "maze3d-to-office", "--checkpoint", "checkpoints/maze2d-m7-l15.pt")
     assert maze2d.exit_code == 2 and len(maze2d.stderr.strip().splitlines()) == 1
+
+
+def test_render_office_writes_the_plan_and_both_lightings_side_by_side(tmp_path):
+    import cv2
+
+    both, lit = tmp_path / "both.png", tmp_path / "lit.png"
+    result = _invoke("render", "office", "-o", str(both))
+    assert result.exit_code == 0 and result.stdout.strip() == f"office lights=on,off poses=6 -> {both}", result.output
+    assert _invoke("render", "office", "--lights", "on", "-o", str(lit)).exit_code == 0
+    wide, narrow = cv2.imread(str(both)), cv2.imread(str(lit))
+    frame_width = 2 * 108  # frames are drawn at twice their size
+    assert wide.shape[1] - narrow.shape[1] == frame_width  # one more column of frames
+    # The extra column is lights off: darker than the lights-on column beside it.
+    lit_column = wide[:, -2 * frame_width : -frame_width].astype(float)
+    dark_column = wide[:, -frame_width:].astype(float)
+    assert dark_column.mean() < 0.8 * lit_column.mean()
+    bad = _invoke("render", "office", "--lights", "off", "-o", str(tmp_path / "sheet.jpg"))
+    assert bad.exit_code == 2 and "PNG" in bad.stderr

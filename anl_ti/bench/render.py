@@ -2,7 +2,9 @@
 
 Both render the same random poses in the same random Maze3D worlds (10
 landmarks) in one process; each figure is the best of several timed runs, so
-that other work on the machine shows as little as possible.
+that other work on the machine shows as little as possible. The office row renders
+random poses in the office (lights on: its ceiling panels, point lights every pixel
+adds up) at the largest batch size, beside Maze3D's at the same batch size.
 """
 import time
 from dataclasses import dataclass
@@ -14,6 +16,7 @@ from anl_ti.errors import AnlError
 from anl_ti.render.reference import render_reference
 from anl_ti.runtime import init_taichi, ti
 from anl_ti.world.maze_world import WorldConfig, random_world, stack_worlds
+from anl_ti.world.office import office_world
 from anl_ti.world.textures import make_texture_bank
 from kernels.raycast import CameraConfig
 
@@ -31,6 +34,7 @@ class RenderBenchConfig:
     reference_frames: int = 64  # the reference renders at most this many frames per call
     agent_radius: float = 0.25
     seed: int = 0
+    office: bool = True  # an office row, at the largest batch size
 
 
 def _random_poses(worlds, count: int, config: RenderBenchConfig, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -85,8 +89,30 @@ def bench_render(config: RenderBenchConfig) -> dict:
             "reference_frames_per_second": reference_rate,
             "ratio": taichi_rate / reference_rate,
         })
-    return {
+    result = {
         "threads": ti.lang.impl.current_cfg().cpu_max_num_threads,
         "frame": [camera.height, camera.width, 3],
         "render": rows,
+    }
+    if config.office:
+        result["office"] = _office_row(caster, scenes, worlds, camera, config, rng)
+    return result
+
+
+def _office_row(caster, maze_scenes, maze_worlds, camera: CameraConfig, config: RenderBenchConfig, rng) -> dict:
+    """Frames/s in the office (lights on) and in the Maze3D worlds at the same batch size, side by side."""
+    batch = max(config.batches)
+    office = office_world()
+    office_poses, office_index = _random_poses([office], batch, config, rng)
+    maze_poses, maze_index = _random_poses(maze_worlds, batch, config, rng)
+    out = np.empty((batch, camera.height, camera.width, 3), dtype=np.uint8)
+    office_scenes = stack_worlds([office])
+    office_rate = _best_rate(lambda: caster.render(office_poses, office_scenes, office_index, out), batch, config)
+    maze_rate = _best_rate(lambda: caster.render(maze_poses, maze_scenes, maze_index, out), batch, config)
+    return {
+        "batch": batch,
+        "lights": len(office.lighting.lights),
+        "office_frames_per_second": office_rate,
+        "maze3d_frames_per_second": maze_rate,
+        "ratio_to_maze3d": office_rate / maze_rate,
     }

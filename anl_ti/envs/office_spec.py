@@ -57,9 +57,19 @@ def office_episodes(count: int = TEST_EPISODES, seed: int = 0, start_seed: int =
     return EpisodeSet((world,), starts.episode_ids, starts.world_index, starts.starts, seed)
 
 
-def make_office(options: OfficeOptions, size: int, episode_length: int, batch_size: int) -> Maze3D:
+class OfficeEnv(Maze3D):
+    """Maze3D in the office: a reset without worlds (as Gymnasium's) puts every environment in the
+    office, from random starts; with worlds (the evaluator's episode sets) it is Maze3D's."""
+
+    def _training_worlds(self, designs) -> list:
+        if designs is not None:
+            raise AnlError("the office is one floor plan: reset takes no designs")
+        return [office_world()] * self.batch_size
+
+
+def make_office(options: OfficeOptions, size: int, episode_length: int, batch_size: int) -> OfficeEnv:
     _check_size(size)
-    return Maze3D(Maze3DConfig(lights=options.lights, episode_length=episode_length), batch_size)
+    return OfficeEnv(Maze3DConfig(lights=options.lights, episode_length=episode_length), batch_size)
 
 
 def test_worlds(options: OfficeOptions, size: int) -> EpisodeSet:

@@ -106,13 +106,13 @@ def _draw_map(env: Maze3D, poses: np.ndarray) -> np.ndarray:
     return picture
 
 
-def _label(picture: np.ndarray, text: str) -> np.ndarray:
+def label_above(picture: np.ndarray, text: str) -> np.ndarray:
     band = np.full((LABEL_HEIGHT, picture.shape[1], 3), BACKGROUND_BGR, dtype=np.uint8)
     cv2.putText(band, text, (2, LABEL_HEIGHT - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, TEXT_BGR, 1)
     return np.concatenate([band, picture], axis=0)
 
 
-def _pad(picture: np.ndarray, height: int, width: int) -> np.ndarray:
+def pad_to(picture: np.ndarray, height: int, width: int) -> np.ndarray:
     canvas = np.full((height, width, 3), BACKGROUND_BGR, dtype=np.uint8)
     canvas[: picture.shape[0], : picture.shape[1]] = picture
     return canvas
@@ -137,7 +137,7 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
     for number, (frame, pose) in enumerate(zip(frames, poses), start=1):
         big = cv2.resize(frame[..., ::-1], (camera.width * FRAME_SCALE, camera.height * FRAME_SCALE),
                          interpolation=cv2.INTER_NEAREST)
-        tiles.append(_label(big, f"{number}: row {pose[0]:.1f} col {pose[1]:.1f} facing {'ENWS'[int(pose[2])]}"))
+        tiles.append(label_above(big, f"{number}: row {pose[0]:.1f} col {pose[1]:.1f} facing {'ENWS'[int(pose[2])]}"))
     tile_height, tile_width = tiles[0].shape[:2]
     while len(tiles) % FRAME_COLUMNS:
         tiles.append(np.full_like(tiles[0], 255))
@@ -151,11 +151,11 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
     surfaces = ", ".join(f"{surface}: {env.bank.families[texture].split('/')[1]}" for surface, texture in
                          (("wall", world.wall_texture), ("floor", world.floor_texture[0, 0]),
                           ("ceiling", world.ceiling_texture[0, 0])))
-    map_block = _label(_label(_draw_map(env, poses), surfaces), title)
+    map_block = label_above(label_above(_draw_map(env, poses), surfaces), title)
     height = max(map_block.shape[0], frame_block.shape[0])
     sheet = np.concatenate(
-        [_pad(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), 255, np.uint8),
-         _pad(frame_block, height, frame_block.shape[1])], axis=1)
+        [pad_to(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), 255, np.uint8),
+         pad_to(frame_block, height, frame_block.shape[1])], axis=1)
     return sheet
 
 
