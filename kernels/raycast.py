@@ -85,6 +85,7 @@ class Scenes(NamedTuple):
     ambient: object
     lights: object
     light_count: object
+    block_height: object = None  # None: every occupied cell is a full-height wall
 
 
 def mip_chain(textures: np.ndarray) -> list[np.ndarray]:
@@ -174,6 +175,7 @@ class RayCaster:
             views,
             world_index,
             _as_array(scenes.occupancy, np.uint8),
+            _block_heights(scenes),
             _as_array(scenes.face_texture, np.int32),
             _as_array(scenes.floor_texture, np.int32),
             _as_array(scenes.ceiling_texture, np.int32),
@@ -227,6 +229,7 @@ class RayCaster:
         views: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (N, 4) row, col, dir_row, dir_col
         world_index: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (N,)
         occupancy: ti.types.ndarray(dtype=ti.u8, ndim=3),  # (Bw, R, C)
+        block_height: ti.types.ndarray(dtype=ti.f32, ndim=3),  # (Bw, R, C)
         face_texture: ti.types.ndarray(dtype=ti.i32, ndim=4),  # (Bw, R, C, 4)
         floor_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
         ceiling_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
@@ -237,6 +240,9 @@ class RayCaster:
     ):
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
         texel_mask = ti.static(self.texture_size - 1)
+        eye = ti.static(self.camera.eye_height)
+        ceiling = ti.static(self.camera.wall_height)
+        row_stride = ti.static(self.camera.width * CHANNELS)
         grid_rows = occupancy.shape[1]
         grid_cols = occupancy.shape[2]
         max_steps = grid_rows + grid_cols  # a ray leaves the grid after at most this many crossings
@@ -250,8 +256,12 @@ class RayCaster:
             # right = dir turned clockwise on screen: east -> south, north -> east.
             ray_row = dir_row + dir_col * plane
             ray_col = dir_col - dir_row * plane
+            has_lights = light_count[w] > 0
+            world_ambient = ambient[w]
+            column = (n * self.camera.height * self.camera.width + x) * CHANNELS  # pixel (n, 0, x)
 
-            # DDA over the grid until the first wall cell (or the grid's edge).
+            # DDA over the grid, front to back. The rows not yet drawn are one run [top, bottom):
+            # ceiling rows finish from the top, floor, block-top and face rows from the bottom.
             cell_row = ti.cast(ti.floor(pos_row), ti.i32)
             cell_col = ti.cast(ti.floor(pos_col), ti.i32)
             delta_row = NO_CROSSING
@@ -264,7 +274,11 @@ class RayCaster:
             step_col = 1 if ray_col > 0 else -1
             side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
             side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
-            crossed_col_line = True
+            top = 0
+            bottom = self.camera.height
+            surface = 0.0  # height of the current cell's floor or block top
+            surface_row = cell_row
+            surface_col = cell_col
             for _ in range(max_steps):
                 crossed_col_line = side_col < side_row
                 if crossed_col_line:
@@ -273,63 +287,109 @@ class RayCaster:
                 else:
                     side_row += delta_row
                     cell_row += step_row
-                if cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols:
+                depth = side_col - delta_col if crossed_col_line else side_row - delta_row  # where the cell is left
+                height_per_row = depth / self.camera.focal_length  # world height spanned by one screen row
+                # Ceiling rows: the ray has risen to the ceiling before leaving the cell.
+                while top < bottom and eye - self.row_offset[top] * height_per_row >= ceiling:
+                    self._surface_pixel(frames, column + top * row_stride, top, w, pos_row, pos_col, ray_row,
+                                        ray_col, ceiling_texture, ceiling, world_ambient, has_lights, ambient, lights,
+                                        light_count)
+                    top += 1
+                # Floor or block-top rows: the ray has sunk below the cell's surface before leaving it
+                # (a block as tall as the eye or taller shows no top).
+                while surface < eye and bottom > top and eye - self.row_offset[bottom - 1] * height_per_row < surface:
+                    y = bottom - 1
+                    if surface == 0.0:
+                        self._surface_pixel(frames, column + y * row_stride, y, w, pos_row, pos_col, ray_row, ray_col,
+                                            floor_texture, 0.0, world_ambient, has_lights, ambient, lights,
+                                            light_count)
+                    else:
+                        self._top_pixel(frames, column + y * row_stride, y, w, pos_row, pos_col, ray_row, ray_col,
+                                        surface, floor_texture[w, surface_row, surface_col], world_ambient,
+                                        has_lights, ambient, lights, light_count)
+                    bottom -= 1
+                outside = cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols
+                next_height = ceiling  # the grid's edge and wall cells are full height
+                if not outside:
+                    next_height = 0.0
+                    if occupancy[w, cell_row, cell_col] != 0:
+                        next_height = ceiling
+                        if block_height[w, cell_row, cell_col] > 0.0:
+                            next_height = ti.min(block_height[w, cell_row, cell_col], ceiling)
+                if next_height > surface:  # the face of the next cell rises above this one's surface
+                    bottom = self._face_rows(frames, column, top, bottom, w, pos_row, pos_col, ray_row, ray_col, depth,
+                                             crossed_col_line, step_row, step_col,
+                                             ti.min(ti.max(cell_row, 0), grid_rows - 1),
+                                             ti.min(ti.max(cell_col, 0), grid_cols - 1), next_height, face_texture,
+                                             world_ambient, has_lights, ambient, lights, light_count)
+                surface = next_height
+                surface_row = cell_row
+                surface_col = cell_col
+                if outside or next_height >= ceiling or top >= bottom:
                     break
-                if occupancy[w, cell_row, cell_col] != 0:
-                    break
-            depth = side_col - delta_col if crossed_col_line else side_row - delta_row
-            hit_row = pos_row + depth * ray_row
-            hit_col = pos_col + depth * ray_col
-            # The face hit and the texture coordinate along it, increasing to the
-            # viewer's right (offset by the grid size to stay non-negative).
-            face = FACE_WEST if step_col > 0 else FACE_EAST
-            along = hit_row if step_col > 0 else grid_rows - hit_row
-            face_shade = 1.0
-            if not crossed_col_line:
-                face = FACE_NORTH if step_row > 0 else FACE_SOUTH
-                along = grid_cols - hit_col if step_row > 0 else hit_col
-                face_shade = self.camera.side_shade
-            cell_row = ti.min(ti.max(cell_row, 0), grid_rows - 1)
-            cell_col = ti.min(ti.max(cell_col, 0), grid_cols - 1)
-            wall_texture = face_texture[w, cell_row, cell_col, face]
-            wall_level = self._mip_level(depth)
-            texel_col = ti.cast(along * texels_per_cell, ti.i32) & texel_mask
-            wall_shade = face_shade / (1.0 + depth / self.camera.shade_half_distance)
-            has_lights = light_count[w] > 0
-            world_ambient = ambient[w]
-            wall_scale = ti.cast(wall_shade * world_ambient * BRIGHTNESS_ONE + 0.5, ti.u32)
-            height_per_row = depth / self.camera.focal_length  # world height spanned by one screen row
-            pixel = (n * self.camera.height * self.camera.width + x) * CHANNELS
-            row_stride = ti.static(self.camera.width * CHANNELS)
 
-            # Heights fall monotonically down the column: ceiling rows, wall rows, floor rows.
-            y = 0
-            # (the same height expression as the wall rows, so both agree with the reference)
-            while y < self.camera.height and (
-                self.camera.eye_height - self.row_offset[y] * height_per_row >= self.camera.wall_height
-            ):
-                self._surface_pixel(frames, pixel, y, w, pos_row, pos_col, ray_row, ray_col, ceiling_texture,
-                                    self.camera.wall_height, world_ambient, has_lights, ambient, lights, light_count)
-                pixel += row_stride
-                y += 1
-            while y < self.camera.height:
-                height = self.camera.eye_height - self.row_offset[y] * height_per_row
-                if height < 0.0:
-                    break
-                texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
-                texel = self._texel(wall_texture, wall_level, texel_row, texel_col)
-                scale = wall_scale
-                if has_lights:
-                    light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
-                    scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
-                self._write_pixel(frames, pixel, texel, scale)
-                pixel += row_stride
-                y += 1
-            while y < self.camera.height:
-                self._surface_pixel(frames, pixel, y, w, pos_row, pos_col, ray_row, ray_col, floor_texture,
-                                    0.0, world_ambient, has_lights, ambient, lights, light_count)
-                pixel += row_stride
-                y += 1
+    @ti.func
+    def _face_rows(
+        self, frames: ti.template(), column, top, bottom, w, pos_row, pos_col, ray_row, ray_col, depth,
+        crossed_col_line, step_row, step_col, cell_row, cell_col, face_height, face_texture: ti.template(),
+        world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+    ):
+        """Draw the rows of [top, bottom) that meet the face of (cell_row, cell_col) at `depth` below
+        `face_height` (a run ending at `bottom`); returns the new bottom, the first row drawn."""
+        texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
+        texel_mask = ti.static(self.texture_size - 1)
+        grid_rows = face_texture.shape[1]
+        grid_cols = face_texture.shape[2]
+        hit_row = pos_row + depth * ray_row
+        hit_col = pos_col + depth * ray_col
+        # The face hit and the texture coordinate along it, increasing to the
+        # viewer's right (offset by the grid size to stay non-negative).
+        face = FACE_WEST if step_col > 0 else FACE_EAST
+        along = hit_row if step_col > 0 else grid_rows - hit_row
+        face_shade = 1.0
+        if not crossed_col_line:
+            face = FACE_NORTH if step_row > 0 else FACE_SOUTH
+            along = grid_cols - hit_col if step_row > 0 else hit_col
+            face_shade = self.camera.side_shade
+        wall_texture = face_texture[w, cell_row, cell_col, face]
+        wall_level = self._mip_level(depth)
+        texel_col = ti.cast(along * texels_per_cell, ti.i32) & texel_mask
+        wall_shade = face_shade / (1.0 + depth / self.camera.shade_half_distance)
+        wall_scale = ti.cast(wall_shade * world_ambient * BRIGHTNESS_ONE + 0.5, ti.u32)
+        height_per_row = depth / self.camera.focal_length
+        y = bottom - 1
+        while y >= top:
+            height = self.camera.eye_height - self.row_offset[y] * height_per_row
+            if height >= face_height:
+                break
+            texel_row = ti.cast((self.camera.wall_height - height) * texels_per_cell, ti.i32) & texel_mask
+            texel = self._texel(wall_texture, wall_level, texel_row, texel_col)
+            scale = wall_scale
+            if has_lights:
+                light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
+                scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
+            self._write_pixel(frames, column + y * self.camera.width * CHANNELS, texel, scale)
+            y -= 1
+        return y + 1
+
+    @ti.func
+    def _top_pixel(
+        self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col, surface_height, texture,
+        world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+    ):
+        """One pixel of a block's top face (below the eye): the point the row's ray meets it."""
+        texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
+        texel_mask = ti.static(self.texture_size - 1)
+        depth = self.camera.focal_length * (self.camera.eye_height - surface_height) / self.row_offset[y]
+        point_row = pos_row + depth * ray_row
+        point_col = pos_col + depth * ray_col
+        texel = self._texel(texture, self._mip_level(depth), ti.cast(point_row * texels_per_cell, ti.i32) & texel_mask,
+                            ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask)
+        light = world_ambient
+        if has_lights:
+            light = self._lighting(w, point_row, point_col, surface_height, ambient, lights, light_count)
+        shade = 1.0 / (1.0 + depth / self.camera.shade_half_distance)
+        self._write_pixel(frames, pixel, texel, ti.cast(shade * light * BRIGHTNESS_ONE + 0.5, ti.u32))
 
     @ti.func
     def _surface_pixel(
@@ -403,6 +463,13 @@ def _flat_view(out):
             raise ValueError("out must be a C-contiguous uint8 array")
         return out.reshape(-1)
     return out.view(-1)  # torch raises if the tensor is not contiguous
+
+
+def _block_heights(scenes: Scenes):
+    """(Bw, R, C) float32 block heights; zeros (every occupied cell a wall) where the scenes give none."""
+    if scenes.block_height is None:
+        return np.zeros(tuple(scenes.occupancy.shape), dtype=np.float32)
+    return _as_array(scenes.block_height, np.float32)
 
 
 def _as_array(value, dtype):

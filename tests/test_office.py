@@ -74,7 +74,11 @@ def test_rooms_have_their_own_floors_and_textures_come_from_the_seen_split():
     used = np.unique(np.concatenate([world.face_texture.ravel(), world.floor_texture.ravel(),
                                      world.ceiling_texture.ravel()]))
     assert np.all(bank.splits[used] == SPLITS.index("seen"))
-    floors = {room.kind: int(world.floor_texture[room.area.slices(PLAN_TOP)][0, 0]) for room in ROOMS}
+    def floor_of(room):  # the texture of most of the room's free cells (furniture tops are others)
+        area = room.area.slices(PLAN_TOP)
+        return int(np.bincount(world.floor_texture[area][world.occupancy[area] == FREE]).argmax())
+
+    floors = {room.kind: floor_of(room) for room in ROOMS}
     assert len(set(floors.values())) == len(floors)  # each kind of room its own floor
     assert bank.families[floors["kitchen"]] == "floor/tiles" and bank.families[floors["office"]] == "floor/carpet"
 
@@ -204,3 +208,19 @@ def test_render_office_writes_the_plan_and_both_lightings_side_by_side(tmp_path)
     assert dark_column.mean() < 0.8 * lit_column.mean()
     bad = _invoke("render", "office", "--lights", "off", "-o", str(tmp_path / "sheet.jpg"))
     assert bad.exit_code == 2 and "PNG" in bad.stderr
+
+
+def test_furniture_is_lower_than_the_walls_but_blocks_the_agent_like_a_wall():
+    world = office_world()
+    desk = next(piece for piece in FURNITURE if piece.kind == "desk")
+    rows, cols = desk.area.slices(PLAN_TOP)
+    assert np.allclose(world.block_height[rows, cols], 0.75 / 0.4)  # 0.75 m in 40 cm cells
+    assert np.all(world.occupancy[rows, cols] == WALL)  # an obstacle for the agent and the belief
+    assert np.all(world.block_height[world.occupancy == FREE] == 0)
+    # An agent below the desk walking north towards it stops at its edge, as at a wall.
+    env = Maze3D(Maze3DConfig(), 1)
+    below = (rows.stop + 1.5, (cols.start + cols.stop) / 2, 1)  # one and a half cells south, facing north
+    env.reset(worlds=[world], starts=[below], seed=0)
+    for _ in range(4):
+        env.step([2])
+    assert env.positions[0, 0] == pytest.approx(rows.stop + Maze3DConfig.agent_radius, abs=1e-3)

@@ -146,3 +146,99 @@ def test_wall_textures_read_left_to_right_and_top_down_from_every_side():
         assert (np.diff(middle_row) > 0).sum() > 3 * (np.diff(middle_row) < 0).sum()
         middle_column = frame[:, CAMERA.width // 2, GREEN]
         assert (np.diff(middle_column) > 0).sum() > 3 * (np.diff(middle_column) < 0).sum()
+
+
+# Blocks lower than the walls (furniture): heights in cells; the eye is at 3, the ceiling at 6.
+BLOCK_TEXTURE = 3  # white in the solid bank below, so block faces and tops read on screen
+
+
+def _solid_bank_with_blocks():
+    textures = np.zeros((4, 64, 64, 3), dtype=np.uint8)
+    textures[:3] = _solid_bank()
+    textures[BLOCK_TEXTURE] = 200
+    return textures
+
+
+def _room_with_a_block(block_height, block_col=50, wall_col=60):
+    """The east-facing room, with a block two rows wide across every view at `block_col`."""
+    scenes = _room_scene(wall_col)
+    scenes.occupancy[0, :, block_col] = 1
+    scenes.face_texture[0, :, block_col] = BLOCK_TEXTURE
+    scenes.floor_texture[0, :, block_col] = BLOCK_TEXTURE  # the block's top
+    heights = np.zeros(scenes.occupancy.shape, np.float32)
+    heights[0, :, block_col] = block_height
+    return scenes._replace(block_height=heights)
+
+
+@pytest.fixture(scope="module")
+def block_caster():
+    return RayCaster(_solid_bank_with_blocks(), CAMERA)
+
+
+def _column_classes(frame, column):
+    """What each row of a column shows: 'c' ceiling (blue), 'w' wall (red), 'f' floor (green), 'b' block (white)."""
+    pixels = frame[:, column].astype(int)
+    return "".join("b" if p.min() > 60 else "cwf"[(BLUE, RED, GREEN).index(int(np.argmax(p)))] for p in pixels)
+
+
+def test_a_block_lower_than_the_eye_shows_its_top_and_the_wall_behind_it(block_caster):
+    agent_col, block_col, wall_col = 40.0, 50, 60
+    frame = block_caster.render([(50.5, agent_col, 0.0)], _room_with_a_block(1.5, block_col, wall_col))[0]
+    classes = _column_classes(frame, CAMERA.width // 2)
+    runs = [classes[0]] + [b for a, b in zip(classes, classes[1:]) if a != b]
+    assert "".join(runs) == "cwbf"  # ceiling, the wall above the block, the block's top and face, the floor
+    horizon = CAMERA.height / 2
+    # The wall's foot is hidden: its run ends where the block's top edge (the far edge, at height 1.5) is seen.
+    far_edge_row = horizon + CAMERA.focal_length * (CAMERA.eye_height - 1.5) / (block_col + 1 - agent_col)
+    near_foot_row = horizon + CAMERA.focal_length * CAMERA.eye_height / (block_col - agent_col)
+    assert abs(classes.rindex("w") + 1 - far_edge_row) <= 1
+    assert abs(classes.rindex("b") + 1 - near_foot_row) <= 1
+    without = block_caster.render([(50.5, agent_col, 0.0)], _room_scene(wall_col))[0]
+    top_of_wall = _column_classes(without, CAMERA.width // 2).index("w")
+    assert classes.index("w") == top_of_wall  # the wall above the block is where it always was
+
+
+def test_a_block_taller_than_the_eye_shows_no_top_and_hides_the_wall_below_its_edge(block_caster):
+    frame = block_caster.render([(50.5, 40.0, 0.0)], _room_with_a_block(4.0))[0]
+    classes = _column_classes(frame, CAMERA.width // 2)
+    runs = [classes[0]] + [b for a, b in zip(classes, classes[1:]) if a != b]
+    assert "".join(runs) == "cwbf"
+    face_top_row = CAMERA.height / 2 - CAMERA.focal_length * (4.0 - CAMERA.eye_height) / 10.0
+    assert abs(classes.index("b") - face_top_row) <= 1  # its face alone: the top edge is above the eye
+    full = block_caster.render([(50.5, 40.0, 0.0)], _room_with_a_block(CAMERA.wall_height + 2))[0]
+    wall = block_caster.render([(50.5, 40.0, 0.0)], _room_scene(50))[0]
+    for column in range(CAMERA.width):  # as tall as the walls or taller: a wall (in the block's texture)
+        assert _column_classes(full, column).replace("b", "w") == _column_classes(wall, column)
+
+
+def _block_frames(count, seed):
+    """Poses looking over and at blocks: the office (lit, furniture of every height) and a random
+    grid of blocks of random heights."""
+    from anl_ti.world.office import office_world
+
+    rng = np.random.default_rng(seed)
+    bank = make_texture_bank(0)
+    office = office_world()
+    random = random_world(WorldConfig(), bank, 10, "seen", rng)
+    free = random.occupancy == 0
+    blocks = free & (rng.random(free.shape) < 0.08)
+    heights = np.where(blocks, rng.uniform(0.5, 7.0, free.shape), 0).astype(np.float32)
+    random = dataclasses.replace(random, occupancy=np.where(blocks, 1, random.occupancy).astype(np.uint8),
+                                 block_height=heights)
+    worlds = [office, random]
+    world_index = np.arange(count, dtype=np.int32) % len(worlds)
+    poses = np.array([(*random_start(worlds[w], 0.25, rng)[0], rng.uniform(0, 2 * np.pi)) for w in world_index])
+    return bank, stack_worlds(worlds), poses, world_index
+
+
+def test_taichi_frames_of_blocks_equal_the_numpy_reference():
+    bank, scenes, poses, world_index = _block_frames(40, seed=12)
+    assert np.asarray(scenes.block_height).max() > CAMERA.eye_height > np.asarray(scenes.block_height)[
+        np.asarray(scenes.block_height) > 0].min()
+    frames = shared_ray_caster(0, CAMERA).render(poses, scenes, world_index)
+    expected = render_reference(bank.images, CAMERA, poses, scenes, world_index)
+    difference = np.abs(frames.astype(np.int16) - expected.astype(np.int16)).max(axis=-1)
+    assert (difference > 1).mean() <= MAX_DISAGREEING_SHARE
+    # Blocks change the picture: the same poses with every block a full wall look different.
+    walls = shared_ray_caster(0, CAMERA).render(poses, scenes._replace(block_height=None), world_index)
+    assert (np.abs(walls.astype(np.int16) - frames).max(axis=-1) > 10).mean() > 0.05

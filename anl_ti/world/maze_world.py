@@ -106,6 +106,10 @@ class World:
     lighting: Lighting
     wall_texture: int  # the common wall texture: every face that is no landmark
     lights_off: Lighting = field(default_factory=lambda: Lighting(ambient=LIGHTS_OFF_AMBIENT))
+    # (G, G) float32 height in cells of the block on each occupied cell (furniture), 0 for a full-height
+    # wall; None: every occupied cell is a wall. A block is an obstacle like a wall; only the renderer
+    # draws it lower (with a top face, and the view past it).
+    block_height: np.ndarray | None = None
 
     def free_cells(self) -> np.ndarray:
         """(F, 2) int64 (row, col) of every free grid cell."""
@@ -261,6 +265,8 @@ def stack_worlds(worlds: list[World], lights: str = "on") -> Scenes:
         floor_texture=np.stack([w.floor_texture for w in worlds]),
         ceiling_texture=np.stack([w.ceiling_texture for w in worlds]),
         **stack_lighting([world_lighting(w, lights) for w in worlds]),
+        block_height=np.stack([np.zeros(w.occupancy.shape, np.float32) if w.block_height is None else w.block_height
+                               for w in worlds]).astype(np.float32, copy=False),
     )
 
 

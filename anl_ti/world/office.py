@@ -6,16 +6,19 @@ runs on it unchanged. It holds, north to south: four private offices and a meeti
 a corridor across the floor, then a kitchen and an open-plan area with desk islands. Walls
 are one cell (40 cm) thick; doorways are 3 to 5 cells wide.
 
-Furniture is drawn as full-height wall cells in this version (a desk or a partition is a
-block the agent cannot cross and cannot see over); each piece keeps its real height
-(`FURNITURE_HEIGHTS`, metres) for a renderer of lower blocks. Collisions are those of walls.
+Furniture is blocks lower than the walls (`FURNITURE_HEIGHTS`, metres: desks and tables 0.75,
+counters 0.9, partitions 1.5, shelves 1.8, cabinets 2.0; `World.block_height` in cells): the
+ray caster draws their faces and top faces and keeps casting past them, so the eye (1.2 m)
+sees over desks, tables and counters, not over partitions, shelves and cabinets (the part of
+the room above those still shows). For the agent and the belief a block cell is a wall cell:
+collisions, the map, the filter and the memory grid are unchanged.
 
 Textures all come from the seen split of the texture bank (anl_ti/world/textures.py), chosen
 by family with a fixed seed: carpet in the private offices, the meeting room and the open
 plan (each its own), tiles in the kitchen, terrazzo in the corridor; acoustic ceiling tiles
 (plaster over the kitchen); painted (plaster) or papered walls per room; wood for desks and
 tables, wood panelling for shelves, concrete for cabinets and counters, carpet (fabric) for
-the desk partitions. Posters and whiteboards are landmark textures on a few wall faces,
+the desk partitions; a block's top face shows its faces' texture (the floor texture of its cell). Posters and whiteboards are landmark textures on a few wall faces,
 windows (landmark panels) on the outer walls. A wall face takes the texture of the room it
 faces.
 
@@ -40,6 +43,7 @@ PLAN_ROWS, PLAN_COLS = 50, 70
 PLAN_TOP = (GRID_SIZE - PLAN_ROWS) // 2  # grid row of the plan's first row
 OFFICE_TEXTURE_SEED = 15_000_015
 OFFICE_SPLIT = "seen"  # the office is trained and tested on (the paper's split)
+CELL_METRES = 0.4
 # Heights in metres of each kind of furniture (a grid cell is 40 cm).
 FURNITURE_HEIGHTS = {"desk": 0.75, "table": 0.75, "counter": 0.9, "partition": 1.5, "shelf": 1.8, "cabinet": 2.0}
 # Lighting, as factors of a texel's brightness; heights in cells.
@@ -264,8 +268,13 @@ def build_office(bank: TextureBank) -> World:
     for orientation, (d_row, d_col) in enumerate(ORIENTATION_STEP):
         facing = np.roll(rooms, (-d_row, -d_col), axis=(0, 1))  # the room of the neighbour along the normal
         face[..., orientation] = np.where(facing >= 0, room_wall[np.maximum(facing, 0)], corridor[1])
+    block_height = np.zeros((GRID_SIZE, GRID_SIZE), dtype=np.float32)
     for piece in FURNITURE:
-        face[piece.area.slices(PLAN_TOP)] = chooser.draw(FURNITURE_FAMILIES[piece.kind])
+        rows, cols = piece.area.slices(PLAN_TOP)
+        texture = chooser.draw(FURNITURE_FAMILIES[piece.kind])
+        face[rows, cols] = texture
+        floor[rows, cols] = texture  # the block's top face
+        block_height[rows, cols] = piece.height_metres / CELL_METRES
     for decoration in DECORATIONS:
         rows, cols = decoration.area.slices(PLAN_TOP)
         face[rows, cols, decoration.face] = chooser.draw(DECORATION_FAMILIES[decoration.kind])
@@ -280,6 +289,7 @@ def build_office(bank: TextureBank) -> World:
         lighting=lights_on,
         wall_texture=int(corridor[1]),
         lights_off=lights_off,
+        block_height=block_height,
     )
 
 
