@@ -474,8 +474,11 @@ def _training_reporter():
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per training maze (default 5)")
 @click.option("--perception", type=click.Choice(["render", "learned", "hog"]), default=None,
-              help="maze3d: what the policy sees through: render (the views at every state of the known map; "
+              help="maze3d, office: what the policy sees through: render (the views at every state of the known map; "
                    "default), learned (the CNN, trained end to end), hog")
+@click.option("--lighting", type=click.Choice(["on", "random"]), default=None,
+              help="maze3d: the training frames lit normally (on, default) or by a lighting drawn per episode "
+                   "(random: ambient level, point lights on or off, intensity); memory images stay lit")
 @click.option("--init-perception", type=str, default=None,
               help="maze3d: start the perceptual CNN from this file (a warm start, or another Maze3D checkpoint)")
 @click.option("--warmup-minutes", type=_FiniteFloat(0, limits.MINUTES_MAX), default=None,
@@ -497,27 +500,27 @@ def _training_reporter():
 @click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
-              default=None, help="seconds between validations (default 60 in maze2d, 600 in maze3d)")
+              default=None, help="seconds between validations (default 60 in maze2d, 600 in maze3d and the office)")
 @click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
-              help="validation episodes (default 500 in maze2d, 100 in maze3d)")
+              help="validation episodes (default 500 in maze2d, 100 in maze3d and the office)")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
               help="checkpoint (default: maze2d-mM-lL.pt in the current directory; maze3d: checkpoints/maze3d-kK.pt, "
-                   "refused if it exists without --resume); its log goes beside it as .csv")
+                   "office: checkpoints/office.pt; refused if it exists without --resume); its log goes beside it as .csv")
 @click.option("--resume", is_flag=True, help="continue the run saved in -o")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, landmarks, perception, init_perception, warmup_minutes, workers, envs_per_worker, minutes, steps,
-          learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, bf16, eval_every_seconds,
-          validation_episodes, output,
-          resume, seed, as_json):
+def train(env, size, episode_length, landmarks, perception, lighting, init_perception, warmup_minutes, workers,
+          envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, bf16,
+          eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.train.a3c import train as run_training, train_config
 
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
-        perception=perception, init_perception=init_perception, warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes,
-        steps=steps, learning_rate=learning_rate, entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
+        perception=perception, lighting=lighting, init_perception=init_perception, warmup_minutes=warmup_minutes,
+        workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
+        entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
         teacher_envs=teacher_envs, bf16=bf16, eval_every_seconds=eval_every_seconds,
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
     )

@@ -8,6 +8,19 @@ is `eye_height` above the floor. Column x looks along dir + u * right with
 u = (x + 0.5 - W/2) / (W/2) * tan(fov/2), so the depth of a hit is its
 distance along the view direction (no fisheye).
 
+Blocks (furniture) fill whole cells too but may be lower than the walls: an
+occupied cell with a positive `block_height` is a box of that height, with a
+top face (its cell's floor texture). Each column walks the grid front to back,
+as Doom draws sectors of different heights: the rows not yet drawn are always
+one run [top, bottom) (ceiling rows finish from the top; floor, block-top and
+face rows from the bottom, since a pixel's height at a given depth falls down
+the column). In each cell, the rows whose ray reaches the ceiling, or sinks
+below the cell's floor or block top, before leaving the cell are drawn; then,
+if the next cell rises higher (a block, a wall, the grid's edge), the rows that
+meet its face. The walk ends at a wall or when no row is left, so casting goes
+on past blocks lower than the eye and over taller ones. On worlds without
+blocks this draws exactly the frames of a single wall hit per column.
+
 Textures repeat every `texture_tile` cells, anchored to the world, so they do
 not swim when the agent moves; a wall column's depth is constant, so its
 texture row is affine in the screen row (exactly perspective correct), and
@@ -30,6 +43,8 @@ Per world (index w), the scene arrays are
   ambient          (Bw,)         float32
   lights           (Bw, L, 5)    float32, rows of LIGHT_FIELDS
   light_count      (Bw,)         int32, lights in use
+  block_height     (Bw, R, C)    float32, height of the block on an occupied
+                                 cell, 0 (or the array None) for a full wall
 """
 import math
 from dataclasses import dataclass

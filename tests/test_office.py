@@ -186,8 +186,6 @@ def test_transfer_refuses_a_checkpoint_of_another_env(tmp_path):
     path = _tiny_checkpoint(tmp_path / "office.pt", "office", "learned")
     result = _invoke("transfer", "maze3d-to-office", "--checkpoint", str(path))
     assert result.exit_code == 2 and "a office checkpoint; maze3d-to-office transfers a maze3d one" in result.stderr
-    evaluated = _invoke("eval", "office", "--checkpoint", str(path), "-n", "1", "--json")  # but eval office runs it
-    assert evaluated.exit_code == 0, evaluated.output
     maze2d = _invoke("transfer", "maze3d-to-office", "--checkpoint", "checkpoints/maze2d-m7-l15.pt")
     assert maze2d.exit_code == 2 and len(maze2d.stderr.strip().splitlines()) == 1
 

@@ -24,8 +24,9 @@ environments in one render launch (about 1/16 of the states for a stride of 4).
 Lights: `scenes` are the worlds as their maps are known, lights on; memory images and
 every view a perceptual model renders of the map come from them. Observations are
 rendered from `observed_scenes`: the same geometry and textures lit as the config's
-`lights` says ("off": each world's `lights_off`, the paper's office test without lights),
-so switching the lights off changes the test frames only.
+`lights` says ("off": each world's `lights_off`, the paper's office test without lights;
+"random": a lighting drawn per episode, `random_lighting`, for training with dynamic
+lighting), so switching the lights off changes the test frames only.
 """
 import functools
 import math
@@ -38,7 +39,9 @@ from anl_ti.conventions import LIGHTS, NUM_ORIENTATIONS, ORIENTATION_STEP, Actio
 from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS, random_design
-from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world, relit, stack_worlds
+from anl_ti.world.maze_world import (
+    LANDMARK_COUNTS, World, WorldConfig, build_world, random_lighting, relit, stack_lighting, stack_worlds,
+)
 from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
 from kernels.raycast import CameraConfig, RayCaster
 
@@ -48,6 +51,8 @@ QUARTER_TURN = math.pi / 2
 SUB_STEP = 0.05
 CONTACT_TOLERANCE = 1e-4
 DESIGN_POOLS = ("train", "random")  # the shipped training designs, or a fresh design every episode
+RANDOM_LIGHTS = "random"  # observations lit by a lighting drawn per episode (lighting augmentation)
+OBSERVATION_LIGHTS = (*LIGHTS, RANDOM_LIGHTS)
 
 
 @dataclass(frozen=True)
@@ -63,7 +68,8 @@ class Maze3DConfig:
     step_noise: float = 0.05  # standard deviation of each displacement component, as a share of the step
     agent_radius: float = 0.25  # cells (10 cm)
     memory_stride: int = 4  # memory images at every 4th cell in row and column
-    lights: str = "on"  # observations lit with the worlds' lights on or off (LIGHTS); the map is always lit
+    lights: str = "on"  # observations lit with the worlds' lights on, off, or at random (OBSERVATION_LIGHTS);
+    # the map (memory images, rendered views) is always lit
 
     def __post_init__(self):
         self.world.validate()
@@ -78,8 +84,8 @@ class Maze3DConfig:
                            f"use design_pool='random' for {self.world.design_size}x{self.world.design_size} designs")
         if not 0 < self.agent_radius < 0.5:
             raise AnlError(f"agent radius must be in (0, 0.5) cells, got {self.agent_radius}")
-        if self.lights not in LIGHTS:
-            raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(LIGHTS)})")
+        if self.lights not in OBSERVATION_LIGHTS:
+            raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(OBSERVATION_LIGHTS)})")
         if self.episode_length < 1 or self.memory_stride < 1:
             raise AnlError("episode length and memory stride must be positive")
 
@@ -245,15 +251,25 @@ class Maze3D:
         scenes = stack_worlds(worlds)
         given_starts = None if starts is None else self._checked_starts(starts, scenes.occupancy)
         self.worlds, self.scenes = worlds, scenes
-        self.observed_scenes = scenes if self.config.lights == "on" else relit(scenes, worlds, self.config.lights)
         self._maps = torch.from_numpy(scenes.occupancy)  # (B, H, W) uint8
         if given_starts is None:
             for b, rng in enumerate(self._rngs):
                 self.positions[b], self.orientations[b] = random_start(worlds[b], self.config.agent_radius, rng)
         else:
             self.positions[:], self.orientations[:] = given_starts
+        self.observed_scenes = self._observed_scenes(scenes, worlds)
         self.step_count = 0
         return self.render()
+
+    def _observed_scenes(self, scenes, worlds: list[World]):
+        """The scenes observations are rendered from: lit as the config's lights say (random: a
+        lighting per environment from its own generator, drawn after its start)."""
+        if self.config.lights == "on":
+            return scenes
+        if self.config.lights == RANDOM_LIGHTS:
+            return scenes._replace(**stack_lighting([random_lighting(world, rng)
+                                                     for world, rng in zip(worlds, self._rngs)]))
+        return relit(scenes, worlds, self.config.lights)
 
     def _training_worlds(self, designs: np.ndarray | None) -> list[World]:
         world_config = self.config.world

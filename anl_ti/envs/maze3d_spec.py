@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.maze3d import OBSERVATION_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
@@ -38,8 +38,11 @@ class Maze3DOptions:
     textures: str = "seen"  # the split the test worlds are textured from
     perception: str = "hog"  # a name of anl_ti.perception.registry
     perception_checkpoint: str | None = None  # where a `learned` perception's weights come from
+    lights: str = "on"  # the observations' lighting (OBSERVATION_LIGHTS; random: `anl train --lighting random`)
 
     def __post_init__(self):
+        if self.lights not in OBSERVATION_LIGHTS:
+            raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(OBSERVATION_LIGHTS)})")
         if self.landmarks not in LANDMARK_COUNTS:
             raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {self.landmarks}")
         if self.textures not in SPLITS:
@@ -55,7 +58,8 @@ def _check_size(size: int) -> None:
 
 def make_maze3d(options: Maze3DOptions, size: int, episode_length: int, batch_size: int) -> Maze3D:
     _check_size(size)
-    config = Maze3DConfig(landmarks=options.landmarks, textures=options.textures, episode_length=episode_length)
+    config = Maze3DConfig(landmarks=options.landmarks, textures=options.textures, episode_length=episode_length,
+                          lights=options.lights)
     return Maze3D(config, batch_size)
 
 

@@ -551,14 +551,20 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
 TRAIN_DEFAULTS = {
     "maze2d": {"size": 7, "episode_length": 15, "envs_per_worker": 32, "eval_every_seconds": 60.0,
                "validation_episodes": 500},
-    # One world per rollout (its memory images are the expensive part), validations of 100 episodes
-    # every 5 minutes, 3 hours unless told otherwise.
-    # Maze3D: a smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the
+    # Maze3D: 4 episodes per world (its views are the expensive part), validations of 100 episodes every
+    # 10 minutes, 3 hours unless told otherwise; a smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the
     # untrained critic's large advantages saturate the policy within minutes on turning in place
     # (it sees four views of one cell: a sharp belief soon, and a local optimum).
     "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
                "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1},
+    # The office trains like Maze3D, on its one plan with the lights on.
+    "office": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
+               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1},
 }
+FIRST_PERSON_ENVS = ("maze3d", "office")
+# --lighting: the observations' lighting in training (the map is always known lit); random draws it per
+# episode (anl_ti/world/maze_world.py `random_lighting`), Maze3D only.
+TRAIN_LIGHTINGS = ("on", "random")
 MAZE3D_DEFAULT_LANDMARKS = 5
 # The perception a Maze3D policy is trained through unless told: the views at every state of the known
 # map (anl_ti/perception/render.py); `learned` trains the CNN end to end, after a warm start of
@@ -568,30 +574,48 @@ MAZE3D_WARMUP_MINUTES = 40.0
 
 
 def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
-                 init_perception: str | None = None, output: str | None = None, **given) -> TrainConfig:
+                 init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
+                 **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
     not take refused, the default output (maze2d: in the current directory, never the shipped folder;
-    maze3d: checkpoints/maze3d-kK.pt, which train() refuses to overwrite without --resume)."""
-    from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path
+    maze3d: checkpoints/maze3d-kK.pt, the office: checkpoints/office.pt, which train() refuses to
+    overwrite without --resume)."""
+    from anl_ti.models.checkpoint import (
+        CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path, office_checkpoint_path,
+    )
 
     if env not in TRAIN_DEFAULTS:
         raise AnlError(f"anl train has no defaults for {env}")
     settings = {**TRAIN_DEFAULTS[env], **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
-    if env == "maze3d":
-        if given.get("size") not in (None, TRAIN_DEFAULTS["maze3d"]["size"]):
-            raise AnlError(f"maze3d worlds are {TRAIN_DEFAULTS['maze3d']['size']} cells wide: drop -m")
-        landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
+    if lighting is not None and env != "maze3d":
+        raise AnlError(f"--lighting is for maze3d (the office trains with its lights on), not {env}")
+    if lighting not in (None, *TRAIN_LIGHTINGS):
+        raise AnlError(f"unknown lighting '{lighting}' (choose from {', '.join(TRAIN_LIGHTINGS)})")
+    if env in FIRST_PERSON_ENVS:
+        if given.get("size") not in (None, TRAIN_DEFAULTS[env]["size"]):
+            raise AnlError(f"{env} worlds are {TRAIN_DEFAULTS[env]['size']} cells wide: drop -m")
         if given.get("teacher") is not None:
-            raise AnlError("--teacher optimal plans on Maze2D's exact observations; maze3d has none")
-        output = output or str(maze3d_checkpoint_path(landmarks))
+            raise AnlError(f"--teacher optimal plans on Maze2D's exact observations; {env} has none")
+        if env == "office":
+            if landmarks is not None:
+                raise AnlError("--landmarks is for maze3d; the office has its own decorations")
+            output = output or str(office_checkpoint_path())
+        else:
+            landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
+            output = output or str(maze3d_checkpoint_path(landmarks))
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
         perception = perception or MAZE3D_DEFAULT_PERCEPTION
         if perception not in (LEARNED, *FIXED_PERCEPTIONS):
             raise AnlError(f"unknown perception '{perception}' (choose from {LEARNED}, {', '.join(FIXED_PERCEPTIONS)})")
-        options = (("landmarks", landmarks), ("perception", perception))
+        if env == "office":
+            options = (("lights", "on"), ("perception", perception))
+        else:
+            options = (("landmarks", landmarks), ("perception", perception))
+            if lighting not in (None, "on"):
+                options += (("lights", lighting),)
         if perception != LEARNED:
             if init_perception is not None or given.get("warmup_minutes"):
                 raise AnlError(f"--init-perception and --warmup-minutes warm-start the learned CNN; "
@@ -601,7 +625,8 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
             settings["warmup_minutes"] = 0.0 if init_perception is not None else MAZE3D_WARMUP_MINUTES
     else:
         if any(value is not None for value in (landmarks, perception, init_perception, given.get("warmup_minutes"))):
-            raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d, not {env}")
+            raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d "
+                           f"and the office, not {env}")
         options = ()
         if output is None:
             output = f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"

@@ -244,6 +244,29 @@ def world_lighting(world: World, lights: str) -> Lighting:
     return world.lighting if lights == "on" else world.lights_off
 
 
+# Lighting augmentation (`Maze3DConfig(lights="random")`): an ambient level, and half the time a few
+# point lights under the ceiling of random intensity and reach, at random free cells; heights in cells.
+RANDOM_AMBIENT = (0.15, 1.0)
+RANDOM_POINT_LIGHTS_SHARE = 0.5
+RANDOM_POINT_LIGHTS = (1, 4)
+RANDOM_LIGHT_HEIGHT = 5.5  # just under the 6-cell ceiling (kernels/raycast.py CameraConfig)
+RANDOM_LIGHT_INTENSITY = (0.3, 1.2)
+RANDOM_LIGHT_RADIUS = (4.0, 12.0)
+
+
+def random_lighting(world: World, rng: np.random.Generator) -> Lighting:
+    """A lighting for one episode in `world`: the ambient level, point lights on or off, their intensity."""
+    ambient = float(rng.uniform(*RANDOM_AMBIENT))
+    count = int(rng.integers(RANDOM_POINT_LIGHTS[0], RANDOM_POINT_LIGHTS[1] + 1))
+    if rng.random() >= RANDOM_POINT_LIGHTS_SHARE:
+        count = 0
+    free = world.free_cells()
+    cells = free[rng.integers(len(free), size=count)] + 0.5  # (count, 2) cell centres
+    lights = np.column_stack([cells, np.full(count, RANDOM_LIGHT_HEIGHT), rng.uniform(*RANDOM_LIGHT_INTENSITY, count),
+                              rng.uniform(*RANDOM_LIGHT_RADIUS, count)]).astype(np.float32)
+    return Lighting(ambient, lights.reshape(count, len(LIGHT_FIELDS)))
+
+
 def stack_lighting(lightings: list[Lighting]) -> dict:
     """The renderer's lighting arrays (ambient, lights, light_count) for one lighting per world."""
     light_capacity = max(1, max(len(lighting.lights) for lighting in lightings))
