@@ -193,7 +193,7 @@ def test_policy_inputs_and_the_agent_use_the_one_policy_call():
 
 
 def test_spec_registry_and_cli_choice():
-    assert ENV_NAMES == ("maze2d", "maze3d") and MAZE2D.name == "maze2d" and MAZE2D.architecture == "policy2d"
+    assert ENV_NAMES == ("maze2d", "maze3d", "office") and MAZE2D.name == "maze2d" and MAZE2D.architecture == "policy2d"
     maze3d = env_spec("maze3d", landmarks=10, textures="unseen", perception="render")
     assert maze3d.name == "maze3d" and maze3d.reported == ("acc", "acc_within1", "mean_entropy_final")
     with pytest.raises(AnlError, match="landmarks"):
@@ -202,8 +202,12 @@ def test_spec_registry_and_cli_choice():
         env_spec("maze2d", landmarks=5)
     assert MAZE2D.reported_metrics[0] == "acc"
     assert isinstance(MAZE2D.updater(), FusedDepthFilter)
+    office = env_spec("office", lights="off", perception="hog")
+    assert office.name == "office" and office.policy_envs == ("maze3d",) and office.reported == maze3d.reported
+    with pytest.raises(AnlError, match="lights"):
+        env_spec("office", lights="dim")
     with pytest.raises(AnlError, match="unknown environment"):
-        env_spec("office")
+        env_spec("mansion")
 
 
 def test_checkpoints_name_their_env_and_architecture(tmp_path):
