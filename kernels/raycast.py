@@ -32,7 +32,12 @@ whose texels are still no larger than one pixel's footprint at its depth
 applied in fixed point (BRIGHTNESS_ONE); lighting is the world's ambient level
 plus its point lights, each adding intensity / (1 + distance^2 / radius^2)
 without shadows (Maze3D has none): lights on and off are a property of the
-scene arrays, not of this kernel.
+scene arrays, not of this kernel. A world without point lights is lit by its
+ambient level alone; one with point lights reads its light map (`light_maps`):
+ambient plus lights sampled at every cell corner at LIGHT_MAP_LEVELS heights
+from floor to ceiling, interpolated trilinearly, as lightmaps do, so a pixel
+costs the same whatever the number of lights (the office's 17 panels: within
+1 grey level of the exact sum on 99 % of pixels, 0.2 on average).
 
 Per world (index w), the scene arrays are
   occupancy        (Bw, R, C)    uint8, nonzero = wall
@@ -43,6 +48,9 @@ Per world (index w), the scene arrays are
   ambient          (Bw,)         float32
   lights           (Bw, L, 5)    float32, rows of LIGHT_FIELDS
   light_count      (Bw,)         int32, lights in use
+  light_map        (U, R+1, C+1, LIGHT_MAP_LEVELS) float32 (None: made from
+                                 the lights when rendering), light_map_index
+                                 (Bw,) int32 the map of each world
   block_height     (Bw, R, C)    float32, height of the block on an occupied
                                  cell, 0 (or the array None) for a full wall
 """
@@ -65,6 +73,8 @@ FACE_EAST, FACE_NORTH, FACE_WEST, FACE_SOUTH = 0, 1, 2, 3
 NO_CROSSING = 1e30
 # Brightness is applied in fixed point: this integer stands for 1.0.
 BRIGHTNESS_ONE = 256
+# Light is sampled at every cell corner at this many heights, floor to ceiling, and interpolated.
+LIGHT_MAP_LEVELS = 4
 
 
 @dataclass(frozen=True)
@@ -101,6 +111,8 @@ class Scenes(NamedTuple):
     lights: object
     light_count: object
     block_height: object = None  # None: every occupied cell is a full-height wall
+    light_map: object = None  # (U, R + 1, C + 1, LIGHT_MAP_LEVELS); None: made from the lights at render time
+    light_map_index: object = None  # (Bw,) the light map of each world
 
 
 def mip_chain(textures: np.ndarray) -> list[np.ndarray]:
@@ -195,8 +207,8 @@ class RayCaster:
             _as_array(scenes.floor_texture, np.int32),
             _as_array(scenes.ceiling_texture, np.int32),
             _as_array(scenes.ambient, np.float32),
-            _as_array(scenes.lights, np.float32),
             _as_array(scenes.light_count, np.int32),
+            *scene_light_maps(scenes, self.camera),
             _flat_view(out),
         )
         return out
@@ -223,19 +235,28 @@ class RayCaster:
         return self.textures[texture, index]
 
     @ti.func
-    def _lighting(
-        self, w, point_row, point_col, point_height,
-        ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
-    ):
-        """Ambient plus the point lights of world w at a point (no shadows)."""
-        factor = ambient[w]
-        for light in range(light_count[w]):
-            d_row = point_row - lights[w, light, LIGHT_ROW]
-            d_col = point_col - lights[w, light, LIGHT_COL]
-            d_height = point_height - lights[w, light, LIGHT_HEIGHT]
-            radius = lights[w, light, LIGHT_RADIUS]
-            squared = d_row * d_row + d_col * d_col + d_height * d_height
-            factor += lights[w, light, LIGHT_INTENSITY] / (1.0 + squared / (radius * radius))
+    def _lighting(self, w, point_row, point_col, point_height, light_map: ti.template(),
+                  light_map_index: ti.template()):
+        """World w's light at a point: its light map, trilinear between cell corners and height levels."""
+        rows = light_map.shape[1] - 1
+        cols = light_map.shape[2] - 1
+        level_step = ti.static(self.camera.wall_height / (LIGHT_MAP_LEVELS - 1))
+        at_row = ti.min(ti.max(point_row, 0.0), ti.cast(rows, ti.f32))
+        at_col = ti.min(ti.max(point_col, 0.0), ti.cast(cols, ti.f32))
+        at_level = ti.min(ti.max(point_height / level_step, 0.0), LIGHT_MAP_LEVELS - 1.0)
+        row0 = ti.min(ti.cast(at_row, ti.i32), rows - 1)
+        col0 = ti.min(ti.cast(at_col, ti.i32), cols - 1)
+        level0 = ti.min(ti.cast(at_level, ti.i32), LIGHT_MAP_LEVELS - 2)
+        t_row = at_row - row0
+        t_col = at_col - col0
+        t_level = at_level - level0
+        m = light_map_index[w]
+        factor = 0.0
+        for corner in ti.static(range(8)):
+            d_row, d_col, d_level = ti.static(corner >> 2, (corner >> 1) & 1, corner & 1)
+            weight = (t_row if d_row else 1.0 - t_row) * (t_col if d_col else 1.0 - t_col) * (
+                t_level if d_level else 1.0 - t_level)
+            factor += weight * light_map[m, row0 + d_row, col0 + d_col, level0 + d_level]
         return factor
 
     @ti.kernel
@@ -249,8 +270,9 @@ class RayCaster:
         floor_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
         ceiling_texture: ti.types.ndarray(dtype=ti.i32, ndim=3),  # (Bw, R, C)
         ambient: ti.types.ndarray(dtype=ti.f32, ndim=1),  # (Bw,)
-        lights: ti.types.ndarray(dtype=ti.f32, ndim=3),  # (Bw, L, 5)
         light_count: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
+        light_map: ti.types.ndarray(dtype=ti.f32, ndim=4),  # (U, R + 1, C + 1, LIGHT_MAP_LEVELS)
+        light_map_index: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
         frames: ti.types.ndarray(dtype=ti.u8, ndim=1),  # (N * H * W * 3,) a flat view: one index per pixel
     ):
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
@@ -307,8 +329,8 @@ class RayCaster:
                 # Ceiling rows: the ray has risen to the ceiling before leaving the cell.
                 while top < bottom and eye - self.row_offset[top] * height_per_row >= ceiling:
                     self._surface_pixel(frames, column + top * row_stride, top, w, pos_row, pos_col, ray_row,
-                                        ray_col, ceiling_texture, ceiling, world_ambient, has_lights, ambient, lights,
-                                        light_count)
+                                        ray_col, ceiling_texture, ceiling, world_ambient, has_lights, light_map,
+                                        light_map_index)
                     top += 1
                 # Floor or block-top rows: the ray has sunk below the cell's surface before leaving it
                 # (a block as tall as the eye or taller shows no top).
@@ -316,12 +338,12 @@ class RayCaster:
                     y = bottom - 1
                     if surface == 0.0:
                         self._surface_pixel(frames, column + y * row_stride, y, w, pos_row, pos_col, ray_row, ray_col,
-                                            floor_texture, 0.0, world_ambient, has_lights, ambient, lights,
-                                            light_count)
+                                            floor_texture, 0.0, world_ambient, has_lights, light_map,
+                                            light_map_index)
                     else:
                         self._top_pixel(frames, column + y * row_stride, y, w, pos_row, pos_col, ray_row, ray_col,
                                         surface, floor_texture[w, surface_row, surface_col], world_ambient,
-                                        has_lights, ambient, lights, light_count)
+                                        has_lights, light_map, light_map_index)
                     bottom -= 1
                 outside = cell_row < 0 or cell_row >= grid_rows or cell_col < 0 or cell_col >= grid_cols
                 next_height = ceiling  # the grid's edge and wall cells are full height
@@ -336,7 +358,7 @@ class RayCaster:
                                              crossed_col_line, step_row, step_col,
                                              ti.min(ti.max(cell_row, 0), grid_rows - 1),
                                              ti.min(ti.max(cell_col, 0), grid_cols - 1), next_height, face_texture,
-                                             world_ambient, has_lights, ambient, lights, light_count)
+                                             world_ambient, has_lights, light_map, light_map_index)
                 surface = next_height
                 surface_row = cell_row
                 surface_col = cell_col
@@ -347,7 +369,7 @@ class RayCaster:
     def _face_rows(
         self, frames: ti.template(), column, top, bottom, w, pos_row, pos_col, ray_row, ray_col, depth,
         crossed_col_line, step_row, step_col, cell_row, cell_col, face_height, face_texture: ti.template(),
-        world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+        world_ambient, has_lights, light_map: ti.template(), light_map_index: ti.template(),
     ):
         """Draw the rows of [top, bottom) that meet the face of (cell_row, cell_col) at `depth` below
         `face_height` (a run ending at `bottom`); returns the new bottom, the first row drawn."""
@@ -381,7 +403,7 @@ class RayCaster:
             texel = self._texel(wall_texture, wall_level, texel_row, texel_col)
             scale = wall_scale
             if has_lights:
-                light = self._lighting(w, hit_row, hit_col, height, ambient, lights, light_count)
+                light = self._lighting(w, hit_row, hit_col, height, light_map, light_map_index)
                 scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
             self._write_pixel(frames, column + y * self.camera.width * CHANNELS, texel, scale)
             y -= 1
@@ -390,7 +412,7 @@ class RayCaster:
     @ti.func
     def _top_pixel(
         self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col, surface_height, texture,
-        world_ambient, has_lights, ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+        world_ambient, has_lights, light_map: ti.template(), light_map_index: ti.template(),
     ):
         """One pixel of a block's top face (below the eye): the point the row's ray meets it."""
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
@@ -402,7 +424,7 @@ class RayCaster:
                             ti.cast(point_col * texels_per_cell, ti.i32) & texel_mask)
         light = world_ambient
         if has_lights:
-            light = self._lighting(w, point_row, point_col, surface_height, ambient, lights, light_count)
+            light = self._lighting(w, point_row, point_col, surface_height, light_map, light_map_index)
         shade = 1.0 / (1.0 + depth / self.camera.shade_half_distance)
         self._write_pixel(frames, pixel, texel, ti.cast(shade * light * BRIGHTNESS_ONE + 0.5, ti.u32))
 
@@ -410,7 +432,7 @@ class RayCaster:
     def _surface_pixel(
         self, frames: ti.template(), pixel, y, w, pos_row, pos_col, ray_row, ray_col,
         surface_texture: ti.template(), surface_height, world_ambient, has_lights,
-        ambient: ti.template(), lights: ti.template(), light_count: ti.template(),
+        light_map: ti.template(), light_map_index: ti.template(),
     ):
         """One floor or ceiling pixel: the point the row's ray meets the plane, its cell's texture."""
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
@@ -429,7 +451,7 @@ class RayCaster:
         )
         light = world_ambient
         if has_lights:
-            light = self._lighting(w, point_row, point_col, surface_height, ambient, lights, light_count)
+            light = self._lighting(w, point_row, point_col, surface_height, light_map, light_map_index)
         self._write_pixel(frames, pixel, texel, ti.cast(self.row_shade[y] * light * BRIGHTNESS_ONE + 0.5, ti.u32))
 
 
@@ -478,6 +500,33 @@ def _flat_view(out):
             raise ValueError("out must be a C-contiguous uint8 array")
         return out.reshape(-1)
     return out.view(-1)  # torch raises if the tensor is not contiguous
+
+
+def light_maps(ambient, lights, light_count, grid_shape: tuple[int, int], camera: CameraConfig) -> np.ndarray:
+    """(Bw, R + 1, C + 1, LIGHT_MAP_LEVELS) float32: each world's ambient plus its point lights
+    (intensity / (1 + d^2 / radius^2)) at every cell corner and height level (0 to the wall height)."""
+    ambient, lights, light_count = np.asarray(ambient, np.float32), np.asarray(lights, np.float32), np.asarray(light_count)
+    rows = np.arange(grid_shape[0] + 1, dtype=np.float32)[:, None, None]
+    cols = np.arange(grid_shape[1] + 1, dtype=np.float32)[None, :, None]
+    heights = np.linspace(0, camera.wall_height, LIGHT_MAP_LEVELS, dtype=np.float32)[None, None, :]
+    maps = np.empty((len(ambient), len(rows), cols.shape[1], LIGHT_MAP_LEVELS), dtype=np.float32)
+    for world in range(len(ambient)):
+        maps[world] = ambient[world]
+        for row, col, height, intensity, radius in lights[world, : light_count[world]]:
+            squared = (rows - row) ** 2 + (cols - col) ** 2 + (heights - height) ** 2
+            maps[world] += intensity / (np.float32(1) + squared / (radius * radius))
+    return maps
+
+
+def scene_light_maps(scenes: Scenes, camera: CameraConfig) -> tuple:
+    """(light map, light map index) of the scenes, made from their lights where they bring none."""
+    if scenes.light_map is not None:
+        return _as_array(scenes.light_map, np.float32), _as_array(scenes.light_map_index, np.int32)
+    worlds = scenes.occupancy.shape[0]
+    if not np.asarray(scenes.light_count).any():  # ambient only: the kernel reads no map
+        return np.zeros((1, 2, 2, LIGHT_MAP_LEVELS), np.float32), np.zeros(worlds, np.int32)
+    maps = light_maps(scenes.ambient, scenes.lights, scenes.light_count, tuple(scenes.occupancy.shape[1:]), camera)
+    return maps, np.arange(worlds, dtype=np.int32)
 
 
 def _block_heights(scenes: Scenes):

@@ -242,3 +242,29 @@ def test_taichi_frames_of_blocks_equal_the_numpy_reference():
     # Blocks change the picture: the same poses with every block a full wall look different.
     walls = shared_ray_caster(0, CAMERA).render(poses, scenes._replace(block_height=None), world_index)
     assert (np.abs(walls.astype(np.int16) - frames).max(axis=-1) > 10).mean() > 0.05
+
+
+def test_light_maps_sample_the_point_lights_and_worlds_share_theirs():
+    from anl_ti.world.office import office_world
+    from kernels.raycast import LIGHT_MAP_LEVELS, light_maps
+
+    office = office_world()
+    scenes = stack_worlds([office, office, office])
+    assert np.asarray(scenes.light_map).shape == (1, 71, 71, LIGHT_MAP_LEVELS)  # one map for one lighting
+    assert np.array_equal(scenes.light_map_index, [0, 0, 0])
+    # At a lattice point the map is the exact sum: ambient + intensity / (1 + d^2 / r^2) over the lights.
+    lights = office.lighting.lights
+    row, col, level = 30, 12, 2
+    height = CAMERA.wall_height * level / (LIGHT_MAP_LEVELS - 1)
+    squared = (row - lights[:, 0]) ** 2 + (col - lights[:, 1]) ** 2 + (height - lights[:, 2]) ** 2
+    exact = office.lighting.ambient + (lights[:, 3] / (1 + squared / lights[:, 4] ** 2)).sum()
+    assert scenes.light_map[0, row, col, level] == pytest.approx(exact, rel=1e-5)
+    # Maps made at render time from the lights draw the same frames as the stacked ones.
+    rng = np.random.default_rng(3)
+    poses = np.array([(*random_start(office, 0.25, rng)[0], rng.uniform(0, 2 * np.pi)) for _ in range(6)])
+    caster = shared_ray_caster(0, CAMERA)
+    index = np.array([0, 1, 2, 0, 1, 2], np.int32)
+    np.testing.assert_array_equal(caster.render(poses, scenes, index),
+                                  caster.render(poses, scenes._replace(light_map=None, light_map_index=None), index))
+    maps = light_maps([0.5], np.zeros((1, 1, 5), np.float32), [0], (3, 4), CAMERA)
+    assert maps.shape == (1, 4, 5, LIGHT_MAP_LEVELS) and np.all(maps == 0.5)  # ambient alone

@@ -248,7 +248,7 @@ class Maze3D:
         if worlds is not None and designs is not None:
             raise AnlError("pass worlds or designs, not both")
         worlds = self._training_worlds(designs) if worlds is None else self._checked_worlds(worlds)
-        scenes = stack_worlds(worlds)
+        scenes = stack_worlds(worlds, camera=self.config.camera)
         given_starts = None if starts is None else self._checked_starts(starts, scenes.occupancy)
         self.worlds, self.scenes = worlds, scenes
         self._maps = torch.from_numpy(scenes.occupancy)  # (B, H, W) uint8
@@ -266,10 +266,11 @@ class Maze3D:
         lighting per environment from its own generator, drawn after its start)."""
         if self.config.lights == "on":
             return scenes
+        camera = self.config.camera
         if self.config.lights == RANDOM_LIGHTS:
-            return scenes._replace(**stack_lighting([random_lighting(world, rng)
-                                                     for world, rng in zip(worlds, self._rngs)]))
-        return relit(scenes, worlds, self.config.lights)
+            lightings = [random_lighting(world, rng) for world, rng in zip(worlds, self._rngs)]
+            return scenes._replace(**stack_lighting(lightings, tuple(scenes.occupancy.shape[1:]), camera))
+        return relit(scenes, worlds, self.config.lights, camera)
 
     def _training_worlds(self, designs: np.ndarray | None) -> list[World]:
         world_config = self.config.world

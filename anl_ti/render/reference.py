@@ -10,28 +10,34 @@ the Taichi kernel is checked against it.
 """
 import numpy as np
 
-from kernels.raycast import (
-    BRIGHTNESS_ONE, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS, LIGHT_ROW, CameraConfig, Scenes, mip_chain,
-)
+from kernels.raycast import BRIGHTNESS_ONE, LIGHT_MAP_LEVELS, CameraConfig, Scenes, mip_chain, scene_light_maps
 
 F32 = np.float32
 
 
-def _lighting(scenes: Scenes, world, point_row, point_col, point_height):
-    """Ambient plus the point lights of each pixel's world: arrays of one shape."""
-    factor = np.asarray(scenes.ambient, dtype=F32)[world].astype(F32)
-    lights = np.asarray(scenes.lights, dtype=F32)
-    count = np.asarray(scenes.light_count)
-    for light in range(lights.shape[1]):
-        row, col, height, intensity, radius = (
-            lights[world, light, k] for k in (LIGHT_ROW, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS)
-        )
-        in_use = light < count[world]
-        radius = np.where(in_use, radius, F32(1))  # unused slots may hold zeros
-        squared = (point_row - row) ** 2 + (point_col - col) ** 2 + (point_height - height) ** 2
-        contribution = intensity / (F32(1) + squared / (radius * radius))
-        factor = factor + np.where(in_use, contribution, F32(0)).astype(F32)
-    return factor
+def _lighting(scenes: Scenes, maps, map_index, camera: CameraConfig, world, point_row, point_col, point_height):
+    """Each pixel's light, arrays of one shape: the ambient level where its world has no point lights,
+    else its world's light map, trilinear between the cell corners and height levels around the point."""
+    maps = np.asarray(maps, F32)
+    rows, cols = maps.shape[1] - 1, maps.shape[2] - 1
+    at_row = np.clip(point_row, F32(0), F32(rows)).astype(F32)
+    at_col = np.clip(point_col, F32(0), F32(cols)).astype(F32)
+    level_step = F32(camera.wall_height / (LIGHT_MAP_LEVELS - 1))
+    at_level = np.clip(point_height / level_step, F32(0), F32(LIGHT_MAP_LEVELS - 1)).astype(F32)
+    row0 = np.minimum(at_row.astype(np.int64), rows - 1)
+    col0 = np.minimum(at_col.astype(np.int64), cols - 1)
+    level0 = np.minimum(at_level.astype(np.int64), LIGHT_MAP_LEVELS - 2)
+    t_row, t_col, t_level = at_row - row0, at_col - col0, at_level - level0
+    m = np.asarray(map_index)[world]
+    factor = np.zeros(np.broadcast(at_row, at_col, at_level, m).shape, F32)
+    for d_row in (0, 1):
+        for d_col in (0, 1):
+            for d_level in (0, 1):
+                weight = ((t_row if d_row else F32(1) - t_row) * (t_col if d_col else F32(1) - t_col)
+                          * (t_level if d_level else F32(1) - t_level))
+                factor = factor + weight * maps[m, row0 + d_row, col0 + d_col, level0 + d_level]
+    lit = np.asarray(scenes.light_count)[world] > 0
+    return np.where(lit, factor, np.asarray(scenes.ambient, F32)[world]).astype(F32)
 
 
 def _mip_level(depth, camera: CameraConfig, texture_size: int, levels: int):
@@ -70,6 +76,7 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
     texels_per_cell = F32(textures.shape[1] / camera.texture_tile)
     mask = textures.shape[1] - 1
     levels = mip_chain(textures)
+    light_map = scene_light_maps(scenes, camera)  # (maps, index of each world's)
 
     # One ray per (frame, column): dir + u * right, right = dir turned clockwise on screen.
     pos_row = np.repeat(poses[:, 0].astype(F32), width)  # (K = N*W,)
@@ -98,7 +105,7 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
         rgb = _sample(levels, np.asarray(surface_texture)[cell], row_level[row],
                       (point_row * texels_per_cell).astype(np.int64) & mask,
                       (point_col * texels_per_cell).astype(np.int64) & mask)
-        light = _lighting(scenes, ray_world[ray], point_row, point_col, np.full(len(ray), plane_height, F32))
+        light = _lighting(scenes, *light_map, camera, ray_world[ray], point_row, point_col, np.full(len(ray), plane_height, F32))
         return _shade(rgb, row_shade[row] * light)
 
     def top_pixels(ray, row, top_height, texture):
@@ -110,7 +117,7 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
                       (point_row * texels_per_cell).astype(np.int64) & mask,
                       (point_col * texels_per_cell).astype(np.int64) & mask)
         shade = (F32(1) / (F32(1) + depth / F32(camera.shade_half_distance))).astype(F32)
-        return _shade(rgb, shade * _lighting(scenes, ray_world[ray], point_row, point_col, top_height))
+        return _shade(rgb, shade * _lighting(scenes, *light_map, camera, ray_world[ray], point_row, point_col, top_height))
 
     def face_pixels(ray, row, pixel_height, depth, crossed_col, cell_row, cell_col):
         """Pixels of the faces hit at `depth` by each ray, at the heights its rows meet them."""
@@ -126,7 +133,7 @@ def render_reference(textures: np.ndarray, camera: CameraConfig, poses, scenes: 
                       (along * texels_per_cell).astype(np.int64) & mask)
         face_shade = np.where(crossed_col, F32(1), F32(camera.side_shade))
         shade = (face_shade / (F32(1) + depth / F32(camera.shade_half_distance))).astype(F32)
-        return _shade(rgb, shade * _lighting(scenes, ray_world[ray], hit_row, hit_col, pixel_height))
+        return _shade(rgb, shade * _lighting(scenes, *light_map, camera, ray_world[ray], hit_row, hit_col, pixel_height))
 
     # DDA through the grid, every ray front to back; at each cell a row is drawn by the first surface it
     # meets: the ceiling or the cell's floor (or block top) before the ray leaves the cell, else the face

@@ -32,7 +32,7 @@ from anl_ti.conventions import FREE, LIGHTS, NUM_ORIENTATIONS, WALL, Orientation
 from anl_ti.errors import AnlError
 from anl_ti.maze import GENERATORS, random_design
 from anl_ti.world.textures import TextureBank
-from kernels.raycast import LIGHT_FIELDS, Scenes
+from kernels.raycast import LIGHT_FIELDS, CameraConfig, Scenes, light_maps
 
 LANDMARK_COUNTS = (0, 5, 10)
 LIGHTS_OFF_AMBIENT = 0.3  # a maze world with its lights off: ambient light only, dimmed
@@ -267,32 +267,42 @@ def random_lighting(world: World, rng: np.random.Generator) -> Lighting:
     return Lighting(ambient, lights.reshape(count, len(LIGHT_FIELDS)))
 
 
-def stack_lighting(lightings: list[Lighting]) -> dict:
-    """The renderer's lighting arrays (ambient, lights, light_count) for one lighting per world."""
+def stack_lighting(lightings: list[Lighting], grid_shape: tuple[int, int], camera: CameraConfig = CameraConfig()) -> dict:
+    """The renderer's lighting arrays for one lighting per world: ambient, lights, light_count, and the
+    light maps (kernels/raycast.py `light_maps`), one per distinct lighting object (the worlds of an
+    evaluation batch share theirs) with the index of each world's."""
     light_capacity = max(1, max(len(lighting.lights) for lighting in lightings))
     lights = np.zeros((len(lightings), light_capacity, len(LIGHT_FIELDS)), dtype=np.float32)
     for index, lighting in enumerate(lightings):
         lights[index, : len(lighting.lights)] = lighting.lights
-    return {
-        "ambient": np.array([lighting.ambient for lighting in lightings], dtype=np.float32),
-        "lights": lights,
-        "light_count": np.array([len(lighting.lights) for lighting in lightings], dtype=np.int32),
-    }
+    ambient = np.array([lighting.ambient for lighting in lightings], dtype=np.float32)
+    light_count = np.array([len(lighting.lights) for lighting in lightings], dtype=np.int32)
+    first: dict[int, int] = {}  # id(lighting) -> its light map
+    for index, lighting in enumerate(lightings):
+        if lighting.lights.size:
+            first.setdefault(id(lighting), index)
+    position = {key: number for number, key in enumerate(first)}
+    map_index = np.array([position.get(id(lighting), 0) for lighting in lightings], dtype=np.int32)
+    chosen = list(first.values()) or [0]  # one map at least (unread where no world has point lights)
+    maps = light_maps(ambient[chosen], lights[chosen], light_count[chosen], grid_shape, camera)
+    return {"ambient": ambient, "lights": lights, "light_count": light_count, "light_map": maps,
+            "light_map_index": map_index}
 
 
-def stack_worlds(worlds: list[World], lights: str = "on") -> Scenes:
+def stack_worlds(worlds: list[World], lights: str = "on", camera: CameraConfig = CameraConfig()) -> Scenes:
     """The renderer's arrays for a list of worlds of one grid shape, lit with their lights on or off."""
     return Scenes(
         occupancy=np.stack([w.occupancy for w in worlds]),
         face_texture=np.stack([w.face_texture for w in worlds]),
         floor_texture=np.stack([w.floor_texture for w in worlds]),
         ceiling_texture=np.stack([w.ceiling_texture for w in worlds]),
-        **stack_lighting([world_lighting(w, lights) for w in worlds]),
+        **stack_lighting([world_lighting(w, lights) for w in worlds], worlds[0].occupancy.shape, camera),
         block_height=np.stack([np.zeros(w.occupancy.shape, np.float32) if w.block_height is None else w.block_height
                                for w in worlds]).astype(np.float32, copy=False),
     )
 
 
-def relit(scenes: Scenes, worlds: list[World], lights: str) -> Scenes:
+def relit(scenes: Scenes, worlds: list[World], lights: str, camera: CameraConfig = CameraConfig()) -> Scenes:
     """`scenes` of these worlds (sharing their geometry and texture arrays) lit with their lights on or off."""
-    return scenes._replace(**stack_lighting([world_lighting(w, lights) for w in worlds]))
+    return scenes._replace(**stack_lighting([world_lighting(w, lights) for w in worlds],
+                                            tuple(scenes.occupancy.shape[1:]), camera))
