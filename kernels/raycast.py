@@ -37,7 +37,9 @@ ambient level alone; one with point lights reads its light map (`light_maps`):
 ambient plus lights sampled at every cell corner at LIGHT_MAP_LEVELS heights
 from floor to ceiling, interpolated trilinearly, as lightmaps do, so a pixel
 costs the same whatever the number of lights (the office's 17 panels: within
-1 grey level of the exact sum on 99 % of pixels, 0.2 on average).
+1 grey level of the exact sum on 99 % of pixels, 0.2 on average). A face's
+column has one (row, col), so it reads the map once per height level and each
+of its pixels only interpolates between levels.
 
 Per world (index w), the scene arrays are
   occupancy        (Bw, R, C)    uint8, nonzero = wall
@@ -235,6 +237,10 @@ class RayCaster:
         return self.textures[texture, index]
 
     @ti.func
+    def _level_step(self):
+        return ti.static(self.camera.wall_height / (LIGHT_MAP_LEVELS - 1))
+
+    @ti.func
     def _lighting(self, w, point_row, point_col, point_height, light_map: ti.template(),
                   light_map_index: ti.template()):
         """World w's light at a point: its light map, trilinear between cell corners and height levels."""
@@ -394,6 +400,13 @@ class RayCaster:
         wall_shade = face_shade / (1.0 + depth / self.camera.shade_half_distance)
         wall_scale = ti.cast(wall_shade * world_ambient * BRIGHTNESS_ONE + 0.5, ti.u32)
         height_per_row = depth / self.camera.focal_length
+        # The face's column has one (row, col): its light at each height level once, then per pixel
+        # only the interpolation between levels (the same trilinear value, in another order).
+        column_light = ti.Vector([0.0] * LIGHT_MAP_LEVELS)
+        if has_lights:
+            for level in ti.static(range(LIGHT_MAP_LEVELS)):
+                column_light[level] = self._lighting(w, hit_row, hit_col, level * self._level_step(), light_map,
+                                                     light_map_index)
         y = bottom - 1
         while y >= top:
             height = self.camera.eye_height - self.row_offset[y] * height_per_row
@@ -403,7 +416,10 @@ class RayCaster:
             texel = self._texel(wall_texture, wall_level, texel_row, texel_col)
             scale = wall_scale
             if has_lights:
-                light = self._lighting(w, hit_row, hit_col, height, light_map, light_map_index)
+                at_level = ti.min(ti.max(height / self._level_step(), 0.0), LIGHT_MAP_LEVELS - 1.0)
+                light = 0.0
+                for level in ti.static(range(LIGHT_MAP_LEVELS)):
+                    light += ti.max(0.0, 1.0 - ti.abs(at_level - level)) * column_light[level]
                 scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
             self._write_pixel(frames, column + y * self.camera.width * CHANNELS, texel, scale)
             y -= 1
