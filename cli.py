@@ -267,17 +267,42 @@ def _format_transfer_line(result: dict) -> str:
 @click.option("--lights", type=click.Choice(LIGHTS), default="on", show_default=True,
               help="the office's test frames lit with the lights on or off (its map is always known lit)")
 @click.option("-n", "episodes", type=POSITIVE, default=1000, show_default=True, help="episodes (at most 1000)")
+@click.option("--fine-tune", "fine_tune_minutes", type=MINUTES, default=None,
+              help="also train the model on the office (lights on) for these minutes and report both figures")
+@click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
+              help="--fine-tune: the fine-tuned office checkpoint (default: office-from-maze3d.pt here; refused if it exists)")
+@click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
+              help="--fine-tune: worker processes")
+@click.option("--envs", "envs_per_worker", type=POSITIVE, default=None, help="--fine-tune: environments per worker (default 32)")
+@click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
+              help="--fine-tune: validation episodes (default 100)")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
-def transfer(transfer, checkpoint, lights, episodes, seed, as_json):
-    """Evaluate a Maze3D ANL checkpoint on the office without fine-tuning."""
+def transfer(transfer, checkpoint, lights, episodes, fine_tune_minutes, output, workers, envs_per_worker,
+             validation_episodes, seed, as_json):
+    """Evaluate a Maze3D ANL checkpoint on the office without fine-tuning (and, with --fine-tune, after it)."""
     from anl_ti.evaluate import transfer_request
 
     request = transfer_request(transfer, checkpoint, lights, episodes=episodes, seed=seed)
     memory = limits.eval_bytes(request.size, request.episode_length, episodes)
-    _run_and_print(request, memory, as_json, _format_transfer_line,
-                   {"transfer": transfer, "checkpoint": request.checkpoint})
+    heading = {"transfer": transfer, "checkpoint": request.checkpoint}
+    if fine_tune_minutes is None:
+        if any(value is not None for value in (output, envs_per_worker, validation_episodes)):
+            raise AnlError("-o, --envs and --validation are for --fine-tune")
+        _run_and_print(request, memory, as_json, _format_transfer_line, heading)
+        return
+    from anl_ti.train.fine_tune import fine_tune_transfer
+
+    limits.check_memory(memory, f"eval office m={request.size} l={request.episode_length}")
+    result = fine_tune_transfer(request, fine_tune_minutes, output, workers, envs_per_worker, validation_episodes,
+                                None if as_json else _training_reporter())
+    before = {**heading, **result["before"]}
+    after, training = result["after"], result["training"]
+    line = (f"{_format_transfer_line(before)} fine-tuned {fine_tune_minutes:g} min ({training['steps']} steps): "
+            f"acc={after['acc']:.3f} acc_within1={after['acc_within1']:.3f} -> {training['output']}")
+    _print_result({**before, "fine_tune_minutes": fine_tune_minutes, "fine_tuned": after, "training": training},
+                  as_json, line)
 
 
 TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md"}

@@ -70,3 +70,41 @@ def test_train_office_on_a_tiny_budget_and_evaluate_its_checkpoint(tmp_path):
     assert json.loads(evaluated.stdout)["perception"] == "hog"
     bad = runner.invoke(main, ["train", "office", "--lighting", "random", "--steps", "5", "-o", str(tmp_path / "x.pt")])
     assert bad.exit_code == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_fine_tuning_starts_from_the_maze3d_checkpoint(tmp_path):
+    from anl_ti.models.anl3d import ANL3D, architecture_for
+    from anl_ti.models.checkpoint import save_checkpoint
+    from anl_ti.train.a3c import _Run
+
+    torch.manual_seed(1)
+    source = ANL3D(70, 30, perception="render").state_dict()
+    path = tmp_path / "maze3d.pt"
+    save_checkpoint(path, {"env": "maze3d", "architecture": architecture_for("render"), "size": 70,
+                           "episode_length": 30, "model": source})
+    config = train_config("office", perception="render", steps=10, output=str(tmp_path / "office.pt"),
+                          init_policy=str(path))
+    started = _Run(config).shared.state_dict()
+    assert all(torch.equal(started[name], source[name]) for name in source)
+    fresh = _Run(train_config("office", perception="render", steps=10, output=str(tmp_path / "other.pt")))
+    assert not all(torch.equal(fresh.shared.state_dict()[name], source[name]) for name in source)
+    wrong = train_config("office", perception="hog", steps=10, output=str(tmp_path / "x.pt"), init_policy=str(path))
+    with pytest.raises(AnlError, match="anl3d-render"):
+        _Run(wrong)  # a render-trained policy cannot start a hog one
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-o", "x.pt"], "are for --fine-tune"),
+    (["--fine-tune", "1", "-o", "existing.pt"], "existing.pt exists"),
+    (["--fine-tune", "0"], "0<x<="),
+])
+def test_fine_tune_options_are_checked_before_any_work(tmp_path, monkeypatch, args, message):
+    from anl_ti.models.anl3d import ANL3D, architecture_for
+    from anl_ti.models.checkpoint import save_checkpoint
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "existing.pt").write_bytes(b"")
+    save_checkpoint(tmp_path / "maze3d.pt", {"env": "maze3d", "architecture": architecture_for("hog"), "size": 70,
+                                              "episode_length": 30, "model": ANL3D(70, 30, perception="hog").state_dict()})
+    result = CliRunner().invoke(main, ["transfer", "maze3d-to-office", "--checkpoint", "maze3d.pt", *args])
+    assert result.exit_code == 2 and message in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -39,7 +39,7 @@ from anl_ti.limits import check_output_path
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.models.anl3d import FIXED_PERCEPTIONS, LEARNED
 from anl_ti.models.checkpoint import (
-    check_setting, checkpoint_bytes, load_perception_model, policy_from_state, read_checkpoint,
+    check_setting, checkpoint_bytes, load_perception_model, load_policy, policy_from_state, read_checkpoint,
 )
 from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
@@ -75,6 +75,9 @@ class TrainConfig:
     env_options: tuple = ()  # (name, value) pairs of the env kind's options (Maze3D: landmarks, ...)
     # A file whose perceptual CNN starts the model's (a warm start or another Maze3D checkpoint; 3D only).
     init_perception: str | None = None
+    # A policy checkpoint whose best model starts the run's (fine-tuning: e.g. a Maze3D model on the office);
+    # its architecture must be the run's, its env the run's or one the run's spec runs (EnvSpec.policy_envs).
+    init_policy: str | None = None
     # Minutes of the supervised warm start of the perceptual CNN before A3C (3D only; anl_ti.train.perception_warmup).
     warmup_minutes: float = 0.0
     workers: int = 2
@@ -254,6 +257,9 @@ class _Run:
         self.config = config
         self.spec = env_spec(config.env, **dict(config.env_options))
         self.shared = self.spec.build_policy(config.size, config.episode_length)
+        if config.init_policy is not None and not config.resume:
+            start, _ = load_policy(config.init_policy, self.spec, config.size, config.episode_length)
+            self.shared.load_state_dict(start.state_dict())
         if config.init_perception is not None and not config.resume:
             self._init_perception(config.init_perception)
         self.adam_state = new_adam_state(self.shared)
