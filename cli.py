@@ -256,8 +256,8 @@ def _run_and_print(request, memory: int, as_json: bool, format_line, heading: di
 
 
 def _format_transfer_line(result: dict) -> str:
-    return f"{result['transfer']} lights={result['lights']} checkpoint={result['checkpoint']} " \
-           f"{_first_person_figures(result)}"
+    return (f"{result['transfer']} lights={result['lights']} checkpoint={result['checkpoint']} "
+            f"{_first_person_figures(result)}")
 
 
 @main.command()

@@ -16,6 +16,7 @@ from anl_ti.models.anl3d import ANL3D, architecture_for
 from anl_ti.world.office import (
     DOORWAYS, FURNITURE, GRID_SIZE, PLAN_COLS, PLAN_ROWS, PLAN_TOP, ROOMS, office_world, plan_occupancy,
 )
+from anl_ti.world.textures import SPLITS, make_texture_bank
 from cli import main
 
 EPISODE_LENGTH = 30
@@ -68,8 +69,6 @@ def test_every_room_and_doorway_is_open_and_furniture_stands_inside_rooms():
 
 def test_rooms_have_their_own_floors_and_textures_come_from_the_seen_split():
     world = office_world()
-    from anl_ti.world.textures import SPLITS, make_texture_bank
-
     bank = make_texture_bank(0)
     used = np.unique(np.concatenate([world.face_texture.ravel(), world.floor_texture.ravel(),
                                      world.ceiling_texture.ravel()]))

@@ -92,8 +92,8 @@ def render_office_sheet(config: OfficeSheetConfig) -> np.ndarray:
         columns.append(np.concatenate(tiles, axis=0))
     frame_block = np.concatenate(columns, axis=1)
     world = office_world()
-    title = f"office: 70x50 plan on the 70x70 grid, {len(world.lighting.lights)} ceiling panels, " \
-            f"{len(world.lights_off.lights)} windows"
+    title = (f"office: 70x50 plan on the 70x70 grid, {len(world.lighting.lights)} ceiling panels, "
+             f"{len(world.lights_off.lights)} windows")
     map_block = label_above(_draw_plan(world, poses), title)
     height = max(map_block.shape[0], frame_block.shape[0])
     return np.concatenate(

@@ -245,8 +245,12 @@ def _lighting() -> tuple[Lighting, Lighting]:
         # The window's face is the wall cell's edge on the room side: half a cell from its centre.
         windows.append((row + PLAN_TOP + d_row * (0.5 + WINDOW_LIGHT_INSET), col + d_col * (0.5 + WINDOW_LIGHT_INSET),
                         WINDOW_LIGHT_HEIGHT, WINDOW_LIGHT_INTENSITY, WINDOW_LIGHT_RADIUS))
-    as_rows = lambda rows: np.array(rows, dtype=np.float32).reshape(-1, len(LIGHT_FIELDS))  # noqa: E731
-    return Lighting(LIGHTS_ON_AMBIENT, as_rows(panels)), Lighting(LIGHTS_OFF_AMBIENT, as_rows(windows))
+    return Lighting(LIGHTS_ON_AMBIENT, _light_rows(panels)), Lighting(LIGHTS_OFF_AMBIENT, _light_rows(windows))
+
+
+def _light_rows(rows: list) -> np.ndarray:
+    """(L, 5) float32 rows of LIGHT_FIELDS."""
+    return np.array(rows, dtype=np.float32).reshape(-1, len(LIGHT_FIELDS))
 
 
 def build_office(bank: TextureBank) -> World:
