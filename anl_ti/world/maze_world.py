@@ -267,7 +267,8 @@ def random_lighting(world: World, rng: np.random.Generator) -> Lighting:
     return Lighting(ambient, lights.reshape(count, len(LIGHT_FIELDS)))
 
 
-def stack_lighting(lightings: list[Lighting], grid_shape: tuple[int, int], camera: CameraConfig = CameraConfig()) -> dict:
+def stack_lighting(lightings: list[Lighting], grid_shape: tuple[int, int],
+                   camera: CameraConfig = CameraConfig()) -> dict:
     """The renderer's lighting arrays for one lighting per world: ambient, lights, light_count, and the
     light maps (kernels/raycast.py `light_maps`), one per distinct lighting object (the worlds of an
     evaluation batch share theirs) with the index of each world's."""

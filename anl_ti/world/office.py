@@ -16,9 +16,10 @@ collisions, the map, the filter and the memory grid are unchanged.
 Textures all come from the seen split of the texture bank (anl_ti/world/textures.py), chosen
 by family with a fixed seed: carpet in the private offices, the meeting room and the open
 plan (each its own), tiles in the kitchen, terrazzo in the corridor; acoustic ceiling tiles
-(plaster over the kitchen); painted (plaster) or papered walls per room; wood for desks and
+(plaster over the kitchen); painted (plaster), papered or concrete walls per room; wood for desks and
 tables, wood panelling for shelves, concrete for cabinets and counters, carpet (fabric) for
-the desk partitions; a block's top face shows its faces' texture (the floor texture of its cell). Posters and whiteboards are landmark textures on a few wall faces,
+the desk partitions; a block's top face shows its faces' texture (the floor texture of its
+cell). Posters and whiteboards are landmark textures on a few wall faces,
 windows (landmark panels) on the outer walls. A wall face takes the texture of the room it
 faces.
 
@@ -146,7 +147,8 @@ FURNITURE = (
     Furniture("desk", Rect(4, 6, 27, 32)), Furniture("desk", Rect(10, 12, 27, 32)),
     Furniture("cabinet", Rect(1, 3, 34, 36)),
     # office 4 (cols 37..47): an L-shaped desk, a shelf in the south-west corner
-    Furniture("desk", Rect(3, 5, 39, 44)), Furniture("desk", Rect(5, 9, 43, 45)), Furniture("shelf", Rect(11, 14, 37, 38)),
+    Furniture("desk", Rect(3, 5, 39, 44)), Furniture("desk", Rect(5, 9, 43, 45)),
+    Furniture("shelf", Rect(11, 14, 37, 38)),
     # meeting room (cols 49..68): a long table, a shelf on the north wall, a cabinet in the south-east corner
     Furniture("table", Rect(5, 11, 54, 64)), Furniture("shelf", Rect(1, 2, 50, 58)),
     Furniture("cabinet", Rect(12, 14, 66, 68)),
@@ -167,9 +169,12 @@ DECORATIONS = (
     *(Decoration("window", Rect(49, 50, left, left + 4), Orientation.NORTH) for left in (33, 52, 64)),
     # a whiteboard in the meeting room, posters in the corridor, the kitchen and the open plan
     Decoration("whiteboard", Rect(3, 11, 69, 70), Orientation.WEST),
-    Decoration("poster", Rect(15, 16, 10, 13), Orientation.SOUTH), Decoration("poster", Rect(15, 16, 46, 49), Orientation.SOUTH),
-    Decoration("poster", Rect(21, 22, 14, 17), Orientation.NORTH), Decoration("poster", Rect(21, 22, 62, 66), Orientation.NORTH),
-    Decoration("poster", Rect(28, 32, 0, 1), Orientation.EAST), Decoration("poster", Rect(34, 38, 69, 70), Orientation.WEST),
+    Decoration("poster", Rect(15, 16, 10, 13), Orientation.SOUTH),
+    Decoration("poster", Rect(15, 16, 46, 49), Orientation.SOUTH),
+    Decoration("poster", Rect(21, 22, 14, 17), Orientation.NORTH),
+    Decoration("poster", Rect(21, 22, 62, 66), Orientation.NORTH),
+    Decoration("poster", Rect(28, 32, 0, 1), Orientation.EAST),
+    Decoration("poster", Rect(34, 38, 69, 70), Orientation.WEST),
 )
 # Each room kind's (surface family) of its floor, walls and ceiling; furniture's and decorations' families.
 ROOM_STYLES = {
