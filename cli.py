@@ -529,8 +529,8 @@ def _training_reporter():
 @click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
               help="validation episodes (default 500 in maze2d, 100 in maze3d and the office)")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
-              help="checkpoint (default: maze2d-mM-lL.pt in the current directory; maze3d: checkpoints/maze3d-kK.pt, "
-                   "office: checkpoints/office.pt; refused if it exists without --resume); its log goes beside it as .csv")
+              help="checkpoint (default in the current directory: maze2d-mM-lL.pt, maze3d-kK.pt, office.pt; refused "
+                   "if it exists without --resume); its log goes beside it as .csv")
 @click.option("--resume", is_flag=True, help="continue the run saved in -o")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")

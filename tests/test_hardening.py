@@ -368,7 +368,8 @@ def test_train_default_output_is_in_the_current_directory_and_never_a_shipped_ch
 
     before = {path: path.stat().st_mtime_ns for path in CHECKPOINT_DIR.iterdir()}
     shipped = ["train", "maze2d", "-m", "7", "-l", "15", "-j", "1", "--steps", "10"]
-    for args in ([*TRAIN, "--steps", "10"], shipped, [*shipped, "--resume"]):  # run from the shipped folder
+    maze3d = ["train", "maze3d", "--landmarks", "5", "--steps", "10"]
+    for args in ([*TRAIN, "--steps", "10"], shipped, [*shipped, "--resume"], maze3d):  # run from the shipped folder
         line = _refused(args, CHECKPOINT_DIR)
         assert "shipped checkpoints folder" in line and "-o" in line
     assert {path: path.stat().st_mtime_ns for path in CHECKPOINT_DIR.iterdir()} == before

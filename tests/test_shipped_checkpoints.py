@@ -1,4 +1,6 @@
-"""Every shipped checkpoint loads and, on 50 test mazes, reaches its recorded accuracy."""
+"""Every shipped checkpoint loads and, on 50 test episodes, reaches its recorded accuracy (Maze2D: the
+figure of 1000 episodes; Maze3D: the figure of the same 50 episodes, the first test world's, recorded
+in the manifest as `sample_acc` beside the 1000-episode ones)."""
 import json
 import math
 
@@ -6,7 +8,7 @@ import pytest
 
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.registry import env_spec
-from anl_ti.evaluate import EvalConfig, evaluate
+from anl_ti.evaluate import EvalConfig, eval_request, evaluate, run_eval
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.models.checkpoint import CHECKPOINT_DIR, load_policy
 
@@ -33,12 +35,29 @@ def test_every_checkpoint_file_is_in_the_manifest_and_readme():
     assert all(name in readme for name in files)
 
 
-@pytest.mark.parametrize("entry", shipped(), ids=lambda entry: entry["file"])
+def _within_sampling_error(measured: float, recorded: float) -> bool:
+    tolerance = max(SIGMAS * math.sqrt(recorded * (1 - recorded) / EPISODES), 1.0 / EPISODES)
+    return abs(measured - recorded) <= tolerance
+
+
+def maze3d_entries():
+    return [entry for entry in shipped() if entry.get("env") == "maze3d"]
+
+
+@pytest.mark.parametrize("entry", maze3d_entries(), ids=lambda entry: entry["file"])
+def test_shipped_maze3d_checkpoint_reaches_its_recorded_accuracy(entry):
+    request = eval_request("maze3d", None, None, "anl", landmarks=entry["landmarks"],
+                           checkpoint=str(CHECKPOINT_DIR / entry["file"]), episodes=EPISODES)
+    result = run_eval(request)
+    assert result["perception"] == entry["perception"]
+    assert _within_sampling_error(result["acc"], entry["sample_acc"])
+
+
+@pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env", "maze2d") == "maze2d"],
+                         ids=lambda entry: entry["file"])
 def test_shipped_checkpoint_reaches_its_recorded_accuracy(entry):
     spec = env_spec("maze2d")
     policy, content = load_policy(CHECKPOINT_DIR / entry["file"], spec, entry["m"], entry["l"])
     assert content["training"]["steps"] == entry["steps"]
     result = evaluate(spec, PolicyAgent(policy), load_test_set(entry["m"]), EvalConfig(entry["l"], EPISODES))
-    recorded = entry["acc"]
-    tolerance = max(SIGMAS * math.sqrt(recorded * (1 - recorded) / EPISODES), 1.0 / EPISODES)
-    assert abs(result.acc - recorded) <= tolerance
+    assert _within_sampling_error(result.acc, entry["acc"])

@@ -583,15 +583,16 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
                  init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
                  **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
-    not take refused, the default output (maze2d: in the current directory, never the shipped folder;
-    maze3d: checkpoints/maze3d-kK.pt, the office: checkpoints/office.pt, which train() refuses to
-    overwrite without --resume)."""
+    not take refused, the default output in the current directory, named as the shipped file would be
+    (maze2d-mM-lL.pt, maze3d-kK.pt, office.pt) but never in the shipped folder by default; train()
+    refuses to overwrite it without --resume."""
     from anl_ti.models.checkpoint import (
         CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path, office_checkpoint_path,
     )
 
     if env not in TRAIN_DEFAULTS:
         raise AnlError(f"anl train has no defaults for {env}")
+    named = output is not None
     settings = {**TRAIN_DEFAULTS[env], **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
@@ -607,10 +608,10 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         if env == "office":
             if landmarks is not None:
                 raise AnlError("--landmarks is for maze3d; the office has its own decorations")
-            output = output or str(office_checkpoint_path())
+            output = output or office_checkpoint_path().name
         else:
             landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
-            output = output or str(maze3d_checkpoint_path(landmarks))
+            output = output or maze3d_checkpoint_path(landmarks).name
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
         perception = perception or MAZE3D_DEFAULT_PERCEPTION
@@ -634,11 +635,10 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
             raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d "
                            f"and the office, not {env}")
         options = ()
-        if output is None:
-            output = f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
-            if Path(output).resolve().parent == CHECKPOINT_DIR:
-                raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
-                               "name the file with -o to write there")
+        output = output or f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
+    if not named and Path(output).resolve().parent == CHECKPOINT_DIR:
+        raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
+                       "name the file with -o to write there")
     if settings.get("steps") is None and settings.get("minutes") is None:
         raise AnlError("give a budget: --minutes T or --steps N")
     return TrainConfig(env=env, env_options=options, init_perception=init_perception, output=output, **settings)
