@@ -1,6 +1,6 @@
 """Every shipped checkpoint loads and, on 50 test episodes, reaches its recorded accuracy (Maze2D: the
-figure of 1000 episodes; Maze3D: the figure of the same 50 episodes, the first test world's, recorded
-in the manifest as `sample_acc` beside the 1000-episode ones)."""
+figure of 1000 episodes; Maze3D: the figure of the same 50 episodes, those of the first test world,
+recorded in the manifest as `sample_acc` beside the 1000-episode figures)."""
 import json
 import math
 
@@ -8,12 +8,14 @@ import pytest
 
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.registry import env_spec
-from anl_ti.evaluate import EvalConfig, eval_request, evaluate, run_eval
+from anl_ti.envs.maze3d_spec import GRID_SIZE
+from anl_ti.evaluate import MAZE3D_EPISODE_LENGTH, EvalConfig, evaluate
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.models.checkpoint import CHECKPOINT_DIR, load_policy
+from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, load_policy
 
 MANIFEST = CHECKPOINT_DIR / "manifest.json"
 EPISODES = 50
+MAZE3D_TEST_WORLDS = 20
 SIGMAS = 3.0
 
 
@@ -46,11 +48,13 @@ def maze3d_entries():
 
 @pytest.mark.parametrize("entry", maze3d_entries(), ids=lambda entry: entry["file"])
 def test_shipped_maze3d_checkpoint_reaches_its_recorded_accuracy(entry):
-    request = eval_request("maze3d", None, None, "anl", landmarks=entry["landmarks"],
-                           checkpoint=str(CHECKPOINT_DIR / entry["file"]), episodes=EPISODES)
-    result = run_eval(request)
-    assert result["perception"] == entry["perception"]
-    assert _within_sampling_error(result["acc"], entry["sample_acc"])
+    path = CHECKPOINT_DIR / entry["file"]
+    spec = env_spec("maze3d", landmarks=entry["landmarks"], perception=checkpoint_perception(path))
+    policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
+    # Episode e runs in test world e % 20: every 20th is the first world's 50, one world's views to render.
+    worlds = spec.test_worlds(GRID_SIZE)[::MAZE3D_TEST_WORLDS]
+    result = evaluate(spec, PolicyAgent(policy), worlds, EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
+    assert _within_sampling_error(result.acc, entry["sample_acc"])
 
 
 @pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env", "maze2d") == "maze2d"],

@@ -100,16 +100,19 @@ class RenderPerception(Perception):
         self.sharpness = sharpness
         self.points = points
         self.views: StateViews | None = None
-        self._worlds = None  # the worlds the views were rendered for
+        self._worlds = []  # the distinct worlds the views were rendered for, in their order
 
     def begin(self, env) -> None:
-        # A training worker runs several episodes in one world: its views are rendered once.
-        if self.views is not None and self._worlds is not None and _same_worlds(self._worlds, env.worlds):
-            self.views = replace(self.views, world=unique_worlds(env)[1])
+        # A training worker runs several episodes in one world, the evaluator a first episode alone and
+        # then the batch that begins with it: the views of the same distinct worlds are rendered once.
+        representatives, world = unique_worlds(env)
+        distinct = [env.worlds[b] for b in representatives]
+        if self.views is not None and _same_worlds(self._worlds, distinct):
+            self.views = replace(self.views, world=world)
             return
         with torch.no_grad():
             self.views = state_views(env, thumbnails, self.points)
-        self._worlds = list(env.worlds)
+        self._worlds = distinct
 
     def likelihood(self, frames, env) -> torch.Tensor:
         self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
