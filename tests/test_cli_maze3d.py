@@ -79,3 +79,12 @@ def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
 
     sheet = cv2.imread(str(output))
     assert sheet is not None and sheet.shape[1] > 108  # the frame's panel is at least the frame's width
+
+
+def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
+    """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped anl3d-render model."""
+    result = run("eval", "--unseen-textures", "-n", "2", "--json")
+    assert result.exit_code == 0, result.output
+    figures = json.loads(result.stdout)
+    assert (figures["env"], figures["method"], figures["landmarks"]) == ("maze3d", "anl", 5)
+    assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", "render", 2)
