@@ -147,3 +147,17 @@ def test_each_env_kind_has_its_own_step_size_and_entropy_bonus_and_a_given_one_w
     assert maze3d.env_options == (("landmarks", 5), ("perception", "render"))
     given = train_config("maze3d", steps=10, learning_rate=0.01, entropy_weight=0.2)
     assert (given.learning_rate, given.entropy_weight) == (0.01, 0.2)
+
+
+def test_a_training_world_serves_a_few_episodes_then_a_new_one_is_drawn():
+    import numpy as np
+
+    from anl_ti.envs.maze3d_spec import EPISODES_PER_WORLD, Maze3DOptions, TrainingEpisodes
+
+    training = TrainingEpisodes(Maze3DOptions(landmarks=5), np.random.default_rng(0))
+    draws = [training.draw(2) for _ in range(EPISODES_PER_WORLD + 1)]
+    worlds = [draw.worlds[0] for draw in draws]
+    assert all(world is worlds[0] for world in worlds[:EPISODES_PER_WORLD])
+    assert worlds[EPISODES_PER_WORLD] is not worlds[0]
+    # Each draw starts afresh in its world: new starts and a new noise seed.
+    assert not np.array_equal(draws[0].starts, draws[1].starts) and draws[0].seed != draws[1].seed
