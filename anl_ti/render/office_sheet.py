@@ -9,9 +9,8 @@ import numpy as np
 from anl_ti.conventions import FREE, LIGHTS, ORIENTATION_STEP, Orientation
 from anl_ti.envs.maze3d import QUARTER_TURN, shared_ray_caster
 from anl_ti.errors import AnlError
-from anl_ti.fileio import atomic_write
 from anl_ti.render.sheet import (
-    BACKGROUND_BGR, FRAME_SCALE, MAP_SCALE, PADDING, POSE_BGR, WALL_BGR, label_above, pad_to,
+    BACKGROUND_BGR, FRAME_SCALE, MAP_SCALE, POSE_BGR, WALL_BGR, check_png_path, label_above, side_by_side, write_png,
 )
 from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import stack_worlds
@@ -94,21 +93,13 @@ def render_office_sheet(config: OfficeSheetConfig) -> np.ndarray:
     world = office_world()
     title = (f"office: 70x50 plan on the 70x70 grid, {len(world.lighting.lights)} ceiling panels, "
              f"{len(world.lights_off.lights)} windows")
-    map_block = label_above(_draw_plan(world, poses), title)
-    height = max(map_block.shape[0], frame_block.shape[0])
-    return np.concatenate(
-        [pad_to(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), BACKGROUND_BGR, np.uint8),
-         pad_to(frame_block, height, frame_block.shape[1])], axis=1)
+    return side_by_side(label_above(_draw_plan(world, poses), title), frame_block)
 
 
 def write_office_sheet(config: OfficeSheetConfig, path: str | Path) -> dict:
     """Render the sheet and write it as PNG, atomically. Returns what was drawn."""
-    if Path(path).suffix.lower() != ".png":
-        raise AnlError(f"{path}: the sheet is written as PNG; give a .png file name")
+    check_png_path(path)
     sheet = render_office_sheet(config)
-    ok, encoded = cv2.imencode(".png", sheet)
-    if not ok:
-        raise AnlError(f"{path}: PNG encoding failed")
-    atomic_write(path, lambda f: f.write(encoded.tobytes()))
+    write_png(sheet, path)
     return {"path": str(path), "width": sheet.shape[1], "height": sheet.shape[0], "lights": list(config.lights),
             "poses": len(SHEET_POSES)}

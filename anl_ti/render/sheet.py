@@ -152,20 +152,34 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
                          (("wall", world.wall_texture), ("floor", world.floor_texture[0, 0]),
                           ("ceiling", world.ceiling_texture[0, 0])))
     map_block = label_above(label_above(_draw_map(env, poses), surfaces), title)
+    return side_by_side(map_block, frame_block)
+
+
+def side_by_side(map_block: np.ndarray, frame_block: np.ndarray) -> np.ndarray:
+    """The map block left of the frame block, top-aligned, PADDING apart on the background."""
     height = max(map_block.shape[0], frame_block.shape[0])
-    sheet = np.concatenate(
-        [pad_to(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), 255, np.uint8),
+    return np.concatenate(
+        [pad_to(map_block, height, map_block.shape[1]), np.full((height, PADDING, 3), BACKGROUND_BGR, np.uint8),
          pad_to(frame_block, height, frame_block.shape[1])], axis=1)
-    return sheet
 
 
-def write_sheet(config: SheetConfig, path: str | Path) -> dict:
-    """Render the sheet and write it as PNG, atomically. Returns what was drawn."""
+def check_png_path(path: str | Path) -> None:
+    """Before any rendering: a sheet is written as PNG."""
     if Path(path).suffix.lower() != ".png":
         raise AnlError(f"{path}: the sheet is written as PNG; give a .png file name")
-    sheet = render_sheet(config)
+
+
+def write_png(sheet: np.ndarray, path: str | Path) -> None:
+    """A BGR sheet as PNG, atomically."""
     ok, encoded = cv2.imencode(".png", sheet)
     if not ok:
         raise AnlError(f"{path}: PNG encoding failed")
     atomic_write(path, lambda f: f.write(encoded.tobytes()))
+
+
+def write_sheet(config: SheetConfig, path: str | Path) -> dict:
+    """Render the sheet and write it as PNG, atomically. Returns what was drawn."""
+    check_png_path(path)
+    sheet = render_sheet(config)
+    write_png(sheet, path)
     return {"path": str(path), "width": sheet.shape[1], "height": sheet.shape[0], **config.__dict__}
