@@ -42,13 +42,16 @@ class TableLayout(ABC):
     key_fields: tuple[str, ...] = ()  # the CSV's leading columns: what names the cell
     result_fields: tuple[str, ...] = ()  # the CSV's columns taken from the cell's result
 
+    def __init__(self, config):
+        self.config = config  # the table's config: its `settings` are the columns
+
     @property
     @abstractmethod
     def rows(self) -> tuple[str, ...]: ...
 
     @property
-    @abstractmethod
-    def columns(self) -> tuple[tuple, ...]: ...
+    def columns(self) -> tuple[tuple, ...]:
+        return self.config.settings
 
     @abstractmethod
     def intro(self) -> str:

@@ -70,16 +70,9 @@ class Maze2DLayout(results_table.TableLayout):
     key_fields = ("method", "m", "l")
     result_fields = ("episodes", "acc", "acc_argmax", "seconds", "steps_per_second")
 
-    def __init__(self, config: TableConfig):
-        self.config = config
-
     @property
     def rows(self) -> tuple[str, ...]:
         return self.config.methods
-
-    @property
-    def columns(self) -> tuple[tuple[int, int], ...]:
-        return self.config.settings
 
     def intro(self) -> str:
         return (

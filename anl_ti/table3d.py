@@ -157,16 +157,9 @@ class Maze3DLayout(results_table.TableLayout):
     result_fields = ("episodes", "acc", "acc_within1", "mean_entropy_final", "seconds", "steps_per_second",
                      "perception_weights")
 
-    def __init__(self, config: TableConfig):
-        self.config = config
-
     @property
     def rows(self) -> tuple[str, ...]:
         return self.config.rows
-
-    @property
-    def columns(self) -> tuple[tuple[str, int], ...]:
-        return self.config.settings
 
     def intro(self) -> str:
         return (
