@@ -207,7 +207,8 @@ def _format_eval_line(result: dict) -> str:
 @click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
               help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--method", default="anl", show_default=True,
-              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d)")
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d), "
+                   "explore (3D: scripted explore then turn)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per maze (default 5)")
 @click.option("--unseen-textures", is_flag=True, help="maze3d: every texture of the test worlds from the unseen split")
@@ -416,7 +417,8 @@ def render_office(lights, output):
 @click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
               help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--method", default="anl", show_default=True,
-              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d)")
+              help="anl (the shipped checkpoint), markov, aml-fast, aml-slow, aml, optimal (maze2d), "
+                   "explore (3D: scripted explore then turn)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per maze (default 5)")
 @click.option("--unseen-textures", is_flag=True, help="maze3d: every texture from the unseen split")
@@ -520,9 +522,12 @@ def _training_reporter():
               help="Adam learning rate (default 0.001; maze3d 0.0003)")
 @click.option("--entropy", "entropy_weight", type=_FiniteFloat(0, limits.ENTROPY_WEIGHT_MAX), default=None,
               help="weight of the policy's entropy bonus (default 0.01; maze3d 0.1)")
-@click.option("--teacher", type=click.Choice(["optimal"]), default=None, help="imitate the exact planner first (DAgger)")
+@click.option("--teacher", type=str, metavar="NAME", default=None,
+              help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
+                   "explore-then-turn strategy (maze3d, office)")
 @click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
-@click.option("--teacher-envs", type=POSITIVE, default=128, show_default=True, help="environments per imitation rollout")
+@click.option("--teacher-envs", type=POSITIVE, default=None,
+              help="environments per imitation rollout (default 128; maze3d and the office 32, one world each)")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
               default=None, help="seconds between validations (default 60 in maze2d, 600 in maze3d and the office)")

@@ -37,4 +37,5 @@ SPEC = EnvSpec(
     settled=certain_beliefs,
     training_worlds=training_mazes,
     validation_worlds=validation_set,
+    teachers=("optimal",),
 )

@@ -128,4 +128,6 @@ def spec(options: OfficeOptions) -> EnvSpec:
         make_state_features=functools.partial(maze3d_spec.make_state_features, options),
         figures=(("mean_entropy_final", belief_entropy),),
         policy_envs=("maze3d",),
+        teachers=("explore",),
+        policy_reads_observation=False,
     )

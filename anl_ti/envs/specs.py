@@ -46,6 +46,11 @@ class EnvSpec:
     # Other env kinds whose checkpoints run here unchanged (the same grid, policy and perceptions):
     # the office runs Maze3D's.
     policy_envs: tuple[str, ...] = ()
+    # The teachers `anl train --teacher NAME` may imitate here (anl_ti.train.teachers).
+    teachers: tuple[str, ...] = ()
+    # Whether the policy reads the observation (Maze2D: the depth); the 3D policy sees the frame only
+    # through the belief, so imitation keeps no frames.
+    policy_reads_observation: bool = True
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
         """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""

@@ -5,6 +5,7 @@ from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
 from anl_ti.methods.aml import AML_FAST, AML_SLOW, AMLConfig, ActiveMarkovLocalization
 from anl_ti.methods.aml3d import ActiveMarkovLocalization3D
+from anl_ti.methods.explore import ExploreThenTurn
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.methods.optimal_batch import OptimalConfig, OptimalLocalization
@@ -69,11 +70,16 @@ def _aml(spec: MethodSpec):
     return ActiveMarkovLocalization3D(config, env.make_state_features(), spec.name)
 
 
+def _explore(spec: MethodSpec):
+    return ExploreThenTurn()
+
+
 def _optimal(spec: MethodSpec):
     return OptimalLocalization(OptimalConfig())
 
 
-BUILDERS = {"anl": _anl, "markov": _markov, "aml-fast": _aml, "aml-slow": _aml, "aml": _aml, "optimal": _optimal}
+BUILDERS = {"anl": _anl, "markov": _markov, "aml-fast": _aml, "aml-slow": _aml, "aml": _aml, "optimal": _optimal,
+            "explore": _explore}
 CHECKPOINT_METHOD = "anl"  # the one method that reads a checkpoint
 
 

@@ -47,7 +47,6 @@ from anl_ti.train.imitation import ImitationConfig, Imitator
 from anl_ti.train.objectives import step_reward, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
-TEACHERS = (None, "optimal")
 A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
 WARMUP_REPORT_ROUNDS = 10  # a progress report every this many warm-start rounds
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
@@ -98,7 +97,9 @@ class TrainConfig:
     # bfloat16 autocast of the policy's matrix products (AMX on recent Xeons);
     # the loss and the optimizer stay in float32.
     bf16: bool = False
-    teacher: str | None = None  # "optimal": imitate the exact planner first (anl_ti.train.imitation)
+    # A teacher to imitate first (anl_ti.train.teachers): "optimal", the exact planner (Maze2D), or "explore",
+    # the scripted explore-then-turn strategy (3D).
+    teacher: str | None = None
     teacher_minutes: float = 10.0
     teacher_envs: int = ImitationConfig.rollout_envs  # environments per imitation rollout
     eval_every_seconds: float = 60.0
@@ -224,7 +225,7 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
         if phase == IMITATION_PHASE:
             imitation = ImitationConfig(rollout_envs=config.teacher_envs, learning_rate=config.learning_rate)
             imitator = Imitator(spec, local, shared, optimizer, training, imitation, config.episode_length, config.gamma,
-                                config.value_weight, seed)
+                                config.value_weight, seed, config.teacher)
             while running():
                 steps, accurate = imitator.round()
                 stats[rank, STATS_STEPS] += steps
@@ -509,9 +510,10 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         raise AnlError("give a budget: --minutes T or --steps N")
     if config.workers < 1 or config.envs_per_worker < 1 or config.teacher_envs < 1:
         raise AnlError("workers and environments per worker must be positive")
-    env_spec(config.env, **dict(config.env_options))  # an unknown env or option fails here, not in the workers
-    if config.teacher not in TEACHERS:
-        raise AnlError(f"unknown teacher '{config.teacher}' (choose from {', '.join(t for t in TEACHERS if t)})")
+    spec = env_spec(config.env, **dict(config.env_options))  # an unknown env or option fails here, not in the workers
+    if config.teacher is not None and config.teacher not in spec.teachers:
+        known = f"{config.env} takes {', '.join(spec.teachers)}" if spec.teachers else f"{config.env} takes none"
+        raise AnlError(f"unknown teacher '{config.teacher}' here ({known})")
     output = Path(config.output)
     if output.with_suffix(".csv") == output:
         raise AnlError(f"{output}: the log goes beside the checkpoint as .csv; give the checkpoint another suffix (.pt)")
@@ -556,16 +558,18 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
 # Each env kind's defaults for what `anl train` leaves unset.
 TRAIN_DEFAULTS = {
     "maze2d": {"size": 7, "episode_length": 15, "envs_per_worker": 32, "eval_every_seconds": 60.0,
-               "validation_episodes": 500},
+               "validation_episodes": 500, "teacher_envs": ImitationConfig.rollout_envs},
     # Maze3D: 4 episodes per world (its views are the expensive part), validations of 100 episodes every
     # 10 minutes, 3 hours unless told otherwise; a smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the
     # untrained critic's large advantages saturate the policy within minutes on turning in place
     # (it sees four views of one cell: a sharp belief soon, and a local optimum).
     "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
-               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1},
+               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1,
+               "teacher_envs": 32},
     # The office trains like Maze3D, on its one plan with the lights on.
     "office": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
-               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1},
+               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1,
+               "teacher_envs": 32},
 }
 FIRST_PERSON_ENVS = ("maze3d", "office")
 # --lighting: the observations' lighting in training (the map is always known lit); random draws it per
@@ -603,8 +607,6 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     if env in FIRST_PERSON_ENVS:
         if given.get("size") not in (None, TRAIN_DEFAULTS[env]["size"]):
             raise AnlError(f"{env} worlds are {TRAIN_DEFAULTS[env]['size']} cells wide: drop -m")
-        if given.get("teacher") is not None:
-            raise AnlError(f"--teacher optimal plans on Maze2D's exact observations; {env} has none")
         if env == "office":
             if landmarks is not None:
                 raise AnlError("--landmarks is for maze3d; the office has its own decorations")
@@ -623,6 +625,9 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
             options = (("landmarks", landmarks), ("perception", perception))
             if lighting not in (None, "on"):
                 options += (("lights", lighting),)
+        if perception == LEARNED and given.get("teacher") is not None:
+            raise AnlError("--teacher trains the policy through a fixed perception; drop it or choose "
+                           f"--perception {' or '.join(FIXED_PERCEPTIONS)}")
         if perception != LEARNED:
             if init_perception is not None or given.get("warmup_minutes"):
                 raise AnlError(f"--init-perception and --warmup-minutes warm-start the learned CNN; "

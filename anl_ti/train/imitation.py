@@ -1,23 +1,23 @@
-"""Imitation of the exact planner (DAgger), the first phase of `anl train --teacher optimal`.
+"""Imitation of a teacher (DAgger), the first phase of `anl train --teacher NAME`.
 
-Each round rolls out the student on a batch of training mazes, labels every
-belief it visits with the planner's optimal actions for the steps left, adds the
-samples to a bounded dataset, and trains the policy on that growing set with
-cross-entropy. In the first rounds the teacher's own action is taken with
+Each round rolls out the student on a batch of training worlds, labels every
+belief it visits with the teacher's actions (`anl_ti.train.teachers`: the
+exact planner on Maze2D, the scripted explore-then-turn strategy in 3D), adds
+the samples to a bounded dataset, and trains the policy on that growing set
+with cross-entropy. In the first rounds the teacher's own action is taken with
 probability `teacher_share` (decaying each round), so that early rollouts see
 the beliefs a good policy reaches; later rounds follow the student, whose
 mistakes the labels then correct.
 
-The target is the set of optimal actions, not the one the planner's tie rule
+The planner's target is the set of optimal actions, not the one its tie rule
 picks: a third of the beliefs have two or three, and the loss (minus the log
 of the probability the policy gives the set) leaves the student free to pick
 any of them instead of learning the planner's search order. A second such
 loss, weighted by `safe_weight`, is on the safe actions: those after which the
-steps left still suffice.
+steps left still suffice. A scripted teacher's sets are its one action.
 
-The environment, its filter and the policy's inputs come from the env spec;
-the teacher needs exact Maze2D beliefs, so this phase is Maze2D's. The critic
-learns the returns with A3C's value loss (`anl_ti.train.objectives`).
+The environment, its filter and the policy's inputs come from the env spec.
+The critic learns the returns with A3C's value loss (`anl_ti.train.objectives`).
 """
 from dataclasses import dataclass
 
@@ -26,18 +26,19 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.envs.specs import EnvSpec
-from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
 from anl_ti.pipeline import (
     HISTORY, BeliefUpdater, Environment, Policy, PolicyInputs, policy_inputs, push_history, run_policy, start_history,
 )
 from anl_ti.train.objectives import step_reward, value_loss
 from anl_ti.train.shared_adam import hand_gradients
+from anl_ti.train.teachers import build_teacher
 
 
 @dataclass(frozen=True)
 class ImitationConfig:
     rollout_envs: int = 128
     dataset_capacity: int = 200_000
+    dataset_bytes: int = 1 << 30  # and at most this much memory: a 3D sample's belief alone is 39 KB
     minibatch: int = 256
     updates_per_round: int = 64
     learning_rate: float = 1e-3
@@ -48,10 +49,12 @@ class ImitationConfig:
 
 
 class ImitationDataset:
-    """A ring buffer of (policy inputs, optimal actions, safe actions, return) samples."""
+    """A ring buffer of (policy inputs, optimal actions, safe actions, return) samples; the observation
+    is kept only for a policy that reads it (Maze2D's depth), else the samples give None."""
 
-    def __init__(self, capacity: int, size: int):
+    def __init__(self, capacity: int, size: int, keeps_observation: bool = True):
         self.capacity = capacity
+        self.keeps_observation = keeps_observation
         self.beliefs = torch.zeros(capacity, NUM_ORIENTATIONS, size, size, dtype=torch.float16)  # (N, O, H, W)
         self.designs = torch.zeros(capacity, size, size, dtype=torch.uint8)  # (N, H, W)
         self.histories = torch.zeros(capacity, HISTORY, dtype=torch.long)  # (N, 5)
@@ -71,7 +74,8 @@ class ImitationDataset:
             self.beliefs[index] = inputs.belief[chunk].to(torch.float16)
             self.designs[index] = inputs.maps[chunk]
             self.histories[index] = inputs.history[chunk]
-            self.depths[index] = inputs.observation[chunk].long()
+            if self.keeps_observation:
+                self.depths[index] = inputs.observation[chunk].long()
             self.time_steps[index] = inputs.time_step[chunk]
             self.optimal[index] = optimal[chunk]
             self.safe[index] = safe[chunk]
@@ -83,13 +87,20 @@ class ImitationDataset:
         """(policy inputs, (n, A) optimal, (n, A) safe, (n,) returns) of `count` samples drawn with replacement."""
         index = torch.randint(self.count, (count,), generator=generator)
         inputs = PolicyInputs(
-            self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index], self.depths[index],
-            self.time_steps[index],
+            self.beliefs[index].to(torch.float32), self.designs[index], self.histories[index],
+            self.depths[index] if self.keeps_observation else None, self.time_steps[index],
         )
         return inputs, self.optimal[index], self.safe[index], self.returns[index]
 
 
-def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpdater, mazes, planner: BatchOptimalPlanner,
+def dataset_capacity(config: ImitationConfig, size: int) -> int:
+    """The samples a dataset of `size` x `size` beliefs keeps: the configured count, or fewer where they
+    would take more than `config.dataset_bytes`."""
+    sample_bytes = NUM_ORIENTATIONS * size * size * 2 + size * size  # the float16 belief and the map
+    return max(1, min(config.dataset_capacity, config.dataset_bytes // sample_bytes))
+
+
+def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpdater, mazes, teacher,
              teacher_share: float, gamma: float, rng: np.random.Generator, dataset: ImitationDataset) -> tuple[int, int]:
     """One batch of episodes: label every visited belief, act with the teacher or the student; returns the
     environment steps taken and the number of episodes that ended accurate."""
@@ -97,12 +108,12 @@ def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpd
     belief = updater.reset(env, observation)
     history = start_history(env.batch_size)
     length = env.config.episode_length
-    designs = env.maps.numpy()
     samples, rewards = [], []
     while env.step_count < length:
-        labels = teacher_labels(designs, belief.numpy(), np.full(env.batch_size, length - env.step_count), planner)
+        labels = teacher.labels(env, belief)
         inputs = policy_inputs(env, belief, observation, history)
-        samples.append((PolicyInputs(belief.clone(), env.maps.clone(), history, observation.long(), inputs.time_step),
+        kept = observation.long() if dataset.keeps_observation else None
+        samples.append((PolicyInputs(belief.clone(), env.maps.clone(), history, kept, inputs.time_step),
                         torch.from_numpy(labels.optimal), torch.from_numpy(labels.safe)))
         with torch.no_grad():
             logits, _ = run_policy(policy, inputs)
@@ -137,14 +148,16 @@ class Imitator:
     """
 
     def __init__(self, spec: EnvSpec, local: torch.nn.Module, shared: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                 training, config: ImitationConfig, episode_length: int, gamma: float, value_weight: float, seed: int):
+                 training, config: ImitationConfig, episode_length: int, gamma: float, value_weight: float, seed: int,
+                 teacher: str = "optimal"):
         self.spec, self.local, self.shared, self.optimizer = spec, local, shared, optimizer
         self.training, self.config = training, config
         self.gamma, self.value_weight = gamma, value_weight
-        self.env = spec.make_env(local.size, episode_length, config.rollout_envs)
-        self.updater = spec.updater()
-        self.dataset = ImitationDataset(config.dataset_capacity, local.size)
-        self.planner = BatchOptimalPlanner(config.planner_cache)
+        size = local.size if hasattr(local, "size") else local.policy.grid_size  # Policy2D, or ANL3D's policy
+        self.env = spec.make_env(size, episode_length, config.rollout_envs)
+        self.updater = spec.updater_for(local)
+        self.dataset = ImitationDataset(dataset_capacity(config, size), size, spec.policy_reads_observation)
+        self.teacher = build_teacher(teacher, config.planner_cache)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.rounds = 0
@@ -158,7 +171,7 @@ class Imitator:
         share = config.teacher_share * config.teacher_decay**self.rounds
         self.local.eval()
         steps, accurate = _rollout(self.spec, self.local, self.env, self.updater, self.training.draw(config.rollout_envs),
-                                   self.planner, share, self.gamma, self.rng, self.dataset)
+                                   self.teacher, share, self.gamma, self.rng, self.dataset)
         self.local.train()
         for _ in range(config.updates_per_round):
             inputs, optimal, safe, returns = self.dataset.sample(config.minibatch, self.generator)
