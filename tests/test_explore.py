@@ -19,13 +19,13 @@ FIRST_FORWARD = CONFIG.cycle_turns  # the first step of a cycle that may move
 
 def _corridor_beliefs() -> tuple[torch.Tensor, torch.Tensor]:
     """Two agents in a walled 10 x 10 room believed at (5, 2) facing east: the first with the room open ahead,
-    the second with a wall two cells ahead of it; a faint second hypothesis each, facing north."""
+    the second with a wall `look_ahead` cells ahead of it; a faint second hypothesis each, facing north."""
     maps = torch.zeros(2, SIZE, SIZE, dtype=torch.uint8)
     maps[:, 0, :] = maps[:, -1, :] = maps[:, :, 0] = maps[:, :, -1] = 1
-    maps[1, 5, 4] = 1
+    maps[1, 5, 2 + CONFIG.look_ahead] = 1
     belief = torch.zeros(2, 4, SIZE, SIZE)
     belief[:, Orientation.EAST, 5, 2] = 0.7
-    belief[:, Orientation.NORTH, 2, 2] = 0.3
+    belief[:, Orientation.NORTH, 1, 1] = 0.3
     return belief, maps
 
 
@@ -37,16 +37,16 @@ def test_it_turns_first_moves_where_the_map_is_open_and_turns_at_the_end():
         moving = step % (CONFIG.cycle_turns + CONFIG.cycle_forwards) >= FIRST_FORWARD
         exploring = step < LENGTH - CONFIG.final_turns
         expected_open = forward if moving and exploring else turn
-        assert actions == [expected_open, turn], step  # the second agent's way is walled two cells ahead
+        assert actions == [expected_open, turn], step  # the second agent's way is walled ahead
 
 
 def test_it_reads_the_most_likely_state():
     belief, maps = _corridor_beliefs()
-    belief[0, Orientation.NORTH, 2, 2] = 0.9  # now the north hypothesis leads: the wall at row 0 is 2 cells ahead
+    belief[0, Orientation.NORTH, CONFIG.look_ahead, 2] = 0.9  # the north hypothesis leads, the wall at row 0 ahead
     actions = explore_actions(belief, maps, FIRST_FORWARD, LENGTH, CONFIG)
     assert actions[0] == Action.TURN_LEFT
-    belief[0, Orientation.NORTH, 2, 2] = 0.0
-    belief[0, Orientation.NORTH, 4, 2] = 0.9  # two cells ahead of (4, 2) facing north is (2, 2): open
+    belief[0, Orientation.NORTH, CONFIG.look_ahead, 2] = 0.0
+    belief[0, Orientation.NORTH, CONFIG.look_ahead + 1, 2] = 0.9  # now row 1 is the cell ahead: open
     assert explore_actions(belief, maps, FIRST_FORWARD, LENGTH, CONFIG)[0] == Action.FORWARD
 
 

@@ -26,7 +26,7 @@ class ExploreConfig:
     cycle_turns: int = 3
     cycle_forwards: int = 3
     final_turns: int = 6
-    look_ahead: int = 2  # cells ahead of the most likely state that must be free for a FORWARD
+    look_ahead: int = 3  # cells ahead of the most likely state that must be free for a FORWARD
 
 
 def explore_actions(
