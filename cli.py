@@ -528,6 +528,9 @@ def _training_reporter():
 @click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
 @click.option("--teacher-envs", type=POSITIVE, default=None,
               help="environments per imitation rollout (default 128; maze3d and the office 32, one world each)")
+@click.option("--arch", type=str, metavar="NAME", default=None,
+              help="maze2d: the policy's architecture, policy2d (the original layout, default) or hypotheses2d "
+                   "(reads the hypotheses of most mass in their own frames)")
 @click.option("--bf16", is_flag=True, help="bfloat16 autocast of the policy (faster on large maps)")
 @click.option("--eval-every", "eval_every_seconds", type=_FiniteFloat(0, limits.EVAL_EVERY_MAX_SECONDS, min_open=True),
               default=None, help="seconds between validations (default 60 in maze2d, 600 in maze3d and the office)")
@@ -541,8 +544,8 @@ def _training_reporter():
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, landmarks, perception, lighting, init_perception, warmup_minutes, workers,
-          envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, bf16,
-          eval_every_seconds, validation_episodes, output, resume, seed, as_json):
+          envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, arch,
+          bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.train.a3c import train as run_training, train_config
 
@@ -551,7 +554,7 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
         perception=perception, lighting=lighting, init_perception=init_perception, warmup_minutes=warmup_minutes,
         workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
         entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
-        teacher_envs=teacher_envs, bf16=bf16, eval_every_seconds=eval_every_seconds,
+        teacher_envs=teacher_envs, arch=arch, bf16=bf16, eval_every_seconds=eval_every_seconds,
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
     )
     size, episode_length = config.size, config.episode_length

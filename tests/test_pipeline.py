@@ -198,8 +198,11 @@ def test_spec_registry_and_cli_choice():
     assert maze3d.name == "maze3d" and maze3d.reported == ("acc", "acc_within1", "mean_entropy_final")
     with pytest.raises(AnlError, match="landmarks"):
         env_spec("maze3d", landmarks=3)
-    with pytest.raises(AnlError, match="no options"):
+    with pytest.raises(AnlError, match="landmarks"):
         env_spec("maze2d", landmarks=5)
+    with pytest.raises(AnlError, match="architecture"):
+        env_spec("maze2d", arch="nonesuch")
+    assert env_spec("maze2d", arch="hypotheses2d").architecture == "hypotheses2d"
     assert MAZE2D.reported_metrics[0] == "acc"
     assert isinstance(MAZE2D.updater(), FusedDepthFilter)
     office = env_spec("office", lights="off", perception="hog")

@@ -1,6 +1,6 @@
 """Environment kinds by name, as the CLI's `env` argument picks them.
 
-Each kind's `anl_ti.envs.specs.EnvSpec` lives in its own module (named SPEC
+Each kind's `anl_ti.envs.specs.EnvSpec` lives in its own module (`Options` and `spec`
 there), imported on first use so that the command line starts quickly; adding
 a kind is one entry here and the module it names.
 """
@@ -14,16 +14,11 @@ ENV_NAMES = tuple(SPEC_MODULES)
 
 
 def env_spec(name: str, **options):
-    """The `EnvSpec` registered as `name`. A kind with options (Maze3D: landmarks, textures, perception;
-    the office: lights, perception)
-    has `Options` and `spec(options)` in its module; one without has a module-level SPEC."""
+    """The `EnvSpec` registered as `name`, for its options (Maze2D: arch; Maze3D: landmarks, textures,
+    perception; the office: lights, perception): each kind's module has `Options` and `spec(options)`."""
     if name not in SPEC_MODULES:
         raise AnlError(f"unknown environment '{name}' (choose from {', '.join(ENV_NAMES)})")
     module = importlib.import_module(SPEC_MODULES[name])
-    if not hasattr(module, "Options"):
-        if options:
-            raise AnlError(f"{name} takes no options, got {', '.join(sorted(options))}")
-        return module.SPEC
     try:
         return module.spec(module.Options(**options))
     except TypeError as exc:

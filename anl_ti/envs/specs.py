@@ -46,6 +46,10 @@ class EnvSpec:
     # Other env kinds whose checkpoints run here unchanged (the same grid, policy and perceptions):
     # the office runs Maze3D's.
     policy_envs: tuple[str, ...] = ()
+    # (architecture, (size, episode_length) -> Policy) of every architecture a checkpoint of this kind may
+    # name, so that evaluation builds what a file holds (Maze2D: the original layout and hypotheses2d);
+    # empty: only `architecture`.
+    policy_builders: tuple[tuple[str, Callable[[int, int], torch.nn.Module]], ...] = ()
     # The teachers `anl train --teacher NAME` may imitate here (anl_ti.train.teachers).
     teachers: tuple[str, ...] = ()
     # Whether the policy reads the observation (Maze2D: the depth); the 3D policy sees the frame only

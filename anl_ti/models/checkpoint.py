@@ -112,9 +112,12 @@ def read_checkpoint(path: str | Path) -> dict:
     raise AnlError(f"{source}: not an anl-ti checkpoint nor an original-layout state dict")
 
 
-def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, source: str) -> None:
-    """Fail unless `content` was trained for this env (or one whose policies it runs), architecture and setting."""
-    if content.get("env") not in (spec.name, *spec.policy_envs) or content.get("architecture") != spec.architecture:
+def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, source: str,
+                  exact: bool = True) -> None:
+    """Fail unless `content` was trained for this env (or one whose policies it runs), architecture and setting;
+    `exact=False` accepts any architecture the spec can build (`EnvSpec.policy_builders`)."""
+    architectures = (spec.architecture,) if exact else (spec.architecture, *dict(spec.policy_builders))
+    if content.get("env") not in (spec.name, *spec.policy_envs) or content.get("architecture") not in architectures:
         raise AnlError(
             f"{source}: a {content.get('env')} {content.get('architecture')} checkpoint, "
             f"but {spec.name} runs {spec.architecture}"
@@ -126,8 +129,10 @@ def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, 
         )
 
 
-def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int, source: str) -> torch.nn.Module:
-    policy = spec.build_policy(size, episode_length)
+def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int, source: str,
+                      architecture: str | None = None) -> torch.nn.Module:
+    """A policy of `architecture` (default the spec's) holding `state`."""
+    policy = dict(spec.policy_builders).get(architecture, spec.build_policy)(size, episode_length)
     try:
         policy.load_state_dict(state)
     except (RuntimeError, KeyError) as exc:
@@ -136,11 +141,13 @@ def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int
     return policy
 
 
-def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int) -> tuple[torch.nn.Module, dict]:
-    """The best policy in `path`, checked against the setting it is asked to run."""
+def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int,
+                exact: bool = False) -> tuple[torch.nn.Module, dict]:
+    """The best policy in `path`, checked against the setting it is asked to run: of any architecture the
+    spec builds, or only of the spec's own with `exact` (a training run's start)."""
     content = read_checkpoint(path)
-    check_setting(content, spec, size, episode_length, str(path))
-    policy = policy_from_state(content["model"], spec, size, episode_length, str(path))
+    check_setting(content, spec, size, episode_length, str(path), exact)
+    policy = policy_from_state(content["model"], spec, size, episode_length, str(path), content["architecture"])
     policy.eval()
     return policy, content
 

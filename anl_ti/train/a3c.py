@@ -259,7 +259,7 @@ class _Run:
         self.spec = env_spec(config.env, **dict(config.env_options))
         self.shared = self.spec.build_policy(config.size, config.episode_length)
         if config.init_policy is not None and not config.resume:
-            start, _ = load_policy(config.init_policy, self.spec, config.size, config.episode_length)
+            start, _ = load_policy(config.init_policy, self.spec, config.size, config.episode_length, exact=True)
             self.shared.load_state_dict(start.state_dict())
         if config.init_perception is not None and not config.resume:
             self._init_perception(config.init_perception)
@@ -585,7 +585,7 @@ MAZE3D_WARMUP_MINUTES = 40.0
 
 def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
                  init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
-                 **given) -> TrainConfig:
+                 arch: str | None = None, **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
     not take refused, the default output in the current directory, named as the shipped file would be
     (maze2d-mM-lL.pt, maze3d-kK.pt, office.pt) but never in the shipped folder by default; train()
@@ -605,6 +605,8 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     if lighting not in (None, *TRAIN_LIGHTINGS):
         raise AnlError(f"unknown lighting '{lighting}' (choose from {', '.join(TRAIN_LIGHTINGS)})")
     if env in FIRST_PERSON_ENVS:
+        if arch is not None:
+            raise AnlError(f"--arch picks a maze2d policy; {env} policies are named by --perception")
         if given.get("size") not in (None, TRAIN_DEFAULTS[env]["size"]):
             raise AnlError(f"{env} worlds are {TRAIN_DEFAULTS[env]['size']} cells wide: drop -m")
         if env == "office":
@@ -639,8 +641,10 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         if any(value is not None for value in (landmarks, perception, init_perception, given.get("warmup_minutes"))):
             raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d "
                            f"and the office, not {env}")
-        options = ()
         output = output or f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
+        if arch is None and given.get("resume") and Path(output).is_file():
+            arch = read_checkpoint(output).get("architecture")  # a resumed run keeps its architecture
+        options = () if arch in (None, env_spec(env).architecture) else (("arch", arch),)
     if not named and Path(output).resolve().parent == CHECKPOINT_DIR:
         raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
                        "name the file with -o to write there")
