@@ -38,7 +38,7 @@ def test_patches_are_the_map_seen_from_each_pose():
             flat = int(states[b, k])
             o, row, col = flat // (SIZE * SIZE), (flat % (SIZE * SIZE)) // SIZE, flat % SIZE
             expected = _reference_patch(designs[b].numpy(), o, row, col, PATCH_RADIUS)
-            assert np.array_equal(patches[b, k].numpy(), expected), (b, k)
+            assert np.array_equal(patches[b, k].numpy(), expected.ravel()), (b, k)
 
 
 def _inputs(batch: int, seed: int):
@@ -57,7 +57,7 @@ def test_the_order_of_the_hypotheses_does_not_matter():
     torch.manual_seed(0)
     policy = HypothesisPolicy2D(SIZE, LENGTH)
     _, design, history, depth, time_step = _inputs(4, 1)
-    patches = (torch.rand(4, 6, 2 * PATCH_RADIUS + 1, 2 * PATCH_RADIUS + 1) < 0.5).float()
+    patches = (torch.rand(4, 6, (2 * PATCH_RADIUS + 1) ** 2) < 0.5).float()
     mass = torch.rand(4, 6)
     mass[:, -2:] = 0  # hypotheses without mass count for nothing
     order = torch.randperm(6)

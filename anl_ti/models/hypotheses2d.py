@@ -8,8 +8,9 @@ hypothesis the way the agent would if it were true:
 - the `HYPOTHESES` poses of most mass, each with the map patch around it
   rotated into its frame (row 0 of the patch is straight ahead, the centre
   column is the agent's), `PATCH_RADIUS` cells each way;
-- one small CNN encodes every patch (shared weights), with the hypothesis'
-  share of the mass beside it;
+- one small network (two layers on the flattened patch, shared weights)
+  encodes every patch, with the hypothesis' share of the mass beside it; a
+  CNN there measured 3x slower for the evaluation's batch of 1000;
 - the set is pooled twice: the mass-weighted mean (what the hypotheses agree
   on) and the mass-weighted mean absolute deviation from it (where they
   differ, which is what the next actions should test), so that the policy is
@@ -27,7 +28,6 @@ from anl_ti.pipeline import HISTORY
 ARCHITECTURE = "hypotheses2d"
 HYPOTHESES = 8  # the poses of most mass the policy reads
 PATCH_RADIUS = 4  # cells each way: a 9 x 9 egocentric patch
-PATCH_CHANNELS = 16
 HYPOTHESIS_FEATURES = 64
 HIDDEN = 256
 
@@ -46,19 +46,24 @@ def egocentric_offsets(radius: int) -> torch.Tensor:
     return torch.stack(offsets)
 
 
-def hypothesis_patches(design: torch.Tensor, states: torch.Tensor, radius: int) -> torch.Tensor:
-    """(B, H, W) designs, (B, K) flat states o * H * W + row * W + col -> (B, K, P, P) float egocentric
-    patches, walls 1; cells beyond the map are walls."""
-    batch, height, width = design.shape
+def padded_offsets(width: int, radius: int) -> torch.Tensor:
+    """(4, P * P) int64: each patch cell's flat offset from the pose's cell in the map padded by `radius`."""
+    offsets = egocentric_offsets(radius)
+    return (offsets[..., 0] * (width + 2 * radius) + offsets[..., 1]).flatten(1)
+
+
+def hypothesis_patches(design: torch.Tensor, states: torch.Tensor, radius: int,
+                       offsets: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, H, W) designs, (B, K) flat states o * H * W + row * W + col -> (B, K, P * P) float egocentric
+    patches, row-major, walls 1; cells beyond the map are walls. `offsets`: `padded_offsets(W, radius)`."""
+    _, height, width = design.shape
+    if offsets is None:
+        offsets = padded_offsets(width, radius)
     padded = nn.functional.pad(design.float(), (radius, radius, radius, radius), value=float(WALL))
-    orientation = states // (height * width)
-    row = (states % (height * width)) // width + radius
-    col = states % width + radius
-    offsets = egocentric_offsets(radius).to(states.device)[orientation]  # (B, K, P, P, 2)
-    rows = row[..., None, None] + offsets[..., 0]
-    cols = col[..., None, None] + offsets[..., 1]
-    flat = (rows * (width + 2 * radius) + cols).flatten(1)  # (B, K P P)
-    return padded.flatten(1).gather(1, flat).view(*states.shape, *offsets.shape[2:4])
+    cell = states % (height * width)
+    centre = (cell // width + radius) * (width + 2 * radius) + cell % width + radius  # (B, K) in the padded map
+    flat = centre.unsqueeze(2) + offsets[states // (height * width)]  # (B, K, P P)
+    return padded.flatten(1).gather(1, flat.flatten(1)).view(flat.shape)
 
 
 class HypothesisPolicy2D(nn.Module):
@@ -68,11 +73,10 @@ class HypothesisPolicy2D(nn.Module):
         super().__init__()
         self.size = size
         self.episode_length = episode_length
-        side = 2 * PATCH_RADIUS + 1
-        self.patch_conv1 = nn.Conv2d(1, PATCH_CHANNELS, 3, padding=1)
-        self.patch_conv2 = nn.Conv2d(PATCH_CHANNELS, PATCH_CHANNELS, 3, stride=2, padding=1)
-        convolved = (side + 1) // 2
-        self.patch_projection = nn.Linear(PATCH_CHANNELS * convolved * convolved + 1, HYPOTHESIS_FEATURES)
+        self.register_buffer("patch_offsets", padded_offsets(size, PATCH_RADIUS), persistent=False)
+        patch_cells = (2 * PATCH_RADIUS + 1) ** 2
+        self.patch_layer1 = nn.Linear(patch_cells + 1, HYPOTHESIS_FEATURES)  # the patch and its mass
+        self.patch_layer2 = nn.Linear(HYPOTHESIS_FEATURES, HYPOTHESIS_FEATURES)
         self.action_embedding = nn.Embedding(NUM_ACTIONS + 1, EMBEDDING)  # the actions and NO_ACTION
         self.depth_embedding = nn.Embedding(size, EMBEDDING)
         self.time_embedding = nn.Embedding(episode_length + 1, EMBEDDING)
@@ -82,12 +86,9 @@ class HypothesisPolicy2D(nn.Module):
         self.critic = nn.Linear(HIDDEN, 1)
 
     def encode_hypotheses(self, patches: torch.Tensor, mass: torch.Tensor) -> torch.Tensor:
-        """(B, K, P, P) patches and (B, K) normalised mass -> (B, K, F) features, one CNN for all."""
-        batch, count, side, _ = patches.shape
-        x = elu(self.patch_conv1(patches.reshape(batch * count, 1, side, side)))
-        x = elu(self.patch_conv2(x))
-        x = torch.cat([x.flatten(1), mass.reshape(batch * count, 1)], dim=1)
-        return elu(self.patch_projection(x)).view(batch, count, -1)
+        """(B, K, P P) patches and (B, K) normalised mass -> (B, K, F) features, one network for all."""
+        x = elu(self.patch_layer1(torch.cat([patches, mass.unsqueeze(2)], dim=2)))
+        return elu(self.patch_layer2(x))
 
     def forward(
         self,
@@ -98,11 +99,12 @@ class HypothesisPolicy2D(nn.Module):
         time_step: torch.Tensor,  # (B,) long, 1..L: the number of the action to choose
     ) -> tuple[torch.Tensor, torch.Tensor]:
         mass, states = belief.flatten(1).topk(min(HYPOTHESES, belief[0].numel()), dim=1)  # (B, K)
-        return self.act_on(hypothesis_patches(design, states, PATCH_RADIUS), mass, history, depth, time_step)
+        patches = hypothesis_patches(design, states, PATCH_RADIUS, self.patch_offsets)  # (B, K, P P)
+        return self.act_on(patches, mass, history, depth, time_step)
 
     def act_on(self, patches: torch.Tensor, mass: torch.Tensor, history: torch.Tensor, depth: torch.Tensor,
                time_step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The policy on K hypotheses given as (B, K, P, P) patches and their (B, K) mass, in any order."""
+        """The policy on K hypotheses given as (B, K, P P) patches and their (B, K) mass, in any order."""
         weights = mass / mass.sum(dim=1, keepdim=True).clamp(min=torch.finfo(mass.dtype).tiny)  # (B, K)
         features = self.encode_hypotheses(patches, weights)  # (B, K, F)
         mean = (weights[..., None] * features).sum(dim=1)  # (B, F)
