@@ -12,6 +12,7 @@ MAZE2D_LABELS = {
     "aml-fast": "Active Markov Localization (Fast)",
     "aml-slow": "Active Markov Localization (Slow)",
     "anl": "Active Neural Localization",
+    "explore": "Explore then turn (scripted, the 3D teacher)",  # ours, not the paper's
 }
 
 

@@ -28,12 +28,12 @@ from anl_ti.world.textures import SPLITS
 
 ENV = "maze3d"
 CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its perception is the checkpoint's
-BASELINES = ("markov", "aml-fast", "aml-slow")
+BASELINES = ("markov", "aml-fast", "aml-slow", "explore")
 ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
 DEFAULT_ROWS = (
     "markov:hog", "markov:render", "markov:learned",
     "aml-fast:hog", "aml-fast:render", "aml-slow:hog", "aml-slow:render",
-    CHECKPOINT_METHOD,
+    "explore:render", CHECKPOINT_METHOD,
 )
 # The supervised warm start of the perceptual CNN (checkpoints/README.md): the learned rows' weights
 # where no shipped checkpoint holds a CNN.
@@ -234,6 +234,9 @@ class Maze3DLayout(results_table.TableLayout):
             notes.append(f"AML (Fast): n_l = {fast.lookahead}, n_g = {fast.greedy}, n_m = {fast.max_states}; "
                          f"AML (Slow): n_l = {slow.lookahead}, n_g = {slow.greedy}, n_m = {slow.max_states}, "
                          "the paper's 3D settings.")
+        if "explore" in methods:
+            notes.append("`explore`: the scripted explore-then-turn strategy on the belief (anl_ti/methods/explore.py), "
+                         "the teacher the shipped ANL policy imitated before A3C.")
         if CHECKPOINT_METHOD in methods:
             notes.append(_anl_note([cell for cell in cells if cell.row == CHECKPOINT_METHOD]))
         return notes
