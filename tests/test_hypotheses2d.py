@@ -84,6 +84,7 @@ def test_rotating_the_map_and_the_belief_together_changes_nothing():
     with torch.no_grad():
         logits, value = policy(belief, design, history, depth, time_step)
         turned_logits, turned_value = policy(turned_belief, turned_design, history, depth, time_step)
+    assert logits.shape == (4, 3) and value.shape == (4, 1)
     assert torch.allclose(logits, turned_logits, atol=1e-5) and torch.allclose(value, turned_value, atol=1e-5)
 
 
