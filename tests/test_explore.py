@@ -60,7 +60,7 @@ def test_the_teacher_labels_its_one_action():
             episode_length = LENGTH
 
     Env.maps = maps
-    labels = ExploreTeacher(0).labels(Env, belief)
+    labels = ExploreTeacher().labels(Env, belief)
     assert labels.planned.tolist() == [Action.FORWARD, Action.TURN_LEFT]
     assert labels.optimal.sum(axis=1).tolist() == [1, 1] and np.array_equal(labels.optimal, labels.safe)
     assert labels.optimal[np.arange(2), labels.planned].all()

@@ -40,6 +40,11 @@ class ANL3D(nn.Module):
         self.policy = Policy3D(grid_size, episode_length)
         self.perception = PerceptionCNN() if perception == LEARNED else None
 
+    @property
+    def size(self) -> int:
+        """The belief grid's side, as Policy2D's `size`."""
+        return self.policy.grid_size
+
     def forward(
         self, belief: torch.Tensor, maps: torch.Tensor, history: torch.Tensor, observation, time_step: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:

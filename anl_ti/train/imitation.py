@@ -153,10 +153,9 @@ class Imitator:
         self.spec, self.local, self.shared, self.optimizer = spec, local, shared, optimizer
         self.training, self.config = training, config
         self.gamma, self.value_weight = gamma, value_weight
-        size = local.size if hasattr(local, "size") else local.policy.grid_size  # Policy2D, or ANL3D's policy
-        self.env = spec.make_env(size, episode_length, config.rollout_envs)
+        self.env = spec.make_env(local.size, episode_length, config.rollout_envs)
         self.updater = spec.updater_for(local)
-        self.dataset = ImitationDataset(dataset_capacity(config, size), size, spec.policy_reads_observation)
+        self.dataset = ImitationDataset(dataset_capacity(config, local.size), local.size, spec.policy_reads_observation)
         self.teacher = build_teacher(teacher, config.planner_cache)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)

@@ -28,16 +28,14 @@ class OptimalTeacher:
 class ExploreTeacher:
     """The scripted explore-then-turn strategy (anl_ti/methods/explore.py): its one action is the label."""
 
-    def __init__(self, planner_cache: int):
-        """No planner: the strategy reads the belief and the map only."""
-
     def labels(self, env: Environment, belief: torch.Tensor) -> TeacherLabels:
         planned = explore_actions(belief, env.maps, env.step_count, env.config.episode_length).numpy().astype(np.int64)
         only = np.eye(NUM_ACTIONS, dtype=bool)[planned]  # (B, A)
         return TeacherLabels(planned, only, only)
 
 
-TEACHERS = {"optimal": OptimalTeacher, "explore": ExploreTeacher}
+# Each teacher from the Python planners' cache size (ImitationConfig.planner_cache), which only the planner uses.
+TEACHERS = {"optimal": OptimalTeacher, "explore": lambda planner_cache: ExploreTeacher()}
 
 
 def build_teacher(name: str, planner_cache: int):
