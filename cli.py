@@ -15,7 +15,7 @@ from pathlib import Path
 import click
 
 from anl_ti import limits
-from anl_ti.conventions import LIGHTS
+from anl_ti.conventions import LIGHTS, PERCEPTIONS
 from anl_ti.datasets import TEST_SET_SIZE
 from anl_ti.envs.registry import ENV_NAMES
 from anl_ti.errors import AnlError
@@ -214,7 +214,7 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--unseen-textures", is_flag=True, help="maze3d: every texture of the test worlds from the unseen split")
 @click.option("--lights", type=click.Choice(LIGHTS), default=None,
               help="office: the test frames lit with the lights on (default) or off; the map is always known lit")
-@click.option("--perception", type=click.Choice(["learned", "hog", "render"]), default=None,
+@click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
               help="maze3d, office: the perceptual model (default: the one of the anl checkpoint; hog for the baselines)")
 @click.option("--mazes", "mazes_file", type=str, default=None,
               help="maze file (default: the shipped test set; maze3d: 19x19 designs, textured as the shipped ones)")
@@ -306,7 +306,7 @@ def transfer(transfer, checkpoint, lights, episodes, fine_tune_minutes, output, 
                   as_json, line)
 
 
-TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md"}
+TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md", "office": "office-table.md"}
 
 
 def _table_line(cell, env: str) -> str:
@@ -314,15 +314,17 @@ def _table_line(cell, env: str) -> str:
     if cell.result is None:
         done = f"skipped: {cell.note}"
     else:
-        within = f" acc_within1={cell.result['acc_within1']:.3f}" if env == "maze3d" else ""
+        within = f" acc_within1={cell.result['acc_within1']:.3f}" if env != "maze2d" else ""
         done = f"acc={cell.result['acc']:.3f}{within} time={cell.result['seconds']:.2f}s"
     if env == "maze3d":
         return f"{cell.row} textures={cell.textures} landmarks={cell.landmarks} {done}"
+    if env == "office":
+        return f"{cell.row} lights={cell.column[0]} {done}"
     return f"{cell.method} m={cell.size} l={cell.episode_length} {done}"
 
 
 @main.command()
-@click.argument("env", type=click.Choice(["maze2d", "maze3d"]))
+@click.argument("env", type=click.Choice(["maze2d", "maze3d", "office"]))
 @click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True,
               help="episodes per cell (maze3d: AML on 1000 episodes takes hours on 2 cores; "
                    "a few dozen, or fewer rows, for a quick look)")
@@ -337,26 +339,31 @@ def _table_line(cell, env: str) -> str:
               help="maze3d: only the columns of these texture splits (repeatable; default both)")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--out", "output", type=click.Path(dir_okay=False), default=None,
-              show_default="maze2d-table.md, maze3d-table.md", help="Markdown file; the CSV goes beside it")
+              show_default="maze2d-table.md, maze3d-table.md, office-table.md",
+              help="Markdown file; the CSV goes beside it")
 @_fails_cleanly
 def table(env, episodes, methods, method_names, landmarks, textures, seed, output):
-    """Every method on every setting, beside the paper's Table 1 (maze2d) or Table 2 (maze3d); printed, and
-    written as Markdown and CSV."""
+    """Every method on every setting, beside the paper's Table 1 (maze2d) or Table 2 (maze3d, office); printed,
+    and written as Markdown and CSV."""
     from anl_ti.results_table import check_output
 
     names = None
     if methods is not None or method_names:
         names = tuple(name.strip() for name in (methods or "").split(",") if name.strip()) + tuple(method_names)
     output = output or TABLE_OUTPUTS[env]
+    if env != "maze3d" and (landmarks or textures):
+        flags = ", ".join(flag for flag, given in (("--landmarks", landmarks), ("--textures", textures)) if given)
+        raise AnlError(f"{flags}: for maze3d only, not {env}")
     if env == "maze3d":
         from anl_ti.table3d import format_markdown, run_table, table_config, write_table
 
         config = table_config(names, episodes, seed, textures=tuple(textures),
                               landmarks=tuple(int(count) for count in landmarks))
+    elif env == "office":
+        from anl_ti.table_office import format_markdown, office_table_config, run_table, write_table
+
+        config = office_table_config(names, episodes, seed)
     else:
-        if landmarks or textures:
-            flags = ", ".join(flag for flag, given in (("--landmarks", landmarks), ("--textures", textures)) if given)
-            raise AnlError(f"{flags}: for maze3d only, not {env}")
         from anl_ti.table import TableConfig, check_methods, default_methods, format_markdown, run_table, write_table
 
         rows = default_methods() if names is None else names
@@ -422,7 +429,7 @@ def render_office(lights, output):
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per maze (default 5)")
 @click.option("--unseen-textures", is_flag=True, help="maze3d: every texture from the unseen split")
-@click.option("--perception", type=click.Choice(["learned", "hog", "render"]), default=None,
+@click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
               help="maze3d: the perceptual model (as in eval)")
 @click.option("--checkpoint", type=str, default=None, help="policy checkpoint (for --method anl)")
 @click.option("--seed", type=SEED, default=0, show_default=True, help="the method's seed, as in eval")
@@ -500,7 +507,7 @@ def _training_reporter():
               help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per training maze (default 5)")
-@click.option("--perception", type=click.Choice(["render", "learned", "hog"]), default=None,
+@click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
               help="maze3d, office: what the policy sees through: render (the views at every state of the known map; "
                    "default), learned (the CNN, trained end to end), hog")
 @click.option("--lighting", type=click.Choice(["on", "random"]), default=None,
@@ -641,7 +648,7 @@ def _format_eval3d_bench(result: dict) -> str:
 
 
 @bench.command(name="eval3d")
-@click.option("--perception", "perceptions", type=click.Choice(["hog", "render", "learned"]), multiple=True,
+@click.option("--perception", "perceptions", type=click.Choice(PERCEPTIONS), multiple=True,
               help="perceptual model (repeatable; default hog, render; learned: the committed warm start's CNN)")
 @click.option("--worlds", type=POSITIVE, default=2, show_default=True, help="test worlds the episodes run in (at most 20)")
 @click.option("--episodes-per-world", type=POSITIVE, default=3, show_default=True,

@@ -40,7 +40,7 @@ DEFAULT_ROWS = (
 WARM_START = CHECKPOINT_DIR / "training" / "maze3d-warmup-perception.pt"
 WARM_START_NOTE = "the supervised warm start: no shipped checkpoint of these K holds a CNN"
 SHIPPED_NOTE = "the shipped ANL model, policy and CNN"
-PERCEPTION_LABELS = {"hog": "hog", "render": "render", LEARNED: "learned CNN"}
+PERCEPTION_LABELS = {"hog": "hog", "render": "render", "render-lcn": "render, contrast-normalised", LEARNED: "learned CNN"}
 WITHIN_ONE = ("acc_within1", "within 1")
 
 

@@ -13,7 +13,9 @@ from anl_ti.perception.hog import hog_descriptors
 from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
-from anl_ti.perception.render import CELL_CENTRE, CELL_POINTS, THUMBNAIL_POOL, thumbnails
+from anl_ti.perception.render import (
+    CELL_CENTRE, CELL_POINTS, CONTRAST_FLOOR, CONTRAST_WINDOW, THUMBNAIL_POOL, contrast_thumbnails, thumbnails,
+)
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
 from kernels.hog import GREY_WEIGHTS
@@ -22,6 +24,7 @@ from reference_hog import reference_hog
 # 5 x 5 designs on a 12 x 12 grid: two 3-cell corridors one wall apart, memory points at (4|8, 4|8).
 TINY = Maze3DConfig(world=WorldConfig(grid_size=12, design_size=5, corridor_cells=3), landmarks=0, design_pool="random")
 BATCH = 2
+RENDERED = ("render", "render-lcn")  # the models that render views instead of reading memory images
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +87,7 @@ def test_environments_sharing_a_world_get_what_separate_copies_of_it_get(name, e
         patch.setattr(Maze3D, "memory_images", lambda self, envs=None: rendered.append(list(envs)) or original(self, envs))
         model.begin(shared)
         from_shared = model.likelihood(shared.render(), shared).detach()
-    if name != "render":
+    if name not in RENDERED:
         assert rendered == [[0, 1]]
     model.begin(separate)
     torch.testing.assert_close(from_shared, model.likelihood(separate.render(), separate).detach())
@@ -121,9 +124,10 @@ def test_gradients_reach_the_cnn_through_frames_and_memory_images(env, frames):
         assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
 
 
+@pytest.mark.parametrize("name", RENDERED)
 @pytest.mark.parametrize("points", [CELL_CENTRE, CELL_POINTS])
-def test_render_finds_a_state_from_its_own_view(env, points):
-    perception = build_perception("render", points=points)
+def test_render_finds_a_state_from_its_own_view(env, points, name):
+    perception = build_perception(name, points=points)
     perception.begin(env)
     # A frame from the first point of a free cell of each world (no landmarks: other states may see the same view).
     states = [(*map(int, np.argwhere(env.scenes.occupancy[b] == 0)[5 + 7 * b]), b + 2) for b in range(BATCH)]
@@ -229,10 +233,45 @@ def test_hog_kernel_equals_the_plain_torch_descriptor(frames):
 
 def test_render_thumbnails_match_a_plain_torch_reference(frames):
     """The Taichi block means against grey (BT.601) pooled by reshape, then mean-centred, unit length."""
+    pooled = reference_pooled(frames).flatten(1)
+    expected = unit(pooled - pooled.mean(dim=1, keepdim=True)).float()
+    torch.testing.assert_close(thumbnails(frames), expected, atol=1e-5, rtol=0)
+    assert thumbnails(frames[:0]).shape == (0, pooled.shape[1])
+    assert contrast_thumbnails(frames[:0]).shape == (0, pooled.shape[1])
+
+
+def reference_pooled(frames) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/4, W/4) float64 grey (BT.601) pooled by reshape."""
     count, height, width, _ = frames.shape
     rows, cols = height // THUMBNAIL_POOL, width // THUMBNAIL_POOL
     grey = frames[:, : rows * THUMBNAIL_POOL, : cols * THUMBNAIL_POOL].double() @ torch.tensor(GREY_WEIGHTS).double()
-    pooled = grey.reshape(count, rows, THUMBNAIL_POOL, cols, THUMBNAIL_POOL).mean(dim=(2, 4)).flatten(1)
-    expected = unit(pooled - pooled.mean(dim=1, keepdim=True)).float()
-    torch.testing.assert_close(thumbnails(frames), expected, atol=1e-5, rtol=0)
-    assert thumbnails(frames[:0]).shape == (0, rows * cols)
+    return grey.reshape(count, rows, THUMBNAIL_POOL, cols, THUMBNAIL_POOL).mean(dim=(2, 4))
+
+
+def test_contrast_thumbnails_match_a_numpy_loop(frames):
+    pooled = reference_pooled(frames).numpy()  # (N, h, w)
+    half = CONTRAST_WINDOW // 2
+
+    def local_mean(images):
+        padded = np.pad(images, ((0, 0), (half, half), (half, half)), mode="edge")
+        total = np.zeros_like(images)
+        for d_row in range(CONTRAST_WINDOW):
+            for d_col in range(CONTRAST_WINDOW):
+                total += padded[:, d_row: d_row + images.shape[1], d_col: d_col + images.shape[2]]
+        return total / CONTRAST_WINDOW ** 2
+
+    centred = pooled - local_mean(pooled)
+    normalised = (centred / (np.sqrt(local_mean(centred ** 2)) + CONTRAST_FLOOR)).reshape(len(pooled), -1)
+    normalised -= normalised.mean(axis=1, keepdims=True)
+    expected = normalised / np.linalg.norm(normalised, axis=1, keepdims=True)
+    torch.testing.assert_close(contrast_thumbnails(frames), torch.from_numpy(expected).float(), atol=1e-4, rtol=0)
+
+
+def test_contrast_thumbnails_see_through_uneven_light(frames):
+    """A frame dimmed unevenly (to a third of its light at one side) still matches itself under render-lcn,
+    better than under the plain thumbnails."""
+    light = torch.linspace(1.0 / 3.0, 1.0, frames.shape[2]).view(1, 1, -1, 1)
+    dimmed = (frames.double() * light).round().to(torch.uint8)
+    plain = (thumbnails(frames) * thumbnails(dimmed)).sum(dim=1)  # (N,) cosines
+    contrast = (contrast_thumbnails(frames) * contrast_thumbnails(dimmed)).sum(dim=1)
+    assert torch.all(contrast > 0.9) and torch.all(contrast > plain)

@@ -105,6 +105,8 @@ class Maze2D:
         self._plane = m * m
         self._env_offsets = np.arange(batch_size) * states  # (B,) of each env's states in the flat depth maps
         self._state_shifts = state_shifts(m, m).numpy()  # (O, A)
+        orientation, row, col = np.unravel_index(np.arange(states), (NUM_ORIENTATIONS, m, m))
+        self._pose_of_state = np.stack([row, col, orientation], axis=1)  # (S, 3): one lookup per step
         self._rngs: list[np.random.Generator] | None = None  # made on the first draw of mazes
 
     @property
@@ -158,9 +160,7 @@ class Maze2D:
 
     def true_states(self) -> torch.Tensor:
         """(B, 3) int64 row, col, orientation of every true pose."""
-        m = self.config.size
-        orientation, cell = np.divmod(self._states, m * m)
-        return torch.from_numpy(np.stack([cell // m, cell % m, orientation], axis=1))
+        return torch.from_numpy(self._pose_of_state[self._states])
 
     def _observe(self) -> None:
         self._observed[:] = self._flat_depths[self._env_offsets + self._states]

@@ -17,7 +17,7 @@ from anl_ti.models.policy3d import Policy3D
 
 ARCHITECTURE = "anl3d"  # the policy and the learned CNN
 LEARNED = "learned"
-FIXED_PERCEPTIONS = ("render", "hog")  # perceptions without weights a policy can be trained through
+FIXED_PERCEPTIONS = ("render", "render-lcn", "hog")  # perceptions without weights a policy can be trained through
 PERCEPTION_PREFIX = "perception."
 
 

@@ -3,13 +3,15 @@ from anl_ti.errors import AnlError
 from anl_ti.perception.base import Perception
 from anl_ti.perception.hog import HogPerception
 from anl_ti.perception.learned import LearnedPerception
-from anl_ti.perception.render import RenderPerception
+from anl_ti.perception.render import ContrastRenderPerception, RenderPerception
 
-PERCEPTIONS = {"learned": LearnedPerception, "hog": HogPerception, "render": RenderPerception}
+PERCEPTIONS = {"learned": LearnedPerception, "hog": HogPerception, "render": RenderPerception,
+               "render-lcn": ContrastRenderPerception}  # the names of anl_ti/conventions.py PERCEPTIONS
 
 
 def build_perception(name: str, **options) -> Perception:
-    """`learned` (model=PerceptionCNN or None for a fresh one), `hog` (sharpness=k), `render` (sharpness=k)."""
+    """`learned` (model=PerceptionCNN or None for a fresh one), `hog` (sharpness=k), `render` and `render-lcn`
+    (sharpness=k)."""
     if name not in PERCEPTIONS:
         raise AnlError(f"unknown perception '{name}' (choose from {', '.join(PERCEPTIONS)})")
     try:

@@ -14,6 +14,13 @@ changes fast with position; near a cell's edge it resembles the neighbour's cent
 than its own, so centre views alone put the argmax a cell off (Markov 0.74, within one cell
 0.85, on 100 validation episodes), 4 points per cell mostly do not (0.89, 0.98).
 
+`render-lcn` is the same with each thumbnail contrast-normalised locally (every thumbnail
+pixel minus the mean of its 5 x 5 neighbourhood, over that neighbourhood's standard
+deviation) before the mean-centring: light varies slowly across a view and the textures'
+edges do not, so what is left is close to the surfaces alone. The office seen with its
+lights off against views rendered lit goes from 0.62 to 0.95 (explore, 200 episodes), and
+with its lights on from 0.92 to 0.97; on Maze3D both give the same accuracy (0.93).
+
 Memory: 405 floats per view, about 88 MB per world; rendering runs in chunks of
 RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
@@ -21,6 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
@@ -35,16 +43,44 @@ POOL_CHUNK = 2048
 RENDER_SHARPNESS = 25.0
 CELL_CENTRE = ((0.5, 0.5),)  # where in its cell a state is seen from: (row, col) offsets
 CELL_POINTS = ((0.25, 0.25), (0.25, 0.75), (0.75, 0.25), (0.75, 0.75))  # a 2 x 2 grid of the cell
+# render-lcn: the neighbourhood of the local contrast normalisation, in thumbnail pixels (best of 3, 5, 7,
+# 9 on the office, lights off), and the floor of its standard deviation, in grey levels (0-255), that
+# keeps flat dark regions from being blown up into noise (1 to 2 best of 0.5 to 8).
+CONTRAST_WINDOW = 5
+CONTRAST_FLOOR = 1.0
+
+
+def grey_thumbnails(frames: torch.Tensor) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/4, W/4) float32 4 x 4-pixel means of the grey value; in one Taichi
+    launch (kernels/hog.py), which is what keeps begin() cheap for ~54,000 views."""
+    count, height, width, _ = frames.shape
+    pooled = torch.empty(count, height // THUMBNAIL_POOL, width // THUMBNAIL_POOL)  # (N, h, w)
+    if count:
+        grey_block_means(frames.contiguous().view(-1), pooled.view(-1), count, height, width, THUMBNAIL_POOL)
+    return pooled
 
 
 def thumbnails(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred grey thumbnails; the block means in
-    one Taichi launch (kernels/hog.py), which is what keeps begin() cheap for ~13,600 views."""
-    count, height, width, _ = frames.shape
-    pooled = torch.empty(count, (height // THUMBNAIL_POOL) * (width // THUMBNAIL_POOL))  # (N, D)
-    if count:
-        grey_block_means(frames.contiguous().view(-1), pooled.view(-1), count, height, width, THUMBNAIL_POOL)
-    return unit(pooled - pooled.mean(dim=1, keepdim=True))
+    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred grey thumbnails."""
+    return _centred_unit(grey_thumbnails(frames).flatten(1))
+
+
+def contrast_thumbnails(frames: torch.Tensor) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred, locally contrast-normalised thumbnails."""
+    pooled = grey_thumbnails(frames).unsqueeze(1)  # (N, 1, h, w)
+    centred = pooled - _local_mean(pooled)
+    normalised = centred / (_local_mean(centred * centred).sqrt() + CONTRAST_FLOOR)
+    return _centred_unit(normalised.flatten(1))
+
+
+def _local_mean(images: torch.Tensor) -> torch.Tensor:
+    """(N, 1, h, w) -> the mean over each pixel's CONTRAST_WINDOW neighbourhood, edges replicated."""
+    padded = F.pad(images, (CONTRAST_WINDOW // 2,) * 4, mode="replicate")
+    return F.avg_pool2d(padded, CONTRAST_WINDOW, stride=1)
+
+
+def _centred_unit(rows: torch.Tensor) -> torch.Tensor:
+    return unit(rows - rows.mean(dim=1, keepdim=True))
 
 
 @dataclass(frozen=True)
@@ -95,6 +131,7 @@ def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
 
 class RenderPerception(Perception):
     name = "render"
+    describe_frames = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows
 
     def __init__(self, sharpness: float = RENDER_SHARPNESS, points=CELL_POINTS):
         self.sharpness = sharpness
@@ -111,7 +148,7 @@ class RenderPerception(Perception):
             self.views = replace(self.views, world=world)
             return
         with torch.no_grad():
-            self.views = state_views(env, thumbnails, self.points)
+            self.views = state_views(env, self.describe_frames, self.points)
         self._worlds = distinct
 
     def likelihood(self, frames, env) -> torch.Tensor:
@@ -120,19 +157,27 @@ class RenderPerception(Perception):
         views = self.views
         states = views.row.shape[1]
         with torch.no_grad():
-            seen = thumbnails(frames)  # (B, D)
+            seen = self.describe_frames(frames)  # (B, D)
             values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
-            for world in range(views.views.shape[0]):  # one product per world
+            for world in range(views.views.shape[0]):  # one product per world and view point
                 rows = (views.world == world).nonzero().squeeze(1)
-                cosine = seen[rows] @ views.views[world, :, :-1].flatten(0, 1).T  # (b, V R)
-                likelihood = similarity_likelihood(cosine, self.sharpness).view(len(rows), len(self.points), -1)
-                values[rows] = likelihood.mean(dim=1)  # a pose uniform over the cell's points
+                total = torch.zeros(len(rows), values.shape[1])  # (b, R)
+                for point in views.views[world, :, :-1]:  # (R, D), contiguous: .T is a view, not a copy
+                    total += similarity_likelihood(seen[rows] @ point.T, self.sharpness)
+                values[rows] = total / len(self.points)  # a pose uniform over the cell's points
             state = views.state[views.world]  # (B, R)
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
             return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
 
     def describe(self, frames: torch.Tensor) -> torch.Tensor:
-        return thumbnails(frames)
+        return self.describe_frames(frames)
+
+
+class ContrastRenderPerception(RenderPerception):
+    """`render` with locally contrast-normalised thumbnails: robust to the lighting (module docstring)."""
+
+    name = "render-lcn"
+    describe_frames = staticmethod(contrast_thumbnails)
 
 
 def _same_worlds(first, second) -> bool:
