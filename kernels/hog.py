@@ -63,15 +63,21 @@ def cell_histograms(
 
 @ti.kernel
 def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32):
-    """The mean grey value of every pool x pool block of each frame (the blocks that fit)."""
+    """The mean grey value of every pool x pool block of each frame (the blocks that fit).
+
+    Each block sums its red, green and blue bytes as integers and weighs them once: a third
+    of the time of weighing every pixel in float. The outer loop runs over (frame, block row)."""
     rows = height // pool
     cols = width // pool
-    for n in range(count):
+    for n, row in ti.ndrange(count, rows):
         base = n * height * width * 3
-        for block in range(rows * cols):
-            top = (block // cols) * pool
-            left = (block % cols) * pool
-            total = 0.0  # a local sum: += on the output would be an atomic add per pixel
-            for k in range(pool * pool):
-                total += grey(frames, base, top + k // pool, left + k % pool, width)
-            pooled[n * rows * cols + block] = total / (pool * pool)
+        for col in range(cols):
+            red, green, blue = 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
+            for d_row in range(pool):
+                pixel = base + ((row * pool + d_row) * width + col * pool) * 3
+                for k in range(pool):
+                    red += ti.cast(frames[pixel + 3 * k], ti.i32)
+                    green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
+                    blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
+            grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
+            pooled[(n * rows + row) * cols + col] = grey_sum / (pool * pool)

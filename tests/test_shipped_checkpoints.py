@@ -1,6 +1,7 @@
 """Every shipped checkpoint loads and, on 50 test episodes, reaches its recorded accuracy (Maze2D: the
 figure of 1000 episodes; Maze3D: the figure of the same 50 episodes, those of the first test world,
-recorded in the manifest as `sample_acc` beside the 1000-episode figures)."""
+recorded in the manifest as `sample_acc` beside the 1000-episode figures; the office: the first 50
+test episodes, lights on, likewise)."""
 import json
 import math
 
@@ -65,3 +66,12 @@ def test_shipped_checkpoint_reaches_its_recorded_accuracy(entry):
     assert content["training"]["steps"] == entry["steps"]
     result = evaluate(spec, PolicyAgent(policy), load_test_set(entry["m"]), EvalConfig(entry["l"], EPISODES))
     assert _within_sampling_error(result.acc, entry["acc"])
+
+
+@pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env") == "office"], ids=lambda entry: entry["file"])
+def test_shipped_office_checkpoint_reaches_its_recorded_accuracy(entry):
+    path = CHECKPOINT_DIR / entry["file"]
+    spec = env_spec("office", lights="on", perception=checkpoint_perception(path))
+    policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
+    result = evaluate(spec, PolicyAgent(policy), spec.test_worlds(GRID_SIZE), EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
+    assert _within_sampling_error(result.acc, entry["sample_acc"])
