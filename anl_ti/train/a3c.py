@@ -44,7 +44,7 @@ from anl_ti.models.checkpoint import (
 from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
-from anl_ti.train.objectives import step_reward, value_loss
+from anl_ti.train.objectives import take_step, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
@@ -176,10 +176,8 @@ def run_episode(
                 values.append(value.float().squeeze(1))
                 history = push_history(history, actions)
                 actions = actions.to(torch.int32)
-                observation, _, _ = env.step(actions)
-                belief = updater.step(belief, actions, observation, env)
-                accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == length else None  # (B,) at the end
-                rewards.append(step_reward(updater.peaks(belief).value, accurate))
+                observation, belief, reward, accurate = take_step(spec, env, updater, belief, actions)
+                rewards.append(reward)
             if env.step_count < length:
                 with torch.no_grad():
                     bootstrap = run_policy(local, policy_inputs(env, belief, observation, history))[1].squeeze(1).float()

@@ -29,7 +29,7 @@ from anl_ti.envs.specs import EnvSpec
 from anl_ti.pipeline import (
     HISTORY, BeliefUpdater, Environment, Policy, PolicyInputs, policy_inputs, push_history, run_policy, start_history,
 )
-from anl_ti.train.objectives import step_reward, value_loss
+from anl_ti.train.objectives import take_step, value_loss
 from anl_ti.train.shared_adam import hand_gradients
 from anl_ti.train.teachers import build_teacher
 
@@ -121,10 +121,8 @@ def _rollout(spec: EnvSpec, policy: Policy, env: Environment, updater: BeliefUpd
         actions = torch.where(use_teacher, torch.from_numpy(labels.planned), logits.argmax(dim=1))
         history = push_history(history, actions)
         actions = actions.to(torch.int32)
-        observation, _, _ = env.step(actions)
-        belief = updater.step(belief, actions, observation, env)
-        accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == length else None  # (B,) at the end
-        rewards.append(step_reward(updater.peaks(belief).value, accurate))
+        observation, belief, reward, accurate = take_step(spec, env, updater, belief, actions)
+        rewards.append(reward)
     returns = torch.zeros(env.batch_size)
     for sample, reward in zip(reversed(samples), reversed(rewards)):
         returns = reward + gamma * returns

@@ -1,4 +1,7 @@
-"""What training optimises, shared by A3C and imitation: the step reward and the critic's loss."""
+"""What training optimises, shared by A3C and imitation: the step reward and the critic's loss, and the one
+step of a rollout that earns the reward."""
+from typing import NamedTuple
+
 import torch
 
 # The value loss is half the squared error, so that its gradient is the error itself.
@@ -16,3 +19,18 @@ def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tens
 def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
     """The critic's loss for (B,) values against (B,) returns: half the mean squared error."""
     return VALUE_LOSS_SCALE * (returns - values).pow(2).mean()
+
+
+class RolloutStep(NamedTuple):
+    observation: object  # the environment's new observation
+    belief: torch.Tensor  # (B, 4, H, W) after it
+    reward: torch.Tensor  # (B,) step_reward
+    accurate: torch.Tensor | None  # (B,) the spec's "acc" flags at the episode's last step, else None
+
+
+def take_step(spec, env, updater, belief: torch.Tensor, actions: torch.Tensor) -> RolloutStep:
+    """Step the environment and the belief by (B,) int32 actions, and reward the step."""
+    observation, _, _ = env.step(actions)
+    belief = updater.step(belief, actions, observation, env)
+    accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == env.config.episode_length else None
+    return RolloutStep(observation, belief, step_reward(updater.peaks(belief).value, accurate), accurate)
