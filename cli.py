@@ -508,8 +508,9 @@ def _training_reporter():
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per training maze (default 5)")
 @click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
-              help="maze3d, office: what the policy sees through: render (the views at every state of the known map; "
-                   "default), learned (the CNN, trained end to end), hog")
+              help="maze3d, office: what the policy sees through: render-lcn (the views at every state of the known "
+                   "map, contrast-normalised; default), render (the same, plain), learned (the CNN, trained end to "
+                   "end), hog")
 @click.option("--lighting", type=click.Choice(["on", "random"]), default=None,
               help="maze3d: the training frames lit normally (on, default) or by a lighting drawn per episode "
                    "(random: ambient level, point lights on or off, intensity); memory images stay lit")

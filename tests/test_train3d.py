@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from anl_ti.models.anl3d import ARCHITECTURE, architecture_for, perception_state
 from anl_ti.models.checkpoint import PERCEPTION_ARCHITECTURE, save_checkpoint
 from anl_ti.models.perception3d import PerceptionCNN
+from anl_ti.train.a3c import MAZE3D_DEFAULT_PERCEPTION
 from cli import main
 
 TINY = ["-j", "1", "--envs", "2", "--validation", "2", "--eval-every", "600"]
@@ -117,19 +118,19 @@ def test_the_committed_warm_start_loads_and_beats_a_uniform_guess():
     assert figures["log_posterior"] > uniform + 2.0
 
 
-def test_a_policy_trained_through_render_holds_no_cnn_and_evaluates_through_render(tmp_path):
+def test_a_policy_trained_through_the_default_perception_holds_no_cnn_and_evaluates_through_it(tmp_path):
     path = tmp_path / "render.pt"
     runner = CliRunner()
     trained = runner.invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "-o", str(path), "--json"])
     assert trained.exit_code == 0, trained.output
     content = torch.load(path, weights_only=True)
-    assert content["architecture"] == architecture_for("render") != ARCHITECTURE
+    assert content["architecture"] == architecture_for(MAZE3D_DEFAULT_PERCEPTION) != ARCHITECTURE
     assert content["model"] and not perception_state(content["model"])
     evaluated = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "-n", "2", "--json"])
     assert evaluated.exit_code == 0, evaluated.output
-    assert json.loads(evaluated.stdout)["perception"] == "render"
+    assert json.loads(evaluated.stdout)["perception"] == MAZE3D_DEFAULT_PERCEPTION
     mismatch = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "--perception", "hog", "-n", "2"])
-    assert mismatch.exit_code == 2 and "render" in mismatch.output and mismatch.output.count("\n") == 1
+    assert mismatch.exit_code == 2 and MAZE3D_DEFAULT_PERCEPTION in mismatch.output and mismatch.output.count("\n") == 1
 
 
 def test_a_warm_start_is_refused_without_a_cnn(tmp_path):
@@ -144,7 +145,7 @@ def test_each_env_kind_has_its_own_step_size_and_entropy_bonus_and_a_given_one_w
     maze2d, maze3d = train_config("maze2d", steps=10), train_config("maze3d", steps=10)
     assert (maze2d.learning_rate, maze2d.entropy_weight) == (TrainConfig.learning_rate, TrainConfig.entropy_weight)
     assert maze3d.learning_rate < maze2d.learning_rate and maze3d.entropy_weight > maze2d.entropy_weight
-    assert maze3d.env_options == (("landmarks", 5), ("perception", "render"))
+    assert maze3d.env_options == (("landmarks", 5), ("perception", MAZE3D_DEFAULT_PERCEPTION))
     given = train_config("maze3d", steps=10, learning_rate=0.01, entropy_weight=0.2)
     assert (given.learning_rate, given.entropy_weight) == (0.01, 0.2)
 

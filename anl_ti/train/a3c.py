@@ -574,10 +574,11 @@ FIRST_PERSON_ENVS = ("maze3d", "office")
 # episode (anl_ti/world/maze_world.py `random_lighting`), Maze3D only.
 TRAIN_LIGHTINGS = ("on", "random")
 MAZE3D_DEFAULT_LANDMARKS = 5
-# The perception a Maze3D policy is trained through unless told: the views at every state of the known
-# map (anl_ti/perception/render.py); `learned` trains the CNN end to end, after a warm start of
-# MAZE3D_WARMUP_MINUTES. checkpoints/README.md has both runs' figures.
-MAZE3D_DEFAULT_PERCEPTION = "render"
+# The perception a Maze3D or office policy is trained through unless told: the views at every state of
+# the known map, as contrast-normalised thumbnails (anl_ti/perception/render.py), that of every shipped
+# 3D checkpoint; `learned` trains the CNN end to end, after a warm start of MAZE3D_WARMUP_MINUTES.
+# checkpoints/README.md has the runs' figures.
+MAZE3D_DEFAULT_PERCEPTION = "render-lcn"
 MAZE3D_WARMUP_MINUTES = 40.0
 
 
