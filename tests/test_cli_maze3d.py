@@ -4,6 +4,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
+from anl_ti.models.checkpoint import checkpoint_perception, maze3d_checkpoint_path
 from cli import main
 
 KEYS = {"env", "landmarks", "textures", "method", "perception", "episodes", "acc", "acc_within1",
@@ -82,9 +83,11 @@ def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
 
 
 def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
-    """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped anl3d-render model."""
+    """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped model through the
+    perception it was trained with."""
     result = run("eval", "--unseen-textures", "-n", "2", "--json")
     assert result.exit_code == 0, result.output
     figures = json.loads(result.stdout)
     assert (figures["env"], figures["method"], figures["landmarks"]) == ("maze3d", "anl", 5)
-    assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", "render", 2)
+    trained_through = checkpoint_perception(maze3d_checkpoint_path(5))
+    assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", trained_through, 2)
