@@ -9,6 +9,7 @@ CSV, and write both files together. `anl table maze2d` (anl_ti/table.py) and
 """
 import csv
 import io
+import os
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,6 +96,12 @@ def run_table(layout: TableLayout, report: Callable[[Cell], None] | None = None)
             if report is not None:
                 report(cell)
     return cells
+
+
+def machine_note() -> str:
+    """The sentence every table's intro ends with: where its seconds were measured."""
+    return (f"Seconds are wall-clock on {os.cpu_count()} CPU cores that other jobs may share "
+            f"(load average {os.getloadavg()[0]:.1f} when the table was written).")
 
 
 def seconds_text(value: float) -> str:

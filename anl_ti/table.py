@@ -3,7 +3,6 @@
 The cells, the Markdown and the CSV come from anl_ti/results_table.py; this module is
 the Maze2D layout: the rows are methods, the columns (map size, episode length).
 """
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -79,8 +78,7 @@ class Maze2DLayout(results_table.TableLayout):
             f"Each cell: accuracy (final belief certain and on the true pose) and seconds for {self.config.episodes} "
             f"episodes on the shipped Eller test sets (seed {self.config.seed}), in bold; "
             "in brackets the paper's Table 1 (accuracy; seconds per 1000 episodes). Columns: map size, episode length. "
-            f"Seconds are wall-clock on {os.cpu_count()} CPU cores that other jobs may share "
-            f"(load average {os.getloadavg()[0]:.1f} when the table was written)."
+            + results_table.machine_note()
         )
 
     def column_header(self, column: tuple[int, int]) -> str:

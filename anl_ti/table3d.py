@@ -9,7 +9,6 @@ shipped ANL checkpoint of its K where that one is an `anl3d` model (policy and C
 from the committed warm start checkpoints/training/maze3d-warmup-perception.pt. The cells,
 the Markdown and the CSV come from anl_ti/results_table.py.
 """
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -96,14 +95,20 @@ def expand_rows(names: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(rows)
 
 
-def check_rows(rows: tuple[str, ...]) -> None:
+def check_rows(rows: tuple[str, ...], parse: Callable[[str], tuple] = parse_row) -> None:
+    """Each row known to `parse` (which raises on one it does not know), none twice, at least one."""
     if not rows:
         raise AnlError("no rows given")
     for row in rows:
-        parse_row(row)
+        parse(row)
     repeated = [row for k, row in enumerate(rows) if row in rows[:k]]
     if repeated:
         raise AnlError(f"row '{repeated[0]}' is given twice; each row once")
+
+
+def check_episodes(episodes: int) -> None:
+    if not 1 <= episodes <= TEST_EPISODES:
+        raise AnlError(f"episodes must be between 1 and {TEST_EPISODES} (the test set's size), got {episodes}")
 
 
 def select_settings(textures: tuple[str, ...] = (), landmarks: tuple[int, ...] = ()) -> tuple[tuple[str, int], ...]:
@@ -123,8 +128,7 @@ def table_config(names: tuple[str, ...] | None = None, episodes: int = TEST_EPIS
     """The table `anl table maze3d` asks for (names None: the default rows), checked before any work."""
     rows = DEFAULT_ROWS if names is None else expand_rows(names)
     check_rows(rows)
-    if not 1 <= episodes <= TEST_EPISODES:
-        raise AnlError(f"episodes must be between 1 and {TEST_EPISODES} (the test set's size), got {episodes}")
+    check_episodes(episodes)
     return TableConfig(rows=rows, episodes=episodes, seed=seed, settings=select_settings(textures, landmarks))
 
 
@@ -167,9 +171,8 @@ class Maze3DLayout(results_table.TableLayout):
             "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
             f"{self.config.episodes} episodes on the 20 fixed test worlds of the column (seed {self.config.seed}); "
             "after it, in brackets, the paper's Table 2 (accuracy; seconds per 1000 episodes). Columns: the test "
-            "worlds' textures (seen: the training split; unseen: held out), landmarks K. Seconds are wall-clock on "
-            f"{os.cpu_count()} CPU cores that other jobs may share (load average {os.getloadavg()[0]:.1f} when the "
-            "table was written)."
+            "worlds' textures (seen: the training split; unseen: held out), landmarks K. "
+            + results_table.machine_note()
         )
 
     def column_header(self, column: tuple[str, int]) -> str:

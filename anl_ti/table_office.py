@@ -7,7 +7,6 @@ maze3d-to-office` runs it. A column is the lighting of the test frames; the map 
 known lit (the paper's setting). Every cell runs the 1000 seeded test episodes of the one
 office plan as `anl eval office` does; the paper's figures are its Table 2 office columns.
 """
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -19,7 +18,7 @@ from anl_ti.evaluate import TRANSFER_LANDMARKS, eval_request, run_eval, transfer
 from anl_ti.models.anl3d import LEARNED
 from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
-from anl_ti.table3d import CHECKPOINT_METHOD, PERCEPTION_LABELS, WITHIN_ONE, parse_row
+from anl_ti.table3d import CHECKPOINT_METHOD, PERCEPTION_LABELS, WITHIN_ONE, check_episodes, check_rows, parse_row
 from anl_ti.world.test_worlds import TEST_EPISODES
 
 ENV = "office"
@@ -54,15 +53,8 @@ def office_table_config(names: tuple[str, ...] | None = None, episodes: int = TE
                         seed: int = 0) -> OfficeTableConfig:
     """The table `anl table office` asks for (names None: the default rows), checked before any work."""
     rows = DEFAULT_ROWS if names is None else names
-    if not rows:
-        raise AnlError("no rows given")
-    for row in rows:
-        parse_office_row(row)
-    repeated = [row for k, row in enumerate(rows) if row in rows[:k]]
-    if repeated:
-        raise AnlError(f"row '{repeated[0]}' is given twice; each row once")
-    if not 1 <= episodes <= TEST_EPISODES:
-        raise AnlError(f"episodes must be between 1 and {TEST_EPISODES} (the test set's size), got {episodes}")
+    check_rows(rows, parse_office_row)
+    check_episodes(episodes)
     return OfficeTableConfig(rows=tuple(rows), episodes=episodes, seed=seed)
 
 
@@ -83,9 +75,8 @@ class OfficeLayout(results_table.TableLayout):
             f"{self.config.episodes} seeded test episodes on the office plan (seed {self.config.seed}); after it, in "
             "brackets, the paper's Table 2 office figure (accuracy; seconds per 1000 episodes). Columns: the test "
             "frames lit with the office's ceiling panels (lights on) or by a dim ambient and its windows (lights "
-            "off); the map, and so every memory image and rendered view, is always known lit. Seconds are "
-            f"wall-clock on {os.cpu_count()} CPU cores that other jobs may share (load average "
-            f"{os.getloadavg()[0]:.1f} when the table was written)."
+            "off); the map, and so every memory image and rendered view, is always known lit. "
+            + results_table.machine_note()
         )
 
     def column_header(self, column: tuple[str]) -> str:

@@ -131,7 +131,7 @@ def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
 
 class RenderPerception(Perception):
     name = "render"
-    describe_frames = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows
+    describe = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows: a view's and a frame's
 
     def __init__(self, sharpness: float = RENDER_SHARPNESS, points=CELL_POINTS):
         self.sharpness = sharpness
@@ -148,7 +148,7 @@ class RenderPerception(Perception):
             self.views = replace(self.views, world=world)
             return
         with torch.no_grad():
-            self.views = state_views(env, self.describe_frames, self.points)
+            self.views = state_views(env, self.describe, self.points)
         self._worlds = distinct
 
     def likelihood(self, frames, env) -> torch.Tensor:
@@ -157,7 +157,7 @@ class RenderPerception(Perception):
         views = self.views
         states = views.row.shape[1]
         with torch.no_grad():
-            seen = self.describe_frames(frames)  # (B, D)
+            seen = self.describe(frames)  # (B, D)
             values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
             for world in range(views.views.shape[0]):  # one product per world and view point
                 rows = (views.world == world).nonzero().squeeze(1)
@@ -169,15 +169,12 @@ class RenderPerception(Perception):
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
             return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
 
-    def describe(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.describe_frames(frames)
-
 
 class ContrastRenderPerception(RenderPerception):
     """`render` with locally contrast-normalised thumbnails: robust to the lighting (module docstring)."""
 
     name = "render-lcn"
-    describe_frames = staticmethod(contrast_thumbnails)
+    describe = staticmethod(contrast_thumbnails)
 
 
 def _same_worlds(first, second) -> bool:
