@@ -120,11 +120,17 @@ class BatchedEpisodes:
         self.observation = None  # the environment's latest
         self.previous_belief = None  # (B, 4, H, W) a copy of the belief before the last step, when kept
         self.last_actions = None  # (B,) int32 the last step's actions
+        self._map = None  # (B, H, W) uint8, the episode's maps
         self.keep_previous = False  # set by a renderer, which draws the step from the belief before it
 
     @property
     def batch_size(self) -> int:
         return self.env.batch_size
+
+    @property
+    def finished(self) -> bool:
+        """Every episode has taken its last action (all have the same length)."""
+        return self.env.step_count == self.episode_length
 
     def reset(self, seed: int | None, episode_ids: np.ndarray | None, worlds: Any = None) -> None:
         if worlds is not None:
@@ -134,11 +140,12 @@ class BatchedEpisodes:
         else:
             self.observation = self.env.reset()
         self.belief = self.updater.reset(self.env, self.observation)
+        self._map = self.env.maps.numpy().copy()  # fixed for the episode
         self.previous_belief = None
         self.last_actions = None
 
-    def step(self, actions) -> StepOutcome:
-        actions = torch.as_tensor(np.asarray(actions, dtype=np.int32).reshape(self.batch_size))  # (B,)
+    def step(self, actions: torch.Tensor) -> StepOutcome:
+        """One step of every episode by (B,) int32 `actions` (checked by the caller: `checked_actions`)."""
         if self.keep_previous:
             self.previous_belief = self.belief.clone()
         self.observation, done, _ = self.env.step(actions)
@@ -146,7 +153,7 @@ class BatchedEpisodes:
         self.last_actions = actions
         info = {"true_state": self.env.true_states().numpy()}
         accurate = None
-        if self.env.step_count == self.episode_length:
+        if self.finished:
             metrics = self.spec.measure(self.env, self.updater, self.belief)
             info.update({name: flags.numpy() for name, flags in metrics.items()})
             accurate = metrics["acc"]
@@ -158,7 +165,7 @@ class BatchedEpisodes:
         updater's buffers (valid until the next step; Maze2D's belief until the step after)."""
         arrays = {
             "belief": self.belief.numpy(),  # (B, 4, H, W)
-            "map": self.env.maps.numpy(),  # (B, H, W)
+            "map": self._map,  # (B, H, W)
             "observation": np.asarray(self.observation),  # (B,) depth or (B, 60, 108, 3) frames
         }
         if self.copy:
@@ -168,6 +175,15 @@ class BatchedEpisodes:
 
     def start_info(self) -> dict[str, np.ndarray]:
         return {"true_state": self.env.true_states().numpy()}
+
+
+def checked_actions(actions, batch_size: int) -> torch.Tensor:
+    """(B,) int32 tensor of a step's actions, or an AnlError naming what is wrong."""
+    actions = np.asarray(actions)
+    if actions.shape != (batch_size,) or actions.dtype.kind not in "iu" or not (
+            0 <= actions.min() and actions.max() < NUM_ACTIONS):
+        raise AnlError(f"expected {batch_size} integer actions in 0..{NUM_ACTIONS - 1}")
+    return torch.from_numpy(actions.astype(np.int32, copy=False))
 
 
 def _reset_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
@@ -205,7 +221,7 @@ class AnlEnv(gymnasium.Env):
     def step(self, action):
         if not self.action_space.contains(action):
             raise AnlError(f"action must be one of 0..{NUM_ACTIONS - 1}, got {action!r}")
-        outcome = self.episodes.step([action])
+        outcome = self.episodes.step(checked_actions([action], 1))
         return self._observation(), float(outcome.rewards[0]), bool(outcome.terminated[0]), False, _single(outcome.info)
 
     def render(self):
@@ -259,11 +275,8 @@ class AnlVectorEnv(VectorEnv):
             observations, info = self.reset()
             nothing = np.zeros(self.num_envs, dtype=bool)
             return observations, np.zeros(self.num_envs), nothing, nothing.copy(), info
-        actions = np.asarray(actions)
-        if actions.shape != (self.num_envs,) or np.any((actions < 0) | (actions >= NUM_ACTIONS)):
-            raise AnlError(f"expected {self.num_envs} actions in 0..{NUM_ACTIONS - 1}")
-        outcome = self.episodes.step(actions)
-        self._needs_reset = bool(outcome.terminated.all())
+        outcome = self.episodes.step(checked_actions(actions, self.num_envs))
+        self._needs_reset = self.episodes.finished
         truncated = np.zeros(self.num_envs, dtype=bool)
         return self.episodes.observations(), outcome.rewards, outcome.terminated, truncated, outcome.info
 

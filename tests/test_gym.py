@@ -137,6 +137,12 @@ def test_bad_input_is_refused():
     vector = anl_gym.make_maze2d_vector(2, SIZE, LENGTH)
     with pytest.raises(anl_gym.AnlError):
         vector.reset(seed=[1, 2])
+    vector.reset(seed=1)
+    for actions in ([0, 3], [-1, 0], [0], [0.0, 1.0], [[0, 1]]):
+        with pytest.raises(anl_gym.AnlError):
+            vector.step(np.array(actions))
+    observation, *_ = vector.step(np.array([0, 2], dtype=np.int64))  # any integer type
+    assert observation["step"].tolist() == [1, 1]
 
 
 def test_render_gives_the_episode_frame():

@@ -1,11 +1,14 @@
 """`anl bench gym`: steps/s of the vectorised Gymnasium adapter against the plain batched env + updater loop.
 
-Both run the same random actions on the same B Maze2D episodes, side by side,
-alternating repeats so that the machine's load hits both alike; only the steps
-are timed (the resets draw the same mazes in both). The figure is the adapter's
-rate over the plain loop's (1.0: no overhead); the adapter's steps also copy the
-observations out (or, with copy=False, hand out views: "ratio_views") and compute the
-rewards, the info and the end's metrics.
+Both run the same random actions on the same B Maze2D episodes, side by side:
+each repeat times the plain loop, the adapter and the adapter without copies back
+to back, so that the machine's load hits all three alike; only the steps are
+timed (the resets draw the same mazes in all). The figure is the median over the
+repeats of the adapter's rate over the same repeat's plain rate (1.0: no
+overhead): a repeat lasts a fraction of a second, and a best-of-repeats taken on
+each side apart lets one lucky plain repeat decide the ratio. The adapter's steps
+also copy the observations out (or, with copy=False, hand out views:
+"ratio_views") and compute the rewards, the info and the end's metrics.
 """
 import time
 from dataclasses import dataclass
@@ -28,7 +31,7 @@ class GymBenchConfig:
     size: int = 7
     episode_length: int = 15
     episodes: int = 20  # batched episodes per repeat
-    repeats: int = 5
+    repeats: int = 9
     seed: int = 0
 
     def __post_init__(self):
@@ -79,12 +82,14 @@ def bench_gym(config: GymBenchConfig) -> dict:
         plain.append(_plain_seconds(spec, config, actions))
         adapter.append(_adapter_seconds(config, actions, True))
         views.append(_adapter_seconds(config, actions, False))
+    plain, adapter, views = np.array(plain), np.array(adapter), np.array(views)
     steps = config.batch * config.episode_length * config.episodes
-    # The best repeat of each: the least disturbed by the machine's other work.
-    plain_rate, adapter_rate, view_rate = steps / min(plain), steps / min(adapter), steps / min(views)
     return {
         "env": "maze2d", "batch": config.batch, "m": config.size, "l": config.episode_length,
-        "adapter_steps_per_second": adapter_rate, "adapter_views_steps_per_second": view_rate,
-        "plain_steps_per_second": plain_rate, "ratio": adapter_rate / plain_rate,
-        "ratio_views": view_rate / plain_rate, "target_ratio": TARGET_RATIO,
+        "repeats": config.repeats,
+        "adapter_steps_per_second": float(np.median(steps / adapter)),
+        "adapter_views_steps_per_second": float(np.median(steps / views)),
+        "plain_steps_per_second": float(np.median(steps / plain)),
+        "ratio": float(np.median(plain / adapter)), "ratio_views": float(np.median(plain / views)),
+        "target_ratio": TARGET_RATIO,
     }
