@@ -620,7 +620,8 @@ def _format_filter3d_bench(result: dict) -> str:
     return "\n".join(
         f"filter3d B={row['batch']}: FORWARD {row['forward_ms']:.2f} ms, mixed actions {row['mixed_ms']:.2f} ms, "
         f"torch copy {row['copy_ms']:.2f} ms: x{row['forward_ratio_to_copy']:.1f} / x{row['mixed_ratio_to_copy']:.1f} "
-        f"the floor; prepare {row['prepare_seconds_per_world'] * 1e3:.1f} ms/world"
+        f"the floor (a Taichi multiply alone: {row['taichi_stream_ms']:.2f} ms, x{row['taichi_stream_ratio_to_copy']:.1f}); "
+        f"prepare {row['prepare_seconds_per_world'] * 1e3:.1f} ms/world"
         for row in result["filter3d"]
     )
 

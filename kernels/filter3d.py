@@ -21,7 +21,7 @@ The outermost loop runs over environments in parallel; one environment's
 states are visited serially, so its belief stays in cache for the normalising
 pass and one launch finishes its update.
 """
-from anl_ti.conventions import NUM_ORIENTATIONS, WALL
+from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL
 from anl_ti.runtime import ti
 from kernels.filter2d import TURN_LEFT, TURN_RIGHT, source_orientation, step_of, turned
 
@@ -39,6 +39,8 @@ ALONG_COUNT = len(ALONG_TAPS)
 TAPS = ACROSS_COUNT * ALONG_COUNT
 # (across, along) of the cells whose walls decide a cell's stencil, bit n of its pattern.
 NEIGHBOURHOOD = tuple((i, j) for i in (-1, 0, 1) for j in (-1, 0, 1, 2) if (i, j) != (0, 0))
+# The farthest a tap reaches, in cells: destinations this far from the border have all sources inside.
+REACH = max(max(abs(v) for v in ACROSS_TAPS), max(ALONG_TAPS))
 # An entry time that means "no contact during this move".
 NO_CONTACT = 2.0
 
@@ -234,16 +236,39 @@ def transition_adjoint(
 
 
 @ti.kernel
+def stream_product(belief: FLAT_F32, likelihood: FLAT_F32, product: FLAT_F32):
+    """product = belief * likelihood, one flat parallel loop: the least a Taichi step can do, the
+    benchmark's second floor (anl_ti/bench/filter3d.py)."""
+    for i in range(belief.shape[0]):
+        product[i] = belief[i] * likelihood[i]
+
+
+
+@ti.func
+def incoming_mass(belief: ti.template(), incoming: ti.template(), row_base, state, offsets):
+    """FORWARD's mass arriving at `state` from its 9 sources, all inside the plane (no bounds checks):
+    source k is state - offsets[k], its weight incoming[row_base + k]."""
+    value = 0.0
+    for k in ti.static(range(TAPS)):
+        value += belief[state - offsets[k]] * incoming[row_base + k]
+    return value
+
+
+@ti.kernel
 def filter_step(
-    belief: FLAT_F32, actions: FLAT_I32, pattern_index: FLAT_I16, stencils: FLAT_F32,
+    belief: FLAT_F32, actions: FLAT_I32, incoming_index: FLAT_I16, incoming: FLAT_F32,
     likelihood: FLAT_F32, occupancy: FLAT_U8, new_belief: FLAT_F32,
     belief_max: FLAT_F32, belief_argmax: FLAT_I32, height: ti.i32, width: ti.i32,
 ):
     """One filter step for every b: transition, Bel = Bel_bar * Lik / Z on free cells, and the
     new belief's max and flat argmax (the first index of the max).
 
-    If Z == 0 the normalised likelihood (on free cells) is the belief, and if that
-    sums to 0 too the uniform prior over free states.
+    FORWARD gathers at each destination from its 9 sources with the weights of its row of
+    `incoming` (Q + 1, 9) (`anl_ti.filters.motion3d.incoming_weights`: a few dozen rows, in
+    cache); row 0 (walls, and states nothing reaches) is skipped. Destinations at least
+    REACH cells from the border read their sources unchecked. If Z == 0 the normalised
+    likelihood (on free cells) is the belief, and if that sums to 0 too the uniform prior
+    over free states.
     """
     plane = height * width
     states = NUM_ORIENTATIONS * plane
@@ -252,46 +277,84 @@ def filter_step(
         base = b * states
         map_base = b * plane
         total = 0.0
-        for o in range(NUM_ORIENTATIONS):
-            plane_base = base + o * plane
-            source_base = base + source_orientation(o, action) * plane
-            a_row, a_col = step_of(o)
-            p_row, p_col = step_of((o + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS)
-            for row in range(height):
-                for col in range(width):
-                    cell = row * width + col
+        # The largest unnormalised mass and its first index: the normalised belief's, scaling keeps the order.
+        best = -1.0
+        best_index = 0
+        if action == TURN_LEFT or action == TURN_RIGHT:
+            # Cells outer, planes inner (one wall test per cell), each plane with its own max and first
+            # index; the planes' maxima are then taken in plane order, so a tie goes to the first flat index.
+            sources = ti.Vector([source_orientation(o, action) * plane for o in ti.static(range(NUM_ORIENTATIONS))])
+            plane_best = ti.Vector([-1.0] * NUM_ORIENTATIONS)
+            plane_best_cell = ti.Vector([0] * NUM_ORIENTATIONS)
+            for cell in range(plane):
+                free = occupancy[map_base + cell] != WALL
+                for o in ti.static(range(NUM_ORIENTATIONS)):
                     value = 0.0
-                    if occupancy[map_base + cell] != WALL:
-                        if action == TURN_LEFT or action == TURN_RIGHT:
-                            value = belief[source_base + cell]
-                        else:
-                            value = moved_in(belief, pattern_index, stencils, plane_base, row, col, height, width,
-                                             a_row, a_col, p_row, p_col, 0.0)
-                        value *= likelihood[plane_base + cell]
-                    new_belief[plane_base + cell] = value
+                    if free:
+                        value = belief[base + sources[o] + cell] * likelihood[base + o * plane + cell]
+                    new_belief[base + o * plane + cell] = value
                     total += value
+                    if value > plane_best[o]:
+                        plane_best[o] = value
+                        plane_best_cell[o] = cell
+            for o in ti.static(range(NUM_ORIENTATIONS)):
+                if plane_best[o] > best:
+                    best = plane_best[o]
+                    best_index = o * plane + plane_best_cell[o]
+        else:
+            for o in ti.static(range(NUM_ORIENTATIONS)):
+                plane_base = base + o * plane
+                a_row, a_col = ti.static(ORIENTATION_STEP[o])
+                p_row, p_col = ti.static(ORIENTATION_STEP[(o + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS])
+                # Tap k = (across + 1) * 3 + along moves mass by (d_rows[k], d_cols[k]), offsets[k] in flat indices.
+                d_rows = ti.static([(i - 1) * p_row + j * a_row for i, j in ti.ndrange(ACROSS_COUNT, ALONG_COUNT)])
+                d_cols = ti.static([(i - 1) * p_col + j * a_col for i, j in ti.ndrange(ACROSS_COUNT, ALONG_COUNT)])
+                offsets = ti.Vector([d_rows[k] * width + d_cols[k] for k in ti.static(range(TAPS))])
+                for row in range(height):
+                    inner_row = REACH <= row < height - REACH
+                    for col in range(width):
+                        state = plane_base + row * width + col
+                        row_base = ti.cast(incoming_index[state], ti.i32) * TAPS
+                        value = 0.0
+                        if row_base != 0:
+                            if inner_row and REACH <= col < width - REACH:
+                                value = incoming_mass(belief, incoming, row_base, state, offsets)
+                            else:
+                                for k in ti.static(range(TAPS)):
+                                    source_row = row - d_rows[k]
+                                    source_col = col - d_cols[k]
+                                    if 0 <= source_row < height and 0 <= source_col < width:
+                                        value += belief[plane_base + source_row * width + source_col] * incoming[row_base + k]
+                            value *= likelihood[state]
+                        new_belief[state] = value
+                        total += value
+                        if value > best:
+                            best = value
+                            best_index = state - base
         if total <= 0.0:
+            best = -1.0
             for i in range(states):
                 value = 0.0
                 if occupancy[map_base + i % plane] != WALL:
                     value = likelihood[base + i]
                 new_belief[base + i] = value
                 total += value
+                if value > best:
+                    best = value
+                    best_index = i
         if total <= 0.0:
+            best = -1.0
             for i in range(states):
                 value = 0.0
                 if occupancy[map_base + i % plane] != WALL:
                     value = 1.0
                 new_belief[base + i] = value
                 total += value
+                if value > best:
+                    best = value
+                    best_index = i
         scale = 1.0 / total
-        best = -1.0
-        best_index = 0
         for i in range(states):
-            value = new_belief[base + i] * scale
-            new_belief[base + i] = value
-            if value > best:
-                best = value
-                best_index = i
-        belief_max[b] = best
+            new_belief[base + i] *= scale
+        belief_max[b] = best * scale
         belief_argmax[b] = best_index

@@ -219,6 +219,37 @@ def test_fused_step_matches_the_reference_with_max_and_argmax():
     assert np.all(flat[np.arange(4), filt.belief_argmax.numpy()] == flat.max(1))
 
 
+def test_incoming_table_is_the_stencil_seen_from_the_destinations():
+    rng = np.random.default_rng(9)
+    filt, occupancy = prepared(rng, batch=3, height=9, width=10)
+    stencil = filt.stencil
+    incoming = stencil.incoming.numpy()[stencil.incoming_index.numpy().astype(np.int64)]  # (B, 4, H, W, 9)
+    batch, height, width = occupancy.shape
+    expected = np.zeros_like(incoming)
+    for b in range(batch):
+        dense = stencil.dense(b)  # (4, H, W, 9) by source
+        for o in range(NUM_ORIENTATIONS):
+            for k, (d_row, d_col) in enumerate(tap_offsets(o)):
+                for row in range(height):
+                    for col in range(width):
+                        if 0 <= row - d_row < height and 0 <= col - d_col < width and occupancy[b, row, col] == 0:
+                            expected[b, o, row, col, k] = dense[o, row - d_row, col - d_col, k]
+    np.testing.assert_allclose(incoming, expected, rtol=1e-6)
+    assert not stencil.incoming[0].any()  # row 0: walls and states nothing reaches
+
+
+@pytest.mark.parametrize("action", list(Action))
+def test_fused_step_ties_go_to_the_first_index(action):
+    """A uniform belief and likelihood tie everywhere: the argmax is the first free state, as torch's."""
+    rng = np.random.default_rng(8)
+    filt, occupancy = prepared(rng, batch=2, height=12, width=11)
+    belief = filt.prior()
+    got = filt.step(belief, [action] * 2, torch.ones_like(belief))
+    expected = got.flatten(1).argmax(1)
+    assert torch.equal(filt.belief_argmax, expected)
+    np.testing.assert_array_equal(filt.belief_max.numpy(), got.flatten(1).max(1).values.numpy())
+
+
 def test_all_zero_likelihood_and_belief_fall_back_to_the_prior_never_nan():
     rng = np.random.default_rng(5)
     filt, occupancy = prepared(rng, batch=2)
@@ -308,3 +339,4 @@ def test_bench_cli_prints_one_json_object():
     assert result.exit_code == 0, result.output
     (row,) = json.loads(result.output)["filter3d"]
     assert row["batch"] == 1 and row["forward_ratio_to_copy"] > 0 and row["copy_ms"] > 0
+    assert row["taichi_stream_ratio_to_copy"] > 0

@@ -1,4 +1,9 @@
-"""Benchmark of the Maze3D filter: the fused step against a torch memory copy of the belief, side by side."""
+"""Benchmark of the Maze3D filter: the fused step against a torch memory copy of the belief, side by side.
+
+A second floor beside the copy: `kernels.filter3d.stream_product`, a Taichi kernel
+that only multiplies the belief by the likelihood in one flat parallel loop (no
+transition, no normalisation): the least any Taichi step costs on this machine.
+"""
 import time
 from dataclasses import dataclass
 
@@ -10,6 +15,7 @@ from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import random_design
 from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import WorldConfig, design_to_occupancy
+from kernels.filter3d import stream_product
 
 DEFAULT_BATCHES = (64, 256)
 # The copy is short and easily disturbed by the other threads of the shared machine: its best of several rounds.
@@ -55,6 +61,8 @@ def _timing(batch: int, config: Filter3DBenchConfig, rng: np.random.Generator) -
     mixed = torch.from_numpy(rng.integers(NUM_ACTIONS, size=batch).astype(np.int32))
     target = torch.empty_like(belief)
     copy = min(_seconds_per_call(lambda: target.copy_(belief), config.repeats) for _ in range(COPY_ROUNDS))
+    stream = min(_seconds_per_call(lambda: stream_product(belief.view(-1), likelihood.view(-1), target.view(-1)),
+                                   config.repeats) for _ in range(COPY_ROUNDS))
     forward_step = _seconds_per_call(lambda: filt.fused_step(belief, forward, likelihood), config.repeats)
     mixed_step = _seconds_per_call(lambda: filt.fused_step(belief, mixed, likelihood), config.repeats)
     return {
@@ -62,6 +70,7 @@ def _timing(batch: int, config: Filter3DBenchConfig, rng: np.random.Generator) -
         "prepare_seconds_per_world": prepare / batch,
         "forward_ms": forward_step * 1e3, "mixed_ms": mixed_step * 1e3, "copy_ms": copy * 1e3,
         "forward_ratio_to_copy": forward_step / copy, "mixed_ratio_to_copy": mixed_step / copy,
+        "taichi_stream_ms": stream * 1e3, "taichi_stream_ratio_to_copy": stream / copy,
     }
 
 

@@ -150,7 +150,7 @@ class Filter3D:
         belief_max = torch.empty(batch, dtype=torch.float32)
         belief_argmax = torch.empty(batch, dtype=torch.int32)
         height, width = belief.shape[-2:]
-        filter_step(belief.view(-1), actions, self.stencil.pattern_index.view(-1), self.stencil.stencils.view(-1),
+        filter_step(belief.view(-1), actions, self.stencil.incoming_index.view(-1), self.stencil.incoming.view(-1),
                     likelihood.view(-1), self.occupancy.view(-1), new_belief.view(-1),
                     belief_max, belief_argmax, height, width)
         self.belief_max, self.belief_argmax = belief_max, belief_argmax.long()

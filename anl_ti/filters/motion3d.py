@@ -24,7 +24,7 @@ import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL
 from anl_ti.errors import AnlError
-from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS, NEIGHBOURHOOD, TAPS, motion_stencils
+from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS, NEIGHBOURHOOD, REACH, TAPS, motion_stencils
 
 # Noise beyond this many sd (probability < 1e-8) may leave the 3x3 stencil window.
 NOISE_SPAN = 6.0
@@ -117,7 +117,7 @@ def neighbourhood_offsets(orientation: int) -> list[tuple[int, int]]:
 def pattern_codes(occupancy: np.ndarray) -> np.ndarray:
     """(B, 4, H, W) int32 pattern code of every state (cells outside the map count as walls)."""
     count, height, width = occupancy.shape
-    pad = max(max(abs(v) for v in ACROSS_TAPS), max(ALONG_TAPS))
+    pad = REACH
     walls = np.pad(occupancy == WALL, ((0, 0), (pad, pad), (pad, pad)), constant_values=True)
     codes = np.zeros((count, NUM_ORIENTATIONS, height, width), dtype=np.int32)
     for o in range(NUM_ORIENTATIONS):
@@ -129,10 +129,13 @@ def pattern_codes(occupancy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MotionStencil:
-    """The FORWARD transition of B worlds: a stencil table and every state's row in it."""
+    """The FORWARD transition of B worlds: a stencil table and every state's row in it, and the same
+    transition seen from the destinations (`incoming`: what the fused step gathers)."""
     pattern_index: torch.Tensor  # (B, 4, H, W) int16, NO_MOVE on walls
     stencils: torch.Tensor  # (P + 1, 9) float32, row NO_MOVE all zero
     stencils64: torch.Tensor  # (P + 1, 9) float64, the same table for float64 beliefs
+    incoming_index: torch.Tensor  # (B, 4, H, W) int16 row of `incoming`, NO_MOVE where no mass arrives
+    incoming: torch.Tensor  # (Q + 1, 9) float32: tap k's weight at the state its source is (dest - tap k)
 
     def table(self, dtype: torch.dtype) -> torch.Tensor:
         return self.stencils64 if dtype == torch.float64 else self.stencils
@@ -142,10 +145,52 @@ class MotionStencil:
         return self.stencils64.numpy()[self.pattern_index[b].numpy().astype(np.int64)]
 
 
+def incoming_weights(pattern_index: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The transition gathered at its destinations: (B, 4, H, W) int16 index into a (Q + 1, 9) table
+    whose row holds, for tap k, the weight with which the state's source dest - tap_offsets(o)[k] sends
+    mass along tap k (0 when the source is outside the map or a wall). Maze3D worlds are regular: a
+    batch has a few dozen distinct rows, so the table stays in the first-level cache."""
+    count, orientations, height, width = pattern_index.shape
+    pad = REACH
+    # A wall (NO_MOVE) receives nothing: as if all its sources were walls.
+    walls = pattern_index == NO_MOVE  # (B, 4, H, W)
+    padded = np.pad(pattern_index.astype(np.int64), ((0, 0), (0, 0), (pad, pad), (pad, pad)), constant_values=NO_MOVE)
+    def source_patterns(o: int, k: int) -> np.ndarray:  # (B, H, W) pattern row of each destination's tap-k source
+        d_row, d_col = tap_offsets(o)[k]
+        shifted = padded[:, o, pad - d_row: pad - d_row + height, pad - d_col: pad - d_col + width]
+        return np.where(walls[:, o], NO_MOVE, shifted)
+
+    patterns = len(table)
+    if patterns ** TAPS < np.iinfo(np.int64).max:  # the 9 source rows as one integer per destination
+        keys = np.zeros((count, orientations, height, width), dtype=np.int64)
+        for o in range(orientations):
+            for k in range(TAPS):
+                keys[:, o] += source_patterns(o, k) * patterns ** k
+        distinct_keys, inverse = (t.numpy() for t in torch.unique(torch.from_numpy(keys), return_inverse=True))
+        distinct = (distinct_keys[:, None] // patterns ** np.arange(TAPS, dtype=np.int64)) % patterns  # (Q, 9)
+    else:
+        sources = np.stack([np.stack([source_patterns(o, k) for k in range(TAPS)], axis=-1)
+                            for o in range(orientations)], axis=1)  # (B, 4, H, W, 9)
+        distinct, inverse = np.unique(sources.reshape(-1, TAPS), axis=0, return_inverse=True)
+    rows = table[distinct, np.arange(TAPS)]  # (Q, 9)
+    # Index NO_MOVE must be the all-zero row: move one there (added if no destination has it).
+    zero = np.flatnonzero(~rows.any(axis=1))
+    order = np.concatenate([zero[:1], np.setdiff1d(np.arange(len(rows)), zero[:1])])
+    rows = np.concatenate([np.zeros((1 - len(zero[:1]), TAPS)), rows[order]])
+    position = np.empty(len(order), dtype=np.int64)
+    position[order] = np.arange(len(order)) + (1 - len(zero[:1]))
+    if len(rows) > np.iinfo(np.int16).max:
+        raise AnlError(f"{len(rows)} distinct incoming stencils do not fit an int16 index")
+    return position[inverse.reshape(-1)].reshape(pattern_index.shape).astype(np.int16), rows
+
+
 def build_motion_stencil(occupancy: np.ndarray, model: MotionModel) -> MotionStencil:
-    """The stencil of every state of (B, H, W) uint8 worlds."""
-    occupancy = np.asarray(occupancy)
-    codes = pattern_codes(occupancy)  # (B, 4, H, W)
+    """The stencil of every state of (B, H, W) uint8 worlds (computed once per distinct world)."""
+    occupancy = np.ascontiguousarray(occupancy)
+    first_of = {}  # a world's bytes -> its index among the distinct ones (a dict: unique(axis=0) sorts slowly)
+    world = np.array([first_of.setdefault(grid.tobytes(), len(first_of)) for grid in occupancy], dtype=np.int64)
+    occupancy = occupancy[np.unique(world, return_index=True)[1]]  # (U, H, W), in first-seen order
+    codes = pattern_codes(occupancy)  # (U, 4, H, W)
     free = np.broadcast_to((occupancy != WALL)[:, None], codes.shape)
     unique, inverse = np.unique(codes[free], return_inverse=True)
     index = np.full(codes.shape, NO_MOVE, dtype=np.int16)
@@ -153,4 +198,6 @@ def build_motion_stencil(occupancy: np.ndarray, model: MotionModel) -> MotionSte
     table = np.zeros((len(unique) + 1, TAPS))
     table[1:] = pattern_stencils(unique, model)
     table64 = torch.from_numpy(table)
-    return MotionStencil(torch.from_numpy(index), table64.float(), table64)
+    incoming_index, incoming = incoming_weights(index, table)
+    return MotionStencil(torch.from_numpy(index[world]), table64.float(), table64,
+                         torch.from_numpy(incoming_index[world]), torch.from_numpy(incoming).float())
