@@ -223,9 +223,11 @@ class Maze3DLayout(results_table.TableLayout):
         notes = [
             "Perceptual models. `hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
             "against the memory images' (anl_ti/perception/hog.py). `render`: the views rendered at every free "
-            "state of the known map, compared with the frame pixel by pixel (anl_ti/perception/render.py): what a "
+            "state of the known map from 4 points of its cell, compared with the frame pixel by pixel "
+            "(anl_ti/perception/render.py): what a "
             "perfect map of the textures gives, a bound on what one view tells. `render-lcn`: the same views, each grey "
-            "thumbnail locally contrast-normalised first (robust to the lighting). `learned`: the perceptual CNN of "
+            "thumbnail locally contrast-normalised first (robust to the lighting), from 9 points of each cell (a 3 x 3 "
+            "grid). `learned`: the perceptual CNN of "
             "anl_ti/models/perception3d.py against the memory images.",
             f"The paper's {MAZE3D_LABELS['markov']} and AML rows perceive through ImageNet ResNet-18 features; no "
             "ImageNet weights can be downloaded here, so `hog` stands in for them (and `render` bounds what any "

@@ -124,9 +124,11 @@ class OfficeLayout(results_table.TableLayout):
         rows = list(dict.fromkeys(cell.row for cell in cells))
         notes = [
             "Perceptual models. `hog`: histograms of oriented gradients against the memory images "
-            "(anl_ti/perception/hog.py). `render`: the views rendered lit at every free state of the plan, compared "
+            "(anl_ti/perception/hog.py). `render`: the views rendered lit at every free state of the plan from 4 "
+            "points of its cell, compared "
             "with the frame as grey thumbnails (anl_ti/perception/render.py). `render-lcn`: the same thumbnails, "
-            "each locally contrast-normalised first, which leaves the surfaces and little of the light.",
+            "each locally contrast-normalised first, which leaves the surfaces and little of the light, from 9 points "
+            "of each cell (a 3 x 3 grid) instead of 4.",
             "The paper's Markov and AML rows perceive through ImageNet ResNet-18 features, which cannot be "
             "downloaded here; its figures are in brackets beside ours.",
         ]

@@ -21,8 +21,15 @@ edges do not, so what is left is close to the surfaces alone. The office seen wi
 lights off against views rendered lit goes from 0.62 to 0.95 (explore, 200 episodes), and
 with its lights on from 0.92 to 0.97; on Maze3D both give the same accuracy (0.93).
 
-Memory: 405 floats per view, about 88 MB per world; rendering runs in chunks of
-RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
+`render-lcn` also sees each state from a 3 x 3 grid of points (FINE_CELL_POINTS, about
+122,000 frames per world): the errors left with the 2 x 2 grid were nearly all a cell off with
+the agent within 0.1 of a cell's edge, where the nearest point of its own cell is 0.15 farther
+than with 3 x 3. On the 1000 test episodes of Maze3D K = 10, seen textures, the shipped policy
+goes from 0.939 to 0.962 (within one cell 0.983 to 0.998), at 2.25x the views; `render` keeps
+the 2 x 2 grid its figures were measured with.
+
+Memory: 405 floats per view, about 88 MB per world at 4 points (200 MB at 9); rendering runs in
+chunks of RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
 from dataclasses import dataclass, replace
 
@@ -42,7 +49,17 @@ POOL_CHUNK = 2048
 # k of exp(k (cos - 1)): near the best mean log posterior of 10, 20, 30, 40 in anl_ti/bench/perception.py.
 RENDER_SHARPNESS = 25.0
 CELL_CENTRE = ((0.5, 0.5),)  # where in its cell a state is seen from: (row, col) offsets
-CELL_POINTS = ((0.25, 0.25), (0.25, 0.75), (0.75, 0.25), (0.75, 0.75))  # a 2 x 2 grid of the cell
+
+
+def cell_grid(side: int) -> tuple[tuple[float, float], ...]:
+    """The (row, col) offsets of a side x side grid of points at the centres of the cell's sub-squares."""
+    return tuple(((i + 0.5) / side, (j + 0.5) / side) for i in range(side) for j in range(side))
+
+
+CELL_POINTS = cell_grid(2)  # (0.25 | 0.75, 0.25 | 0.75)
+# render-lcn sees from 9 points per cell: on the 1000 test episodes of Maze3D K = 10, seen textures,
+# the shipped policy localizes 0.962 (within one cell 0.998) against 0.939 (0.983) with CELL_POINTS.
+FINE_CELL_POINTS = cell_grid(3)
 # render-lcn: the neighbourhood of the local contrast normalisation, in thumbnail pixels (best of 3, 5, 7,
 # 9 on the office, lights off), and the floor of its standard deviation, in grey levels (0-255), that
 # keeps flat dark regions from being blown up into noise (1 to 2 best of 0.5 to 8).
@@ -171,10 +188,14 @@ class RenderPerception(Perception):
 
 
 class ContrastRenderPerception(RenderPerception):
-    """`render` with locally contrast-normalised thumbnails: robust to the lighting (module docstring)."""
+    """`render` with locally contrast-normalised thumbnails, seen from FINE_CELL_POINTS: robust to the
+    lighting, and finer near a cell's edges (module docstring)."""
 
     name = "render-lcn"
     describe = staticmethod(contrast_thumbnails)
+
+    def __init__(self, sharpness: float = RENDER_SHARPNESS, points=FINE_CELL_POINTS):
+        super().__init__(sharpness, points)
 
 
 def _same_worlds(first, second) -> bool:
