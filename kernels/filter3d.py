@@ -15,6 +15,8 @@ Arrays are flat (one dimension), as in kernels/filter2d.py. Logical shapes:
   belief, likelihood  (B, 4, H, W)   float32 (float64 too for the transition and its adjoint)
   pattern_index       (B, 4, H, W)   int16 row of `stencils` for every state (0 = no move: walls)
   stencils            (P, 9)         tap weights, float of the belief's type
+  incoming_index      (B, 4, H, W)   int16 row of `incoming` for every state (0 = nothing arrives: walls)
+  incoming            (Q, 9)         float32 the weight each of a state's 9 sources sends it (the fused step)
   occupancy           (B, H, W)      uint8, 1 = wall
   actions             (B,)           int32
 The outermost loop runs over environments in parallel; one environment's
