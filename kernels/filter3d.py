@@ -15,7 +15,7 @@ Arrays are flat (one dimension), as in kernels/filter2d.py. Logical shapes:
   belief, likelihood  (B, 4, H, W)   float32 (float64 too for the transition and its adjoint)
   pattern_index       (B, 4, H, W)   int16 row of `stencils` for every state (0 = no move: walls)
   stencils            (P, 9)         tap weights, float of the belief's type
-  incoming_index      (B, 4, H, W)   int16 row of `incoming` for every state (0 = nothing arrives: walls)
+  incoming_index      (B, 4, H, W)   int16 row of `incoming` for every state (0 = walls: nothing arrives)
   incoming            (Q, 9)         float32 the weight each of a state's 9 sources sends it (the fused step)
   occupancy           (B, H, W)      uint8, 1 = wall
   actions             (B,)           int32
@@ -245,7 +245,6 @@ def stream_product(belief: FLAT_F32, likelihood: FLAT_F32, product: FLAT_F32):
         product[i] = belief[i] * likelihood[i]
 
 
-
 @ti.func
 def incoming_mass(belief: ti.template(), incoming: ti.template(), row_base, state, offsets):
     """FORWARD's mass arriving at `state` from its 9 sources, all inside the plane (no bounds checks):
@@ -266,8 +265,8 @@ def filter_step(
     new belief's max and flat argmax (the first index of the max).
 
     FORWARD gathers at each destination from its 9 sources with the weights of its row of
-    `incoming` (Q + 1, 9) (`anl_ti.filters.motion3d.incoming_weights`: a few dozen rows, in
-    cache); row 0 (walls, and states nothing reaches) is skipped. Destinations at least
+    `incoming` (Q, 9) (`anl_ti.filters.motion3d.incoming_weights`: a few hundred rows, in
+    cache); row 0 (walls) is skipped. Destinations at least
     REACH cells from the border read their sources unchecked. If Z == 0 the normalised
     likelihood (on free cells) is the belief, and if that sums to 0 too the uniform prior
     over free states.

@@ -235,7 +235,7 @@ def test_incoming_table_is_the_stencil_seen_from_the_destinations():
                         if 0 <= row - d_row < height and 0 <= col - d_col < width and occupancy[b, row, col] == 0:
                             expected[b, o, row, col, k] = dense[o, row - d_row, col - d_col, k]
     np.testing.assert_allclose(incoming, expected, rtol=1e-6)
-    assert not stencil.incoming[0].any()  # row 0: walls and states nothing reaches
+    assert not stencil.incoming[0].any()  # row 0: walls
 
 
 @pytest.mark.parametrize("action", list(Action))

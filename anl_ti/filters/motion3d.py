@@ -134,8 +134,8 @@ class MotionStencil:
     pattern_index: torch.Tensor  # (B, 4, H, W) int16, NO_MOVE on walls
     stencils: torch.Tensor  # (P + 1, 9) float32, row NO_MOVE all zero
     stencils64: torch.Tensor  # (P + 1, 9) float64, the same table for float64 beliefs
-    incoming_index: torch.Tensor  # (B, 4, H, W) int16 row of `incoming`, NO_MOVE where no mass arrives
-    incoming: torch.Tensor  # (Q + 1, 9) float32: tap k's weight at the state its source is (dest - tap k)
+    incoming_index: torch.Tensor  # (B, 4, H, W) int16 row of `incoming`, NO_MOVE on walls
+    incoming: torch.Tensor  # (Q, 9) float32: tap k's weight at the state its source is (dest - tap k)
 
     def table(self, dtype: torch.dtype) -> torch.Tensor:
         return self.stencils64 if dtype == torch.float64 else self.stencils
@@ -146,19 +146,21 @@ class MotionStencil:
 
 
 def incoming_weights(pattern_index: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The transition gathered at its destinations: (B, 4, H, W) int16 index into a (Q + 1, 9) table
+    """The transition gathered at its destinations: (B, 4, H, W) int16 index into a (Q, 9) table
     whose row holds, for tap k, the weight with which the state's source dest - tap_offsets(o)[k] sends
     mass along tap k (0 when the source is outside the map or a wall). Maze3D worlds are regular: a
-    batch has a few dozen distinct rows, so the table stays in the first-level cache."""
+    batch has a few hundred distinct rows, so the table stays in the first-level cache.
+
+    A destination is named by the table rows of its 9 sources; a wall's are all NO_MOVE (it receives
+    nothing), and that all-NO_MOVE name, added once, sorts first: row NO_MOVE is all zero."""
     count, orientations, height, width = pattern_index.shape
     pad = REACH
-    # A wall (NO_MOVE) receives nothing: as if all its sources were walls.
     walls = pattern_index == NO_MOVE  # (B, 4, H, W)
     padded = np.pad(pattern_index.astype(np.int64), ((0, 0), (0, 0), (pad, pad), (pad, pad)), constant_values=NO_MOVE)
-    def source_patterns(o: int, k: int) -> np.ndarray:  # (B, H, W) pattern row of each destination's tap-k source
+
+    def source_patterns(o: int, k: int) -> np.ndarray:  # (B, H, W) table row of each destination's tap-k source
         d_row, d_col = tap_offsets(o)[k]
-        shifted = padded[:, o, pad - d_row: pad - d_row + height, pad - d_col: pad - d_col + width]
-        return np.where(walls[:, o], NO_MOVE, shifted)
+        return padded[:, o, pad - d_row: pad - d_row + height, pad - d_col: pad - d_col + width]
 
     patterns = len(table)
     if patterns ** TAPS < np.iinfo(np.int64).max:  # the 9 source rows as one integer per destination
@@ -166,22 +168,20 @@ def incoming_weights(pattern_index: np.ndarray, table: np.ndarray) -> tuple[np.n
         for o in range(orientations):
             for k in range(TAPS):
                 keys[:, o] += source_patterns(o, k) * patterns ** k
+        keys[walls] = NO_MOVE  # NO_MOVE = 0: every digit NO_MOVE
+        keys = np.concatenate([[NO_MOVE], keys.reshape(-1)])
         distinct_keys, inverse = (t.numpy() for t in torch.unique(torch.from_numpy(keys), return_inverse=True))
         distinct = (distinct_keys[:, None] // patterns ** np.arange(TAPS, dtype=np.int64)) % patterns  # (Q, 9)
     else:
         sources = np.stack([np.stack([source_patterns(o, k) for k in range(TAPS)], axis=-1)
                             for o in range(orientations)], axis=1)  # (B, 4, H, W, 9)
-        distinct, inverse = np.unique(sources.reshape(-1, TAPS), axis=0, return_inverse=True)
+        sources[walls] = NO_MOVE
+        sources = np.concatenate([np.full((1, TAPS), NO_MOVE), sources.reshape(-1, TAPS)])
+        distinct, inverse = np.unique(sources, axis=0, return_inverse=True)
+    if len(distinct) > np.iinfo(np.int16).max:
+        raise AnlError(f"{len(distinct)} distinct incoming stencils do not fit an int16 index")
     rows = table[distinct, np.arange(TAPS)]  # (Q, 9)
-    # Index NO_MOVE must be the all-zero row: move one there (added if no destination has it).
-    zero = np.flatnonzero(~rows.any(axis=1))
-    order = np.concatenate([zero[:1], np.setdiff1d(np.arange(len(rows)), zero[:1])])
-    rows = np.concatenate([np.zeros((1 - len(zero[:1]), TAPS)), rows[order]])
-    position = np.empty(len(order), dtype=np.int64)
-    position[order] = np.arange(len(order)) + (1 - len(zero[:1]))
-    if len(rows) > np.iinfo(np.int16).max:
-        raise AnlError(f"{len(rows)} distinct incoming stencils do not fit an int16 index")
-    return position[inverse.reshape(-1)].reshape(pattern_index.shape).astype(np.int16), rows
+    return inverse.reshape(-1)[1:].reshape(pattern_index.shape).astype(np.int16), rows
 
 
 def build_motion_stencil(occupancy: np.ndarray, model: MotionModel) -> MotionStencil:

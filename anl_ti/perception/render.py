@@ -23,8 +23,8 @@ with its lights on from 0.92 to 0.97; on Maze3D both give the same accuracy (0.9
 
 `render-lcn` also sees each state from a 3 x 3 grid of points (FINE_CELL_POINTS, about
 122,000 frames per world): the errors left with the 2 x 2 grid were nearly all a cell off with
-the agent within 0.1 of a cell's edge, where the nearest point of its own cell is 0.15 farther
-than with 3 x 3. On the 1000 test episodes of Maze3D K = 10, seen textures, the shipped policy
+the agent within 0.1 of a cell's edge, where the nearest point of its own cell is 0.25 from the
+edge, against 0.17 with 3 x 3. On the 1000 test episodes of Maze3D K = 10, seen textures, the shipped policy
 goes from 0.939 to 0.962 (within one cell 0.983 to 0.998), at 2.25x the views; `render` keeps
 the 2 x 2 grid its figures were measured with.
 
@@ -57,9 +57,7 @@ def cell_grid(side: int) -> tuple[tuple[float, float], ...]:
 
 
 CELL_POINTS = cell_grid(2)  # (0.25 | 0.75, 0.25 | 0.75)
-# render-lcn sees from 9 points per cell: on the 1000 test episodes of Maze3D K = 10, seen textures,
-# the shipped policy localizes 0.962 (within one cell 0.998) against 0.939 (0.983) with CELL_POINTS.
-FINE_CELL_POINTS = cell_grid(3)
+FINE_CELL_POINTS = cell_grid(3)  # render-lcn's: finer near a cell's edges (module docstring)
 # render-lcn: the neighbourhood of the local contrast normalisation, in thumbnail pixels (best of 3, 5, 7,
 # 9 on the office, lights off), and the floor of its standard deviation, in grey levels (0-255), that
 # keeps flat dark regions from being blown up into noise (1 to 2 best of 0.5 to 8).
@@ -149,10 +147,11 @@ def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
 class RenderPerception(Perception):
     name = "render"
     describe = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows: a view's and a frame's
+    cell_points = CELL_POINTS  # where in its cell each state is seen from, unless `points` is given
 
-    def __init__(self, sharpness: float = RENDER_SHARPNESS, points=CELL_POINTS):
+    def __init__(self, sharpness: float = RENDER_SHARPNESS, points=None):
         self.sharpness = sharpness
-        self.points = points
+        self.points = self.cell_points if points is None else points
         self.views: StateViews | None = None
         self._worlds = []  # the distinct worlds the views were rendered for, in their order
 
@@ -193,9 +192,7 @@ class ContrastRenderPerception(RenderPerception):
 
     name = "render-lcn"
     describe = staticmethod(contrast_thumbnails)
-
-    def __init__(self, sharpness: float = RENDER_SHARPNESS, points=FINE_CELL_POINTS):
-        super().__init__(sharpness, points)
+    cell_points = FINE_CELL_POINTS
 
 
 def _same_worlds(first, second) -> bool:
