@@ -1,5 +1,6 @@
 """Histograms of oriented gradients per cell, for B frames in one launch (anl_ti/perception/hog.py),
-and the grey block means of the `render` perception's thumbnails (anl_ti/perception/render.py).
+and the grey block means and contrast normalisation of the `render` perceptions' thumbnails
+(anl_ti/perception/render.py).
 
 For each frame (the outer, parallel loop) every pixel's grey value gradient
 ([-1, 0, 1] in each direction, 0 on the frame's border rows or columns) votes
@@ -8,6 +9,7 @@ linearly, of the cell the pixel is in. Arrays are flat:
   frames  (N, H, W, 3) uint8 RGB
   cells   (N, rows, cols, bins) float32, rows = H // cell, cols = W // cell
   pooled  (N, rows, cols) float32, rows = H // pool, cols = W // pool
+  out     (N, rows * cols) float32, the contrast-normalised thumbnails (scratch: the same shape)
 """
 import math
 
@@ -16,6 +18,7 @@ from anl_ti.runtime import ti
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 FLAT_F32 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 GREY_WEIGHTS = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
+UNIT_EPSILON = 1e-12  # torch.nn.functional.normalize's: below this length a row is not scaled up
 
 
 @ti.func
@@ -61,23 +64,96 @@ def cell_histograms(
                     cells[target + upper_bin] += magnitude * upper_share
 
 
-@ti.kernel
-def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32):
-    """The mean grey value of every pool x pool block of each frame (the blocks that fit).
-
-    Each block sums its red, green and blue bytes as integers and weighs them once: a third
-    of the time of weighing every pixel in float. The outer loop runs over (frame, block row)."""
+@ti.func
+def block_means_row(frames: ti.template(), pooled: ti.template(), n, row, height, width, pool):
+    """Row `row` of frame n's pool x pool grey block means. Each block sums its red, green and blue
+    bytes as integers and weighs them once: a third of the time of weighing every pixel in float."""
     rows = height // pool
     cols = width // pool
-    for n, row in ti.ndrange(count, rows):
-        base = n * height * width * 3
+    base = n * height * width * 3
+    for col in range(cols):
+        red, green, blue = 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
+        for d_row in range(pool):
+            pixel = base + ((row * pool + d_row) * width + col * pool) * 3
+            for k in range(pool):
+                red += ti.cast(frames[pixel + 3 * k], ti.i32)
+                green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
+                blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
+        grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
+        pooled[(n * rows + row) * cols + col] = grey_sum / (pool * pool)
+
+
+@ti.kernel
+def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32):
+    """The mean grey value of every pool x pool block of each frame (the blocks that fit); the outer
+    loop runs over (frame, block row)."""
+    for n, row in ti.ndrange(count, height // pool):
+        block_means_row(frames, pooled, n, row, height, width, pool)
+
+
+@ti.func
+def window_row_sums(image: ti.template(), sums: ti.template(), base, rows, cols, window, squared: ti.template()):
+    """sums[pixel] = the sum of image (or of its square) over the `window` pixels of its row centred on
+    it, edges replicated (the neighbours outside are the nearest edge pixel): the first half of a
+    separable box filter."""
+    half = window // 2
+    for row in range(rows):
+        row_start = base + row * cols
         for col in range(cols):
-            red, green, blue = 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
-            for d_row in range(pool):
-                pixel = base + ((row * pool + d_row) * width + col * pool) * 3
-                for k in range(pool):
-                    red += ti.cast(frames[pixel + 3 * k], ti.i32)
-                    green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
-                    blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
-            grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
-            pooled[(n * rows + row) * cols + col] = grey_sum / (pool * pool)
+            total = 0.0
+            for d_col in range(window):
+                value = image[row_start + ti.min(ti.max(col + d_col - half, 0), cols - 1)]
+                if ti.static(squared):
+                    value *= value
+                total += value
+            sums[row_start + col] = total
+
+
+@ti.func
+def window_mean(sums: ti.template(), base, row, col, rows, cols, window):
+    """The window x window mean at (row, col) from its column of row sums (window_row_sums), edges replicated."""
+    half = window // 2
+    total = 0.0
+    for d_row in range(window):
+        total += sums[base + ti.min(ti.max(row + d_row - half, 0), rows - 1) * cols + col]
+    return total / (window * window)
+
+
+@ti.kernel
+def contrast_thumbnails(
+    frames: FLAT_U8, pooled: FLAT_F32, sums: FLAT_F32, centred: FLAT_F32, out: FLAT_F32, count: ti.i32,
+    height: ti.i32, width: ti.i32, pool: ti.i32, window: ti.i32, floor: ti.f32,
+):
+    """Per frame (the parallel loop): its grey block means, each minus their local mean, over the
+    local standard deviation plus `floor`, then mean-centred and scaled to unit length (a zero
+    thumbnail stays zero). One launch in place of a dozen torch passes over small images; `sums`
+    is scratch of the same shape."""
+    rows = height // pool
+    cols = width // pool
+    size = rows * cols
+    for n in range(count):
+        base = n * size
+        for row in range(rows):
+            block_means_row(frames, pooled, n, row, height, width, pool)
+        window_row_sums(pooled, sums, base, rows, cols, window, False)
+        for row in range(rows):
+            for col in range(cols):
+                k = base + row * cols + col
+                centred[k] = pooled[k] - window_mean(sums, base, row, col, rows, cols, window)
+        window_row_sums(centred, sums, base, rows, cols, window, True)
+        total = 0.0
+        for row in range(rows):
+            for col in range(cols):
+                k = base + row * cols + col
+                value = centred[k] / (ti.sqrt(window_mean(sums, base, row, col, rows, cols, window)) + floor)
+                out[k] = value
+                total += value
+        mean = total / size
+        squares = 0.0
+        for k in range(size):
+            value = out[base + k] - mean
+            out[base + k] = value
+            squares += value * value
+        scale = 1.0 / ti.max(ti.sqrt(squares), UNIT_EPSILON)
+        for k in range(size):
+            out[base + k] *= scale

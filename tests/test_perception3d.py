@@ -14,7 +14,8 @@ from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.perception.render import (
-    CELL_CENTRE, CELL_POINTS, CONTRAST_FLOOR, CONTRAST_WINDOW, THUMBNAIL_POOL, contrast_thumbnails, thumbnails,
+    CELL_CENTRE, CELL_POINTS, CONTRAST_FLOOR, CONTRAST_WINDOW, THUMBNAIL_POOL, VIEW_POOL, contrast_thumbnails,
+    thumbnails, view_camera,
 )
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
@@ -136,9 +137,12 @@ def test_render_finds_a_state_from_its_own_view(env, points, name):
     frames = torch.from_numpy(env.renderer.render(poses, env.scenes))
     likelihood = perception.likelihood(frames, env)
     for b, (row, col, orientation) in enumerate(states):
+        assert likelihood[b, orientation, row, col] == likelihood[b].max()
+    if perception.view_pool is not None:  # views rendered with fewer rays than the frame: close, not equal
+        return
+    for b, (row, col, orientation) in enumerate(states):
         # One of the state's V points is the frame's own view (exp(k (1 - 1)) = 1); the others see less.
         assert 1.0 / len(points) - 1e-4 <= likelihood[b, orientation, row, col] <= 1.0 + 1e-4
-        assert likelihood[b, orientation, row, col] == likelihood[b].max()
     if points == CELL_CENTRE:
         assert likelihood[torch.arange(BATCH), [s[2] for s in states], [s[0] for s in states],
                           [s[1] for s in states]] == pytest.approx(1.0, abs=1e-4)
@@ -240,16 +244,45 @@ def test_render_thumbnails_match_a_plain_torch_reference(frames):
     assert contrast_thumbnails(frames[:0]).shape == (0, pooled.shape[1])
 
 
-def reference_pooled(frames) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4, W/4) float64 grey (BT.601) pooled by reshape."""
+def reference_pooled(frames, pool=THUMBNAIL_POOL) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/pool, W/pool) float64 grey (BT.601) pooled by reshape."""
     count, height, width, _ = frames.shape
-    rows, cols = height // THUMBNAIL_POOL, width // THUMBNAIL_POOL
-    grey = frames[:, : rows * THUMBNAIL_POOL, : cols * THUMBNAIL_POOL].double() @ torch.tensor(GREY_WEIGHTS).double()
-    return grey.reshape(count, rows, THUMBNAIL_POOL, cols, THUMBNAIL_POOL).mean(dim=(2, 4))
+    rows, cols = height // pool, width // pool
+    grey = frames[:, : rows * pool, : cols * pool].double() @ torch.tensor(GREY_WEIGHTS).double()
+    return grey.reshape(count, rows, pool, cols, pool).mean(dim=(2, 4))
 
 
-def test_contrast_thumbnails_match_a_numpy_loop(frames):
-    pooled = reference_pooled(frames).numpy()  # (N, h, w)
+LOOK_ALIKE = 0.5  # cosine of two full frames' render-lcn thumbnails above which the poses look alike
+
+
+def test_views_rendered_with_fewer_rays_describe_their_own_pose_best(env):
+    """render-lcn renders its views at view_camera(camera, VIEW_POOL): the same field of view at fewer
+    pixels. Each such view is closer to the full frame of its own pose than to that of any pose that
+    looks different (the tiny worlds have no landmarks: two poses facing a bare wall look alike)."""
+    from anl_ti.envs.maze3d import shared_ray_caster
+
+    camera = env.config.camera
+    small = view_camera(camera, VIEW_POOL)
+    assert small.width * THUMBNAIL_POOL == camera.width * VIEW_POOL and small.focal_length < camera.focal_length
+    rng = np.random.default_rng(8)
+    free = np.argwhere(env.scenes.occupancy[0] == 0)
+    chosen = free[rng.choice(len(free), size=12, replace=False)] + rng.uniform(0.2, 0.8, size=(12, 2))
+    poses = env._render_poses(chosen, rng.integers(0, 4, size=12))
+    world = np.zeros(12, dtype=np.int64)
+    full = torch.from_numpy(env.renderer.render(poses, env.scenes, world_index=world))
+    fewer = torch.from_numpy(shared_ray_caster(env.config.texture_seed, small).render(poses, env.scenes,
+                                                                                        world_index=world))
+    assert fewer.shape[1:3] == (small.height, small.width)
+    described = contrast_thumbnails(full)  # (12, D)
+    cosine = contrast_thumbnails(fewer, VIEW_POOL) @ described.T  # (12, 12)
+    alike = described @ described.T > LOOK_ALIKE
+    assert torch.all(cosine.diag() > LOOK_ALIKE)
+    assert torch.all((cosine < cosine.diag()[:, None]) | alike)
+
+
+@pytest.mark.parametrize("pool", [THUMBNAIL_POOL, VIEW_POOL])
+def test_contrast_thumbnails_match_a_numpy_loop(frames, pool):
+    pooled = reference_pooled(frames, pool).numpy()  # (N, h, w)
     half = CONTRAST_WINDOW // 2
 
     def local_mean(images):
@@ -264,7 +297,7 @@ def test_contrast_thumbnails_match_a_numpy_loop(frames):
     normalised = (centred / (np.sqrt(local_mean(centred ** 2)) + CONTRAST_FLOOR)).reshape(len(pooled), -1)
     normalised -= normalised.mean(axis=1, keepdims=True)
     expected = normalised / np.linalg.norm(normalised, axis=1, keepdims=True)
-    torch.testing.assert_close(contrast_thumbnails(frames), torch.from_numpy(expected).float(), atol=1e-4, rtol=0)
+    torch.testing.assert_close(contrast_thumbnails(frames, pool), torch.from_numpy(expected).float(), atol=1e-4, rtol=0)
 
 
 def test_contrast_thumbnails_see_through_uneven_light(frames):

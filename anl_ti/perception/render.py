@@ -28,24 +28,38 @@ edge, against 0.17 with 3 x 3. On the 1000 test episodes of Maze3D K = 10, seen 
 goes from 0.939 to 0.962 (within one cell 0.983 to 0.998), at 2.25x the views; `render` keeps
 the 2 x 2 grid its figures were measured with.
 
+`render-lcn` renders its views with fewer rays than the env's frames: at VIEW_POOL x VIEW_POOL
+pixels per thumbnail pixel (30 x 54, `view_camera`: the same field of view, a quarter of the
+rays; the texture's mip level follows the coarser pixels), pooled 2 x 2, while an observed frame
+is pooled 4 x 4 as before. A view then matches the frame of its own pose less than exactly (mean
+cosine 0.77 at random poses of a test world, against 0.29 for another point of the same cell),
+and the evaluation's rendering takes a third of the time: 1000 episodes of the shipped K = 10
+policy, seen textures, 220 -> 119 s, accuracy 0.962 -> 0.964 (within one cell 0.998 -> 0.993).
+Rendering at the thumbnail's own 15 x 27 (a sixteenth of the rays) lost accuracy (0.985 -> 0.965
+on 200 episodes); 30 x 54 did not (0.985 both).
+
 Memory: 405 floats per view, about 88 MB per world at 4 points (200 MB at 9); rendering runs in
 chunks of RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
+from anl_ti.envs.maze3d import shared_ray_caster
 from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
-from kernels.hog import grey_block_means
+from kernels import hog as thumbnail_kernels
+from kernels.raycast import CameraConfig
 from anl_ti.perception.memory import unit
 
 THUMBNAIL_POOL = 4  # pixels per thumbnail pixel along each axis
+VIEW_POOL = 2  # render-lcn's views: rendered at 2 x 2 pixels per thumbnail pixel (module docstring)
 RENDER_CHUNK = 16384  # frames per render launch (about 320 MB of 60 x 108 RGB)
 POOL_CHUNK = 2048
+LIKELIHOOD_CHUNK = 64  # environments per product: 64 x 122,000 cosines (31 MB) at 9 points per cell
 # k of exp(k (cos - 1)): near the best mean log posterior of 10, 20, 30, 40 in anl_ti/bench/perception.py.
 RENDER_SHARPNESS = 25.0
 CELL_CENTRE = ((0.5, 0.5),)  # where in its cell a state is seen from: (row, col) offsets
@@ -65,33 +79,37 @@ CONTRAST_WINDOW = 5
 CONTRAST_FLOOR = 1.0
 
 
-def grey_thumbnails(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4, W/4) float32 4 x 4-pixel means of the grey value; in one Taichi
-    launch (kernels/hog.py), which is what keeps begin() cheap for ~54,000 views."""
+def grey_thumbnails(frames: torch.Tensor, pool: int = THUMBNAIL_POOL) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/pool, W/pool) float32 pool x pool-pixel means of the grey value; in
+    one Taichi launch (kernels/hog.py), which is what keeps begin() cheap for ~54,000 views."""
     count, height, width, _ = frames.shape
-    pooled = torch.empty(count, height // THUMBNAIL_POOL, width // THUMBNAIL_POOL)  # (N, h, w)
+    pooled = torch.empty(count, height // pool, width // pool)  # (N, h, w)
     if count:
-        grey_block_means(frames.contiguous().view(-1), pooled.view(-1), count, height, width, THUMBNAIL_POOL)
+        thumbnail_kernels.grey_block_means(frames.contiguous().view(-1), pooled.view(-1), count, height, width, pool)
     return pooled
 
 
-def thumbnails(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred grey thumbnails."""
-    return _centred_unit(grey_thumbnails(frames).flatten(1))
+def thumbnails(frames: torch.Tensor, pool: int = THUMBNAIL_POOL) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/pool * W/pool) unit, mean-centred grey thumbnails."""
+    return _centred_unit(grey_thumbnails(frames, pool).flatten(1))
 
 
-def contrast_thumbnails(frames: torch.Tensor) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/4 * W/4) unit, mean-centred, locally contrast-normalised thumbnails."""
-    pooled = grey_thumbnails(frames).unsqueeze(1)  # (N, 1, h, w)
-    centred = pooled - _local_mean(pooled)
-    normalised = centred / (_local_mean(centred * centred).sqrt() + CONTRAST_FLOOR)
-    return _centred_unit(normalised.flatten(1))
+def contrast_thumbnails(frames: torch.Tensor, pool: int = THUMBNAIL_POOL) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, H/pool * W/pool) unit, mean-centred, locally contrast-normalised
+    thumbnails; in one Taichi launch (kernels/hog.py)."""
+    count, height, width, _ = frames.shape
+    size = (height // pool) * (width // pool)
+    pooled, sums, centred, out = (torch.empty(count * size) for _ in range(4))  # (N * h * w,) each
+    if count:
+        thumbnail_kernels.contrast_thumbnails(frames.contiguous().view(-1), pooled, sums, centred, out,
+                                              count, height, width, pool, CONTRAST_WINDOW, CONTRAST_FLOOR)
+    return out.view(count, size)
 
 
-def _local_mean(images: torch.Tensor) -> torch.Tensor:
-    """(N, 1, h, w) -> the mean over each pixel's CONTRAST_WINDOW neighbourhood, edges replicated."""
-    padded = F.pad(images, (CONTRAST_WINDOW // 2,) * 4, mode="replicate")
-    return F.avg_pool2d(padded, CONTRAST_WINDOW, stride=1)
+def view_camera(camera: CameraConfig, pool: int) -> CameraConfig:
+    """The camera whose frames have `pool` x `pool` pixels for each thumbnail pixel of `camera`'s: the same
+    field of view and geometry, fewer rays."""
+    return replace(camera, height=camera.height // THUMBNAIL_POOL * pool, width=camera.width // THUMBNAIL_POOL * pool)
 
 
 def _centred_unit(rows: torch.Tensor) -> torch.Tensor:
@@ -108,14 +126,19 @@ class StateViews:
     world: torch.Tensor  # (B,) int64 world of each environment
 
 
-def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
+def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None) -> StateViews:
     """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
     the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
-    uint8) -> (N, D)`."""
+    uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(env's camera,
+    view_pool)` instead of the env's own camera."""
     representatives, world = unique_worlds(env)
     occupancy = env_occupancy(env)[representatives]  # (U, H, W)
     _, height, width = occupancy.shape
     camera = env.config.camera
+    renderer = env.renderer
+    if view_pool is not None:
+        camera = view_camera(camera, view_pool)
+        renderer = shared_ray_caster(env.config.texture_seed, camera)
     states = NUM_ORIENTATIONS * height * width
     free = [np.argwhere(grid == FREE) for grid in occupancy]  # (F_u, 2) each
     per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
@@ -132,7 +155,7 @@ def state_views(env, describe, points=CELL_CENTRE) -> StateViews:
                 stop = min(start + RENDER_CHUNK, len(cells))
                 poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
                 frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
-                env.renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
+                renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
                 parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
             from_points.append(torch.cat(parts))
         described.append(torch.stack(from_points))  # (V, 4 F, D)
@@ -148,6 +171,7 @@ class RenderPerception(Perception):
     name = "render"
     describe = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows: a view's and a frame's
     cell_points = CELL_POINTS  # where in its cell each state is seen from, unless `points` is given
+    view_pool: int | None = None  # the views' pixels per thumbnail pixel (state_views); None: the env's frames
 
     def __init__(self, sharpness: float = RENDER_SHARPNESS, points=None):
         self.sharpness = sharpness
@@ -163,8 +187,9 @@ class RenderPerception(Perception):
         if self.views is not None and _same_worlds(self._worlds, distinct):
             self.views = replace(self.views, world=world)
             return
+        pool = THUMBNAIL_POOL if self.view_pool is None else self.view_pool
         with torch.no_grad():
-            self.views = state_views(env, self.describe, self.points)
+            self.views = state_views(env, partial(self.describe, pool=pool), self.points, self.view_pool)
         self._worlds = distinct
 
     def likelihood(self, frames, env) -> torch.Tensor:
@@ -174,13 +199,15 @@ class RenderPerception(Perception):
         states = views.row.shape[1]
         with torch.no_grad():
             seen = self.describe(frames)  # (B, D)
+            _, points, rows_per_point, _ = views.views.shape  # (U, V, R + 1, D)
             values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
-            for world in range(views.views.shape[0]):  # one product per world and view point
-                rows = (views.world == world).nonzero().squeeze(1)
-                total = torch.zeros(len(rows), values.shape[1])  # (b, R)
-                for point in views.views[world, :, :-1]:  # (R, D), contiguous: .T is a view, not a copy
-                    total += similarity_likelihood(seen[rows] @ point.T, self.sharpness)
-                values[rows] = total / len(self.points)  # a pose uniform over the cell's points
+            for world in range(views.views.shape[0]):
+                flat_views = views.views[world].view(points * rows_per_point, -1)  # (V (R + 1), D), no copy
+                in_world = (views.world == world).nonzero().squeeze(1)
+                for envs in in_world.split(LIKELIHOOD_CHUNK):  # one product for all V points of b environments
+                    cosine = (seen[envs] @ flat_views.T).view(len(envs), points, rows_per_point)  # (b, V, R + 1)
+                    # A pose uniform over the cell's points.
+                    values[envs] = similarity_likelihood(cosine, self.sharpness).mean(1)[:, :-1]
             state = views.state[views.world]  # (B, R)
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
             return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
@@ -193,6 +220,7 @@ class ContrastRenderPerception(RenderPerception):
     name = "render-lcn"
     describe = staticmethod(contrast_thumbnails)
     cell_points = FINE_CELL_POINTS
+    view_pool = VIEW_POOL
 
 
 def _same_worlds(first, second) -> bool:
