@@ -227,7 +227,7 @@ class Maze3DLayout(results_table.TableLayout):
             "(anl_ti/perception/render.py): what a "
             "perfect map of the textures gives, a bound on what one view tells. `render-lcn`: the same views, each grey "
             "thumbnail locally contrast-normalised first (robust to the lighting), from 9 points of each cell (a 3 x 3 "
-            "grid). `learned`: the perceptual CNN of "
+            "grid), rendered with a quarter of the frame's rays (30 x 54). `learned`: the perceptual CNN of "
             "anl_ti/models/perception3d.py against the memory images.",
             f"The paper's {MAZE3D_LABELS['markov']} and AML rows perceive through ImageNet ResNet-18 features; no "
             "ImageNet weights can be downloaded here, so `hog` stands in for them (and `render` bounds what any "

@@ -128,7 +128,7 @@ class OfficeLayout(results_table.TableLayout):
             "points of its cell, compared "
             "with the frame as grey thumbnails (anl_ti/perception/render.py). `render-lcn`: the same thumbnails, "
             "each locally contrast-normalised first, which leaves the surfaces and little of the light, from 9 points "
-            "of each cell (a 3 x 3 grid) instead of 4.",
+            "of each cell (a 3 x 3 grid) instead of 4, rendered with a quarter of the frame's rays (30 x 54).",
             "The paper's Markov and AML rows perceive through ImageNet ResNet-18 features, which cannot be "
             "downloaded here; its figures are in brackets beside ours.",
         ]
