@@ -154,7 +154,7 @@ def test_render_renders_a_world_once_for_consecutive_episodes_in_it(env, monkeyp
     perception = build_perception("render", points=CELL_CENTRE)
     calls = []
     original = render.state_views
-    monkeypatch.setattr(render, "state_views", lambda *args: calls.append(1) or original(*args))
+    monkeypatch.setattr(render, "state_views", lambda *args, **kwargs: calls.append(1) or original(*args, **kwargs))
     perception.begin(env)
     perception.begin(env)
     assert len(calls) == 1
@@ -162,6 +162,28 @@ def test_render_renders_a_world_once_for_consecutive_episodes_in_it(env, monkeyp
     fresh.reset(seed=4)
     perception.begin(fresh)
     assert len(calls) == 2
+
+
+def test_render_does_not_render_again_a_world_described_at_the_last_begin(env, frames, monkeypatch):
+    """The evaluator's warm-up episode is in the first world of the batch that follows: only the other
+    worlds are rendered for the batch, and the likelihood is the one a fresh perception gives."""
+    from kernels.raycast import RayCaster
+
+    first = Maze3D(TINY, 1)
+    first.reset(seed=0, worlds=env.worlds[:1])
+    perception = build_perception("render", points=CELL_CENTRE)
+    perception.begin(first)
+    rendered = []
+    original = RayCaster.render
+    monkeypatch.setattr(RayCaster, "render", lambda self, poses, *args, **kwargs: rendered.append(len(poses))
+                        or original(self, poses, *args, **kwargs))
+    perception.begin(env)
+    free_states = [int((env.scenes.occupancy[b] == 0).sum()) * 4 for b in range(BATCH)]
+    assert sum(rendered) == sum(free_states[1:])
+    monkeypatch.setattr(RayCaster, "render", original)
+    fresh = build_perception("render", points=CELL_CENTRE)
+    fresh.begin(env)
+    torch.testing.assert_close(perception.likelihood(frames, env), fresh.likelihood(frames, env))
 
 
 def test_hog_peaks_at_a_memory_image_of_the_same_view(env):

@@ -126,11 +126,13 @@ class StateViews:
     world: torch.Tensor  # (B,) int64 world of each environment
 
 
-def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None) -> StateViews:
+def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None, known=None) -> StateViews:
     """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
     the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
     uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(env's camera,
-    view_pool)` instead of the env's own camera."""
+    view_pool)` instead of the env's own camera. `known` maps id(world) to the (V, 4 F, D)
+    descriptions of a world described before with the same arguments: those are not rendered again."""
+    known = known or {}
     representatives, world = unique_worlds(env)
     occupancy = env_occupancy(env)[representatives]  # (U, H, W)
     _, height, width = occupancy.shape
@@ -148,6 +150,9 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None)
         cells = np.repeat(cells, NUM_ORIENTATIONS, axis=0)  # (4 F, 2): each cell in 4 orientations
         orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
         state[u, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
+        if id(env.worlds[b]) in known:
+            described.append(known[id(env.worlds[b])])
+            continue
         from_points = []
         for point in points:
             parts = []
@@ -181,7 +186,7 @@ class RenderPerception(Perception):
 
     def begin(self, env) -> None:
         # A training worker runs several episodes in one world, the evaluator a first episode alone and
-        # then the batch that begins with it: the views of the same distinct worlds are rendered once.
+        # then the batch that begins with it: the views of a world already described are not rendered again.
         representatives, world = unique_worlds(env)
         distinct = [env.worlds[b] for b in representatives]
         if self.views is not None and _same_worlds(self._worlds, distinct):
@@ -189,8 +194,16 @@ class RenderPerception(Perception):
             return
         pool = THUMBNAIL_POOL if self.view_pool is None else self.view_pool
         with torch.no_grad():
-            self.views = state_views(env, partial(self.describe, pool=pool), self.points, self.view_pool)
+            self.views = state_views(env, partial(self.describe, pool=pool), self.points, self.view_pool,
+                                     known=self._described())
         self._worlds = distinct
+
+    def _described(self) -> dict:
+        """id(world) -> the (V, 4 F, D) views of each world of the last begin."""
+        if self.views is None:
+            return {}
+        rows = (self.views.state < self.views.row.shape[1]).sum(dim=1)  # (U,) the states of each world
+        return {id(item): self.views.views[u, :, : int(rows[u])] for u, item in enumerate(self._worlds)}
 
     def likelihood(self, frames, env) -> torch.Tensor:
         self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
