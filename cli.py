@@ -355,16 +355,16 @@ def table(env, episodes, methods, method_names, landmarks, textures, seed, outpu
         flags = ", ".join(flag for flag, given in (("--landmarks", landmarks), ("--textures", textures)) if given)
         raise AnlError(f"{flags}: for maze3d only, not {env}")
     if env == "maze3d":
-        from anl_ti.table3d import format_markdown, run_table, table_config, write_table
+        from anl_ti.table3d import run_table, table_config, write_table
 
         config = table_config(names, episodes, seed, textures=tuple(textures),
                               landmarks=tuple(int(count) for count in landmarks))
     elif env == "office":
-        from anl_ti.table_office import format_markdown, office_table_config, run_table, write_table
+        from anl_ti.table_office import office_table_config, run_table, write_table
 
         config = office_table_config(names, episodes, seed)
     else:
-        from anl_ti.table import TableConfig, check_methods, default_methods, format_markdown, run_table, write_table
+        from anl_ti.table import TableConfig, check_methods, default_methods, run_table, write_table
 
         rows = default_methods() if names is None else names
         check_methods(rows)
@@ -372,7 +372,8 @@ def table(env, episodes, methods, method_names, landmarks, textures, seed, outpu
     check_output(output)
     cells = run_table(config, lambda cell: click.echo(_table_line(cell, env), err=True))
     csv_path = write_table(cells, config, output)
-    click.echo(format_markdown(cells, config), nl=False)
+    # What was written, not a second formatting: the intro's load average changes between the two.
+    click.echo(Path(output).read_text(), nl=False)
     click.echo(f"-> {output}, {csv_path}", err=True)
 
 

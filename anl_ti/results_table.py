@@ -125,6 +125,9 @@ def _paper_text(papers: list[tuple[float, float]]) -> str:
 
 def _cell_text(layout: TableLayout, cell: Cell) -> str:
     ours = "skipped" if cell.result is None else _figures_text(layout, [cell.result])
+    # A cell merged in from a run on another number of episodes says so: its seconds are of those.
+    if cell.result is not None and cell.result["episodes"] != layout.config.episodes:
+        ours += f" ({cell.result['episodes']} episodes)"
     return ours if cell.paper is None else f"{ours} {_paper_text([cell.paper])}"
 
 

@@ -1,5 +1,6 @@
 """`anl table maze2d` on a tiny budget: layout, the paper's figures, skipped rows, outputs."""
 import csv
+from dataclasses import replace
 
 from click.testing import CliRunner
 
@@ -39,6 +40,11 @@ def test_table_runs_rows_skips_missing_checkpoints_and_writes_both_files(tmp_pat
     rows = list(csv.DictReader(csv_path.open()))
     assert len(rows) == len(cells) and rows[0]["method"] == "markov" and rows[0]["paper_acc"] == "0.334"
     assert rows[-1]["acc"] == "" and rows[-1]["note"]
+    assert "(5 episodes)" not in markdown  # every cell ran on the table's episodes
+
+    # A cell from a run on fewer episodes (merged into a bigger table) names its count.
+    bigger = table.format_markdown(cells, replace(config, episodes=50))
+    assert bigger.count("(5 episodes)") == len(ran)
 
 
 def test_cli_table_prints_the_markdown_it_writes(tmp_path):
