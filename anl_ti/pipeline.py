@@ -61,6 +61,14 @@ class Perception(Protocol):
 
 
 @runtime_checkable
+class SupportLikelihood(Protocol):
+    """A perception that can leave states out: the likelihood on a support only (`PerceptionFilter`)."""
+
+    def likelihood_on(self, observation: Any, env: Environment, support: torch.Tensor) -> torch.Tensor:
+        """(B, 4, H, W) float32: the likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere."""
+
+
+@runtime_checkable
 class Filter(Protocol):
     """The Bayes filter on the belief grid."""
 
@@ -70,6 +78,30 @@ class Filter(Protocol):
     def step(self, belief: torch.Tensor, actions: torch.Tensor, likelihood: torch.Tensor, env: Environment) -> torch.Tensor:
         """Transition by the actions, then Bel = Bel_bar * Lik / Z; if Z == 0 the normalised likelihood,
         if that is 0 too the uniform prior. Never NaN; wall cells carry no mass."""
+
+
+@runtime_checkable
+class PredictCorrectFilter(Protocol):
+    """A Filter whose step can be taken in its two halves, so that the likelihood can be asked for
+    only where the predicted belief is (`PerceptionFilter`)."""
+
+    def predict(self, belief: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(B, 4, H, W) the predicted belief: the transition by the actions."""
+
+    def update(self, belief_bar: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
+        """The correction of a predicted belief: what `step` returns after its transition."""
+
+
+# The likelihood is asked for only at the states whose predicted belief is at least this share of
+# its peak. A state below it would need a likelihood 1e12 times its peak's to matter, and the
+# states left out of a step are back in the next if the transition brings them mass.
+SUPPORT_SHARE = 1e-12
+
+
+def belief_support(belief_bar: torch.Tensor) -> torch.Tensor:
+    """(B, 4, H, W) bool: the states of each predicted belief at or above SUPPORT_SHARE of its peak."""
+    peak = belief_bar.flatten(1).amax(dim=1)  # (B,)
+    return (belief_bar >= SUPPORT_SHARE * peak[:, None, None, None]) & (belief_bar > 0)
 
 
 @dataclass(frozen=True)
@@ -110,7 +142,12 @@ class BeliefUpdater(Protocol):
 
 
 class PerceptionFilter:
-    """A BeliefUpdater made of a Perception and a Filter."""
+    """A BeliefUpdater made of a Perception and a Filter.
+
+    Where the perception is a SupportLikelihood and the filter a PredictCorrectFilter, a step
+    predicts first and asks for the likelihood on the predicted belief's support only
+    (`belief_support`): the same belief but for mass below SUPPORT_SHARE of the peak, for a
+    fraction of the likelihood's cost once the belief has narrowed."""
 
     def __init__(self, perception: Perception, belief_filter: Filter):
         self.perception = perception
@@ -121,6 +158,10 @@ class PerceptionFilter:
         return self.filter.reset(env, self.perception.likelihood(observation, env))
 
     def step(self, belief: torch.Tensor, actions: torch.Tensor, observation: Any, env: Environment) -> torch.Tensor:
+        if isinstance(self.perception, SupportLikelihood) and isinstance(self.filter, PredictCorrectFilter):
+            belief_bar = self.filter.predict(belief, actions)
+            likelihood = self.perception.likelihood_on(observation, env, belief_support(belief_bar))
+            return self.filter.update(belief_bar, likelihood)
         return self.filter.step(belief, actions, self.perception.likelihood(observation, env), env)
 
     def peaks(self, belief: torch.Tensor) -> BeliefPeaks:

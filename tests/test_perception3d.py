@@ -14,8 +14,8 @@ from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.perception.render import (
-    CELL_CENTRE, CELL_POINTS, CONTRAST_FLOOR, CONTRAST_WINDOW, THUMBNAIL_POOL, VIEW_POOL, contrast_thumbnails,
-    thumbnails, view_camera,
+    CELL_CENTRE, CELL_POINTS, CONTRAST_FLOOR, CONTRAST_WINDOW, DENSE_SHARE, THUMBNAIL_POOL, VIEW_POOL,
+    contrast_thumbnails, thumbnails, view_camera,
 )
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
@@ -184,6 +184,53 @@ def test_render_does_not_render_again_a_world_described_at_the_last_begin(env, f
     fresh = build_perception("render", points=CELL_CENTRE)
     fresh.begin(env)
     torch.testing.assert_close(perception.likelihood(frames, env), fresh.likelihood(frames, env))
+
+
+@pytest.mark.parametrize("name", RENDERED)
+@pytest.mark.parametrize("share", [0.1, 0.9])  # under DENSE_SHARE the views are gathered, over it not
+def test_render_likelihood_on_a_support_is_the_likelihood_there(name, share, env, frames):
+    perception = build_perception(name, points=CELL_CENTRE)
+    perception.begin(env)
+    generator = torch.Generator().manual_seed(0)
+    support = torch.rand(BATCH, NUM_ORIENTATIONS, 12, 12, generator=generator) < share
+    support &= ~walls(env)[:, None]
+    full = perception.likelihood(frames, env)
+    on_support = perception.likelihood_on(frames, env, support)
+    assert torch.all(on_support[~support] == 0)
+    torch.testing.assert_close(on_support[support], full[support])
+
+
+def test_pruned_filter_steps_give_the_dense_belief(env, frames):
+    """PerceptionFilter asks render-lcn for the likelihood on the predicted belief's support only: the
+    beliefs over several steps are the ones the whole likelihood gives, and the support does narrow."""
+    from anl_ti.filters.filter3d import Filter3D
+    from anl_ti.pipeline import PerceptionFilter, belief_support
+
+    class WholeLikelihood:  # the same perception without likelihood_on: the dense path
+        def __init__(self, perception):
+            self.perception = perception
+
+        def begin(self, env):
+            self.perception.begin(env)
+
+        def likelihood(self, frames, env):
+            return self.perception.likelihood(frames, env)
+
+    walk = Maze3D(TINY, BATCH)
+    observation = walk.reset(seed=5)
+    pruned = PerceptionFilter(build_perception("render-lcn", points=CELL_CENTRE), Filter3D())
+    dense = PerceptionFilter(WholeLikelihood(build_perception("render-lcn", points=CELL_CENTRE)), Filter3D())
+    pruned_belief, dense_belief = pruned.reset(walk, observation), dense.reset(walk, observation)
+    supports = []
+    for step in range(6):
+        actions = torch.tensor([step % 3, (step + 1) % 3], dtype=torch.int32)
+        supports.append(int(belief_support(pruned.filter.predict(pruned_belief, actions)).sum()))
+        observation, _, _ = walk.step(actions)
+        pruned_belief = pruned.step(pruned_belief, actions, observation, walk)
+        dense_belief = dense.step(dense_belief, actions, observation, walk)
+        torch.testing.assert_close(pruned_belief, dense_belief, atol=1e-9, rtol=1e-4)
+    # The first support is every free state; later ones are under DENSE_SHARE: the gathered path ran.
+    assert supports[0] == NUM_ORIENTATIONS * int((~walls(walk)).sum()) and min(supports) < DENSE_SHARE * supports[0]
 
 
 def test_hog_peaks_at_a_memory_image_of_the_same_view(env):

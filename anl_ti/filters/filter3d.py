@@ -9,6 +9,8 @@ Two paths give the same belief:
   autograd Function whose backward is the adjoint transition kernel, then
   `correct`, in torch ops, differentiable in both the predicted belief and the
   likelihood.
+The same two halves are there apart, `predict` then `update` (anl_ti/pipeline.py's
+PerceptionFilter: the likelihood asked for on the predicted belief's support).
 Correction: Bel = Bel_bar * Lik / Z over free cells; if Z == 0 the normalised
 likelihood, and if that is 0 too the uniform prior over free states. Wall cells
 carry no mass. The motion model is `anl_ti.filters.motion3d`.
@@ -140,6 +142,18 @@ class Filter3D:
             self._record(new_belief)
             return new_belief
         return self.fused_step(belief, actions, likelihood)
+
+    def predict(self, belief: torch.Tensor, actions) -> torch.Tensor:
+        """The first half of `step`: (B, 4, H, W) the predicted belief."""
+        self._check(belief, "belief")
+        return self.transition(belief, actions)
+
+    def update(self, belief_bar: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
+        """The second half of `step`: the predicted belief corrected by the likelihood."""
+        self._check(likelihood, "likelihood")
+        belief = correct(belief_bar, likelihood, self.free)
+        self._record(belief)
+        return belief
 
     def fused_step(self, belief: torch.Tensor, actions, likelihood: torch.Tensor) -> torch.Tensor:
         """The step in one launch (float32, no grad)."""

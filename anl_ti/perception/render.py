@@ -60,6 +60,7 @@ VIEW_POOL = 2  # render-lcn's views: rendered at 2 x 2 pixels per thumbnail pixe
 RENDER_CHUNK = 16384  # frames per render launch (about 320 MB of 60 x 108 RGB)
 POOL_CHUNK = 2048
 LIKELIHOOD_CHUNK = 64  # environments per product: 64 x 122,000 cosines (31 MB) at 9 points per cell
+DENSE_SHARE = 0.5  # likelihood_on: the share of a world's states from which the whole product is taken
 # k of exp(k (cos - 1)): near the best mean log posterior of 10, 20, 30, 40 in anl_ti/bench/perception.py.
 RENDER_SHARPNESS = 25.0
 CELL_CENTRE = ((0.5, 0.5),)  # where in its cell a state is seen from: (row, col) offsets
@@ -206,6 +207,15 @@ class RenderPerception(Perception):
         return {id(item): self.views.views[u, :, : int(rows[u])] for u, item in enumerate(self._worlds)}
 
     def likelihood(self, frames, env) -> torch.Tensor:
+        return self._likelihood(frames, env, None)
+
+    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
+        """The likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere: for each world and
+        chunk of its environments, the products with the views of their supports' union only, where that
+        union is under DENSE_SHARE of the world's states (gathering them costs about half of what it saves)."""
+        return self._likelihood(frames, env, support)
+
+    def _likelihood(self, frames, env, support: torch.Tensor | None) -> torch.Tensor:
         self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
         frames = check_frames(frames, env)
         views = self.views
@@ -213,17 +223,33 @@ class RenderPerception(Perception):
         with torch.no_grad():
             seen = self.describe(frames)  # (B, D)
             _, points, rows_per_point, _ = views.views.shape  # (U, V, R + 1, D)
-            values = torch.empty(env.batch_size, views.state.shape[1])  # (B, R)
+            values = torch.zeros(env.batch_size, views.state.shape[1])  # (B, R)
             for world in range(views.views.shape[0]):
-                flat_views = views.views[world].view(points * rows_per_point, -1)  # (V (R + 1), D), no copy
                 in_world = (views.world == world).nonzero().squeeze(1)
                 for envs in in_world.split(LIKELIHOOD_CHUNK):  # one product for all V points of b environments
-                    cosine = (seen[envs] @ flat_views.T).view(len(envs), points, rows_per_point)  # (b, V, R + 1)
-                    # A pose uniform over the cell's points.
-                    values[envs] = similarity_likelihood(cosine, self.sharpness).mean(1)[:, :-1]
+                    rows = None if support is None else self._support_rows(support[envs], world)
+                    if rows is None:
+                        flat_views = views.views[world].view(points * rows_per_point, -1)  # (V (R + 1), D), no copy
+                        cosine = (seen[envs] @ flat_views.T).view(len(envs), points, rows_per_point)  # (b, V, R + 1)
+                        # A pose uniform over the cell's points.
+                        values[envs] = similarity_likelihood(cosine, self.sharpness).mean(1)[:, :-1]
+                    else:
+                        some_views = views.views[world].index_select(1, rows)  # (V, n, D)
+                        cosine = (seen[envs] @ some_views.view(points * len(rows), -1).T).view(len(envs), points, -1)
+                        values[envs[:, None], rows] = similarity_likelihood(cosine, self.sharpness).mean(1)
             state = views.state[views.world]  # (B, R)
             flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
-            return flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
+            likelihood = flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
+            return likelihood if support is None else likelihood * support
+
+    def _support_rows(self, support: torch.Tensor, world: int) -> torch.Tensor | None:
+        """(n,) int64 the view rows of world `world`'s states in any of the (b, 4, H, W) supports; None
+        where they are DENSE_SHARE of its states or more (the whole product is then cheaper)."""
+        row = self.views.row[world]  # (S,) R on walls
+        world_rows = int((self.views.state[world] < row.shape[0]).sum())
+        rows = row[support.flatten(1).any(dim=0)]
+        rows = rows[rows < self.views.state.shape[1]]
+        return rows if len(rows) < DENSE_SHARE * world_rows else None
 
 
 class ContrastRenderPerception(RenderPerception):
