@@ -671,6 +671,37 @@ def bench_eval3d(perceptions, worlds, episodes_per_world, landmarks, method, as_
     _print_result(result, as_json, _format_eval3d_bench(result))
 
 
+def _format_support_bench(result: dict) -> str:
+    support, whole = result["support"], result["whole"]
+    return (
+        f"support {result['method']} {result['perception']} K={result['landmarks']} {result['episodes']} episodes in "
+        f"{result['worlds']} worlds: likelihood on the support {support['likelihood_seconds']:.1f} s, whole "
+        f"{whole['likelihood_seconds']:.1f} s, x{result['likelihood_ratio']:.1f}; evaluation {support['seconds']:.1f} s "
+        f"/ {whole['seconds']:.1f} s, x{result['ratio']:.2f} (acc {support['acc']:.3f} / {whole['acc']:.3f}; "
+        f"{result['threads']} threads)"
+    )
+
+
+@bench.command(name="support")
+@click.option("--worlds", type=POSITIVE, default=2, show_default=True, help="test worlds the episodes run in (at most 20)")
+@click.option("--episodes-per-world", type=POSITIVE, default=50, show_default=True,
+              help="the first episodes of each world (at most 50)")
+@click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default="10", show_default=True)
+@click.option("--method", type=click.Choice(["anl", "markov"]), default="anl", show_default=True,
+              help="anl: the shipped checkpoint of --landmarks")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def bench_support(worlds, episodes_per_world, landmarks, method, as_json):
+    """Maze3D render-lcn: the likelihood on the predicted belief's support against the whole likelihood."""
+    from anl_ti.bench.support import SupportBenchConfig, bench_support as run_bench, check_config
+
+    config = SupportBenchConfig(worlds=worlds, episodes_per_world=episodes_per_world, landmarks=int(landmarks),
+                                method=method)
+    check_config(config)
+    result = run_bench(config)
+    _print_result(result, as_json, _format_support_bench(result))
+
+
 def _format_render_bench(result: dict) -> str:
     lines = [
         f"render B={row['batch']}: taichi {row['taichi_frames_per_second']:.0f} frames/s, "

@@ -37,3 +37,24 @@ def test_cli_bench_eval3d_bad_input_is_one_line():
         result = CliRunner().invoke(main, ["bench", "eval3d", *args])
         assert result.exit_code == 2, (args, result.output)
         assert result.stdout == "" and result.stderr.count("\n") == 1
+
+
+def test_cli_bench_support_reports_both_likelihoods_side_by_side():
+    """`anl bench support`: the likelihood on the support and the whole one, on the same episodes of the
+    shipped K = 10 policy: both timed, the same accuracy (the beliefs agree, so do the actions)."""
+    result = CliRunner().invoke(main, ["bench", "support", "--worlds", "1", "--episodes-per-world", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert (report["method"], report["perception"], report["episodes"], report["worlds"]) == ("anl", "render-lcn", 2, 1)
+    support, whole = report["support"], report["whole"]
+    for run in (support, whole):
+        assert 0 < run["likelihood_seconds"] < run["seconds"] and 0 <= run["acc"] <= run["acc_within1"] <= 1
+    assert report["likelihood_ratio"] == whole["likelihood_seconds"] / support["likelihood_seconds"]
+    assert (support["acc"], support["acc_within1"]) == (whole["acc"], whole["acc_within1"])
+
+
+def test_cli_bench_support_bad_input_is_one_line():
+    for args in (["--worlds", "21"], ["--episodes-per-world", "51"], ["--method", "aml-fast"], ["--worlds", "0"]):
+        result = CliRunner().invoke(main, ["bench", "support", *args])
+        assert result.exit_code == 2, (args, result.output)
+        assert result.stdout == "" and result.stderr.count("\n") == 1

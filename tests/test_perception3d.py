@@ -203,23 +203,16 @@ def test_render_likelihood_on_a_support_is_the_likelihood_there(name, share, env
 def test_pruned_filter_steps_give_the_dense_belief(env, frames):
     """PerceptionFilter asks render-lcn for the likelihood on the predicted belief's support only: the
     beliefs over several steps are the ones the whole likelihood gives, and the support does narrow."""
+    from anl_ti.bench.support import TimedLikelihood
     from anl_ti.filters.filter3d import Filter3D
     from anl_ti.pipeline import PerceptionFilter, belief_support
-
-    class WholeLikelihood:  # the same perception without likelihood_on: the dense path
-        def __init__(self, perception):
-            self.perception = perception
-
-        def begin(self, env):
-            self.perception.begin(env)
-
-        def likelihood(self, frames, env):
-            return self.perception.likelihood(frames, env)
 
     walk = Maze3D(TINY, BATCH)
     observation = walk.reset(seed=5)
     pruned = PerceptionFilter(build_perception("render-lcn", points=CELL_CENTRE), Filter3D())
-    dense = PerceptionFilter(WholeLikelihood(build_perception("render-lcn", points=CELL_CENTRE)), Filter3D())
+    # The same perception without likelihood_on: the whole likelihood at every step.
+    dense = PerceptionFilter(TimedLikelihood(build_perception("render-lcn", points=CELL_CENTRE), {"seconds": 0.0}),
+                             Filter3D())
     pruned_belief, dense_belief = pruned.reset(walk, observation), dense.reset(walk, observation)
     supports = []
     for step in range(6):
