@@ -332,30 +332,69 @@ def filter_step(
                         if value > best:
                             best = value
                             best_index = state - base
-        if total <= 0.0:
-            best = -1.0
-            for i in range(states):
-                value = 0.0
-                if occupancy[map_base + i % plane] != WALL:
-                    value = likelihood[base + i]
-                new_belief[base + i] = value
-                total += value
-                if value > best:
-                    best = value
-                    best_index = i
-        if total <= 0.0:
-            best = -1.0
-            for i in range(states):
-                value = 0.0
-                if occupancy[map_base + i % plane] != WALL:
-                    value = 1.0
-                new_belief[base + i] = value
-                total += value
-                if value > best:
-                    best = value
-                    best_index = i
-        scale = 1.0 / total
+        finish_belief(likelihood, occupancy, new_belief, belief_max, belief_argmax, b, states, plane, total, best,
+                      best_index)
+
+
+@ti.func
+def finish_belief(likelihood: ti.template(), occupancy: ti.template(), new_belief: ti.template(),
+                  belief_max: ti.template(), belief_argmax: ti.template(), b, states, plane, total, best, best_index):
+    """Normalise environment b's unnormalised belief (its sum `total`, its max `best` at `best_index`),
+    with the fallbacks: if total == 0 the likelihood on free cells, and if that sums to 0 too the
+    uniform prior over free states; write its max and argmax."""
+    base = b * states
+    map_base = b * plane
+    if total <= 0.0:
+        best = -1.0
         for i in range(states):
-            new_belief[base + i] *= scale
-        belief_max[b] = best * scale
-        belief_argmax[b] = best_index
+            value = 0.0
+            if occupancy[map_base + i % plane] != WALL:
+                value = likelihood[base + i]
+            new_belief[base + i] = value
+            total += value
+            if value > best:
+                best = value
+                best_index = i
+    if total <= 0.0:
+        best = -1.0
+        for i in range(states):
+            value = 0.0
+            if occupancy[map_base + i % plane] != WALL:
+                value = 1.0
+            new_belief[base + i] = value
+            total += value
+            if value > best:
+                best = value
+                best_index = i
+    scale = 1.0 / total
+    for i in range(states):
+        new_belief[base + i] *= scale
+    belief_max[b] = best * scale
+    belief_argmax[b] = best_index
+
+
+@ti.kernel
+def correct_step(
+    belief_bar: FLAT_F32, likelihood: FLAT_F32, occupancy: FLAT_U8, new_belief: FLAT_F32, belief_max: FLAT_F32,
+    belief_argmax: FLAT_I32, batch: ti.i32, height: ti.i32, width: ti.i32,
+):
+    """The correction half of filter_step, for a predicted belief: Bel = Bel_bar * Lik / Z on free cells,
+    the same fallbacks, max and first argmax; one pass per environment (the parallel loop)."""
+    plane = height * width
+    states = NUM_ORIENTATIONS * plane
+    for b in range(batch):
+        base = b * states
+        total = 0.0
+        best = -1.0
+        best_index = 0
+        for i in range(states):
+            value = 0.0
+            if occupancy[b * plane + i % plane] != WALL:
+                value = belief_bar[base + i] * likelihood[base + i]
+            new_belief[base + i] = value
+            total += value
+            if value > best:
+                best = value
+                best_index = i
+        finish_belief(likelihood, occupancy, new_belief, belief_max, belief_argmax, b, states, plane, total, best,
+                      best_index)

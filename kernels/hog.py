@@ -95,28 +95,44 @@ def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: t
 def window_row_sums(image: ti.template(), sums: ti.template(), base, rows, cols, window, squared: ti.template()):
     """sums[pixel] = the sum of image (or of its square) over the `window` pixels of its row centred on
     it, edges replicated (the neighbours outside are the nearest edge pixel): the first half of a
-    separable box filter."""
+    separable box filter, as a running sum (one pixel in, one out, per step)."""
     half = window // 2
     for row in range(rows):
         row_start = base + row * cols
+        total = 0.0
+        for d_col in range(window):
+            total += _value(image, row_start + ti.min(ti.max(d_col - half, 0), cols - 1), squared)
         for col in range(cols):
-            total = 0.0
-            for d_col in range(window):
-                value = image[row_start + ti.min(ti.max(col + d_col - half, 0), cols - 1)]
-                if ti.static(squared):
-                    value *= value
-                total += value
             sums[row_start + col] = total
+            total += (_value(image, row_start + ti.min(col + half + 1, cols - 1), squared)
+                      - _value(image, row_start + ti.max(col - half, 0), squared))
 
 
 @ti.func
-def window_mean(sums: ti.template(), base, row, col, rows, cols, window):
-    """The window x window mean at (row, col) from its column of row sums (window_row_sums), edges replicated."""
+def _value(image: ti.template(), index, squared: ti.template()):
+    value = image[index]
+    if ti.static(squared):
+        value *= value
+    return value
+
+
+@ti.func
+def window_column_start(sums: ti.template(), base, col, rows, cols, window):
+    """The sum of `sums` (row sums, window_row_sums) over the `window` rows centred on row 0 of column
+    `col`, edges replicated: times 1 / window^2, the window x window mean there."""
     half = window // 2
     total = 0.0
     for d_row in range(window):
-        total += sums[base + ti.min(ti.max(row + d_row - half, 0), rows - 1) * cols + col]
-    return total / (window * window)
+        total += sums[base + ti.min(ti.max(d_row - half, 0), rows - 1) * cols + col]
+    return total
+
+
+@ti.func
+def window_column_step(sums: ti.template(), base, row, col, rows, cols, window):
+    """What that sum gains from being centred on row `row` to being centred on row + 1."""
+    half = window // 2
+    return (sums[base + ti.min(row + half + 1, rows - 1) * cols + col]
+            - sums[base + ti.max(row - half, 0) * cols + col])
 
 
 @ti.kernel
@@ -127,28 +143,35 @@ def contrast_thumbnails(
     """Per frame (the parallel loop): its grey block means, each minus their local mean, over the
     local standard deviation plus `floor`, then mean-centred and scaled to unit length (a zero
     thumbnail stays zero). One launch in place of a dozen torch passes over small images; `sums`
-    is scratch of the same shape."""
+    is scratch of the same shape. The box filters are running sums, along rows and then down
+    columns: a few operations per pixel whatever the window."""
     rows = height // pool
     cols = width // pool
     size = rows * cols
+    area = ti.cast(window * window, ti.f32)
     for n in range(count):
         base = n * size
         for row in range(rows):
             block_means_row(frames, pooled, n, row, height, width, pool)
         window_row_sums(pooled, sums, base, rows, cols, window, False)
-        for row in range(rows):
-            for col in range(cols):
+        for col in range(cols):
+            total = window_column_start(sums, base, col, rows, cols, window)
+            for row in range(rows):
                 k = base + row * cols + col
-                centred[k] = pooled[k] - window_mean(sums, base, row, col, rows, cols, window)
+                centred[k] = pooled[k] - total / area
+                total += window_column_step(sums, base, row, col, rows, cols, window)
         window_row_sums(centred, sums, base, rows, cols, window, True)
-        total = 0.0
-        for row in range(rows):
-            for col in range(cols):
+        out_total = 0.0
+        for col in range(cols):
+            total = window_column_start(sums, base, col, rows, cols, window)
+            for row in range(rows):
                 k = base + row * cols + col
-                value = centred[k] / (ti.sqrt(window_mean(sums, base, row, col, rows, cols, window)) + floor)
+                # A running sum of squares can fall a rounding error below 0.
+                value = centred[k] / (ti.sqrt(ti.max(total / area, 0.0)) + floor)
                 out[k] = value
-                total += value
-        mean = total / size
+                out_total += value
+                total += window_column_step(sums, base, row, col, rows, cols, window)
+        mean = out_total / size
         squares = 0.0
         for k in range(size):
             value = out[base + k] - mean

@@ -203,6 +203,29 @@ def test_correction_and_fallbacks_match_the_reference():
     np.testing.assert_allclose(got.numpy(), expected, atol=1e-6)
 
 
+def test_predict_then_update_match_the_reference_with_fallbacks_max_and_argmax():
+    """The step in its two halves (the pipeline's likelihood on the support): the transition, then the
+    correction kernel, with the fallbacks, the max and the first argmax, as the fused step has them."""
+    rng = np.random.default_rng(5)
+    filt, occupancy = prepared(rng, batch=4)
+    belief = random_belief(rng, occupancy)
+    likelihood = torch.from_numpy(rng.random(belief.shape).astype(np.float32))
+    actions = np.array([Action.FORWARD, Action.TURN_LEFT, Action.FORWARD, Action.TURN_RIGHT])
+    belief_bar = filt.predict(belief, actions)
+    likelihood[1][belief_bar[1] > 0] = 0  # Z == 0: the normalised likelihood
+    likelihood[2] = 0  # the likelihood is 0 too: the uniform prior
+    dense = [filt.stencil.dense(b) for b in range(4)]
+    expected_bar = reference_transition(belief.numpy(), actions, dense)
+    np.testing.assert_allclose(belief_bar.numpy(), expected_bar, atol=1e-6)
+    expected = reference_correction(expected_bar, likelihood.numpy(), occupancy)
+    got = filt.update(belief_bar, likelihood)
+    np.testing.assert_allclose(got.numpy(), expected, atol=1e-6)
+    flat = expected.reshape(4, -1)
+    np.testing.assert_allclose(filt.belief_max.numpy(), flat.max(1), rtol=1e-5)
+    assert np.all(flat[np.arange(4), filt.belief_argmax.numpy()] == flat.max(1))
+    torch.testing.assert_close(got, filt.step(belief, actions, likelihood))
+
+
 def test_fused_step_matches_the_reference_with_max_and_argmax():
     rng = np.random.default_rng(4)
     filt, occupancy = prepared(rng, batch=4)

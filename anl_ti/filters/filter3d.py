@@ -22,7 +22,7 @@ from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, WALL
 from anl_ti.errors import AnlError
 from anl_ti.filters.motion3d import MotionModel, MotionStencil, build_motion_stencil
 from anl_ti.runtime import ti
-from kernels.filter3d import filter_step, transition, transition_adjoint
+from kernels.filter3d import correct_step, filter_step, transition, transition_adjoint
 
 TAICHI_DTYPES = {torch.float32: ti.f32, torch.float64: ti.f64}
 
@@ -149,10 +149,21 @@ class Filter3D:
         return self.transition(belief, actions)
 
     def update(self, belief_bar: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
-        """The second half of `step`: the predicted belief corrected by the likelihood."""
+        """The second half of `step`: the predicted belief corrected by the likelihood (in one launch,
+        `kernels.filter3d.correct_step`, unless a gradient is wanted)."""
         self._check(likelihood, "likelihood")
-        belief = correct(belief_bar, likelihood, self.free)
-        self._record(belief)
+        if torch.is_grad_enabled() and (likelihood.requires_grad or belief_bar.requires_grad):
+            belief = correct(belief_bar, likelihood, self.free)
+            self._record(belief)
+            return belief
+        belief_bar, likelihood = belief_bar.detach().float().contiguous(), likelihood.detach().float().contiguous()
+        belief = torch.empty_like(belief_bar)
+        batch = belief.shape[0]
+        belief_max = torch.empty(batch, dtype=torch.float32)
+        belief_argmax = torch.empty(batch, dtype=torch.int32)
+        correct_step(belief_bar.view(-1), likelihood.view(-1), self.occupancy.view(-1), belief.view(-1), belief_max,
+                     belief_argmax, batch, *belief.shape[-2:])
+        self.belief_max, self.belief_argmax = belief_max, belief_argmax.long()
         return belief
 
     def fused_step(self, belief: torch.Tensor, actions, likelihood: torch.Tensor) -> torch.Tensor:
