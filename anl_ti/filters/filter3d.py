@@ -123,10 +123,7 @@ class Filter3D:
         """The uniform prior over env.maps' free states, corrected by the first likelihood."""
         self.prepare(env.maps, self.motion or MotionModel.of_env(env))
         self._check(likelihood, "likelihood")
-        prior = self.prior().to(likelihood.dtype)
-        belief = correct(prior, likelihood, self.free)
-        self._record(belief)
-        return belief
+        return self.update(self.prior().to(likelihood.dtype), likelihood)
 
     def transition(self, belief: torch.Tensor, actions) -> torch.Tensor:
         """(B, 4, H, W) predicted belief, differentiable (MotionTransition)."""
@@ -149,14 +146,15 @@ class Filter3D:
         return self.transition(belief, actions)
 
     def update(self, belief_bar: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
-        """The second half of `step`: the predicted belief corrected by the likelihood (in one launch,
-        `kernels.filter3d.correct_step`, unless a gradient is wanted)."""
+        """The second half of `step`: the predicted belief corrected by the likelihood (float32 without a
+        gradient: in one launch, `kernels.filter3d.correct_step`; else `correct`)."""
         self._check(likelihood, "likelihood")
-        if torch.is_grad_enabled() and (likelihood.requires_grad or belief_bar.requires_grad):
+        wants_grad = torch.is_grad_enabled() and (likelihood.requires_grad or belief_bar.requires_grad)
+        if wants_grad or belief_bar.dtype != torch.float32 or likelihood.dtype != torch.float32:
             belief = correct(belief_bar, likelihood, self.free)
             self._record(belief)
             return belief
-        belief_bar, likelihood = belief_bar.detach().float().contiguous(), likelihood.detach().float().contiguous()
+        belief_bar, likelihood = belief_bar.contiguous(), likelihood.contiguous()
         belief = torch.empty_like(belief_bar)
         batch = belief.shape[0]
         belief_max = torch.empty(batch, dtype=torch.float32)

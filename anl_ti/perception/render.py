@@ -49,7 +49,6 @@ import torch
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
 from anl_ti.envs.maze3d import shared_ray_caster
-from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
 from kernels import hog as thumbnail_kernels
 from kernels.raycast import CameraConfig
@@ -145,31 +144,30 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
     states = NUM_ORIENTATIONS * height * width
     free = [np.argwhere(grid == FREE) for grid in occupancy]  # (F_u, 2) each
     per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
-    described = []
+    views = None  # (U, V, R + 1, D), allocated once D is known; written in place, no per-world copies
     state = torch.full((len(free), per_world), states, dtype=torch.int64)
+    row = torch.full((len(free), states + 1), per_world, dtype=torch.int64)
     for u, (b, cells) in enumerate(zip(representatives, free)):
         cells = np.repeat(cells, NUM_ORIENTATIONS, axis=0)  # (4 F, 2): each cell in 4 orientations
         orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
         state[u, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
-        if id(env.worlds[b]) in known:
-            described.append(known[id(env.worlds[b])])
-            continue
-        from_points = []
-        for point in points:
-            parts = []
-            for start in range(0, len(cells), RENDER_CHUNK):
-                stop = min(start + RENDER_CHUNK, len(cells))
-                poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
-                frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
-                renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
-                parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
-            from_points.append(torch.cat(parts))
-        described.append(torch.stack(from_points))  # (V, 4 F, D)
-    views = torch.zeros(len(free), len(points), per_world + 1, described[0].shape[2])
-    row = torch.full((len(free), states + 1), per_world, dtype=torch.int64)
-    for u, rows in enumerate(described):
-        views[u, :, : rows.shape[1]] = rows
         row[u].scatter_(0, state[u], torch.arange(per_world))
+        for v, point in enumerate(points):
+            if id(env.worlds[b]) in known:
+                described = [known[id(env.worlds[b])][v]]
+            else:
+                described = []
+                for start in range(0, len(cells), RENDER_CHUNK):
+                    stop = min(start + RENDER_CHUNK, len(cells))
+                    poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
+                    frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
+                    renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
+                    described += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
+            if views is None:
+                views = torch.empty(len(free), len(points), per_world + 1, described[0].shape[1])
+            # One copy per point, after its launches: torch's threads between Taichi launches slow them.
+            torch.cat(described, out=views[u, v, : len(cells)])
+        views[u, :, len(cells):] = 0  # padding rows and the zero row (no state)
     return StateViews(views, state, row[:, :states].contiguous(), world)
 
 
@@ -222,25 +220,25 @@ class RenderPerception(Perception):
         states = views.row.shape[1]
         with torch.no_grad():
             seen = self.describe(frames)  # (B, D)
-            _, points, rows_per_point, _ = views.views.shape  # (U, V, R + 1, D)
-            values = torch.zeros(env.batch_size, views.state.shape[1])  # (B, R)
+            points = views.views.shape[1]  # (U, V, R + 1, D)
+            flat = torch.zeros(env.batch_size, states + 1)  # (B, S + 1): the last column takes the padding rows
             for world in range(views.views.shape[0]):
                 in_world = (views.world == world).nonzero().squeeze(1)
+                world_states = views.state[world]  # (R,) S on padding
                 for envs in in_world.split(LIKELIHOOD_CHUNK):  # one product for all V points of b environments
                     rows = None if support is None else self._support_rows(support[envs], world)
                     if rows is None:
-                        flat_views = views.views[world].view(points * rows_per_point, -1)  # (V (R + 1), D), no copy
-                        cosine = (seen[envs] @ flat_views.T).view(len(envs), points, rows_per_point)  # (b, V, R + 1)
-                        # A pose uniform over the cell's points.
-                        values[envs] = similarity_likelihood(cosine, self.sharpness).mean(1)[:, :-1]
+                        some_views = views.views[world]  # (V, R + 1, D), no copy
+                        rows_states = world_states
                     else:
                         some_views = views.views[world].index_select(1, rows)  # (V, n, D)
-                        cosine = (seen[envs] @ some_views.view(points * len(rows), -1).T).view(len(envs), points, -1)
-                        values[envs[:, None], rows] = similarity_likelihood(cosine, self.sharpness).mean(1)
-            state = views.state[views.world]  # (B, R)
-            flat = torch.zeros(env.batch_size, states + 1).scatter_add_(1, state, values * (state < states))
+                        rows_states = world_states[rows]
+                    cosine = seen[envs] @ some_views.view(-1, some_views.shape[-1]).T  # (b, V n)
+                    # A pose uniform over the cell's points; in place: b x V x R values a step.
+                    likelihood = similarity_exp_(cosine, self.sharpness).view(len(envs), points, -1).mean(1)
+                    flat[envs[:, None], rows_states] = likelihood[:, : len(rows_states)]
             likelihood = flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
-            return likelihood if support is None else likelihood * support
+            return likelihood if support is None else likelihood.mul_(support)
 
     def _support_rows(self, support: torch.Tensor, world: int) -> torch.Tensor | None:
         """(n,) int64 the view rows of world `world`'s states in any of the (b, 4, H, W) supports; None
@@ -260,6 +258,11 @@ class ContrastRenderPerception(RenderPerception):
     describe = staticmethod(contrast_thumbnails)
     cell_points = FINE_CELL_POINTS
     view_pool = VIEW_POOL
+
+
+def similarity_exp_(cosine: torch.Tensor, sharpness: float) -> torch.Tensor:
+    """`similarity_likelihood` in place: exp(k (cos - 1)), overwriting the cosines."""
+    return cosine.sub_(1.0).mul_(sharpness).exp_()
 
 
 def _same_worlds(first, second) -> bool:
