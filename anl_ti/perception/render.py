@@ -38,6 +38,14 @@ policy, seen textures, 220 -> 119 s, accuracy 0.962 -> 0.964 (within one cell 0.
 Rendering at the thumbnail's own 15 x 27 (a sixteenth of the rays) lost accuracy (0.985 -> 0.965
 on 200 episodes); 30 x 54 did not (0.985 both).
 
+Both are SupportLikelihoods (anl_ti/pipeline.py): `likelihood_on(frames, env, support)` gives the
+likelihood on the states of the predicted belief's support only, which the filter asks for at every
+step after the first. For each world and chunk of its environments the product is then taken with
+the views of their supports' union alone, gathered, once that union is under DENSE_SHARE of the
+world's states: on the shipped K = 10 policy's 1000 test episodes the union covers every state for
+the first two steps, half of them by the sixth, a few hundred to a few thousand states after the
+tenth, and the likelihood takes 20 s in place of 50 s.
+
 Memory: 405 floats per view, about 88 MB per world at 4 points (200 MB at 9); rendering runs in
 chunks of RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
 """
