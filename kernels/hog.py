@@ -18,6 +18,7 @@ from anl_ti.runtime import ti
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 FLAT_F32 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 GREY_WEIGHTS = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
+GREY_PER_MILLE = (299, 587, 114)  # the same weights, times 1000: a grey ray caster's exact integer pixels
 UNIT_EPSILON = 1e-12  # torch.nn.functional.normalize's: below this length a row is not scaled up
 
 
@@ -65,21 +66,30 @@ def cell_histograms(
 
 
 @ti.func
-def block_means_row(frames: ti.template(), pooled: ti.template(), n, row, height, width, pool):
+def block_means_row(frames: ti.template(), pooled: ti.template(), n, row, height, width, pool, grey: ti.template()):
     """Row `row` of frame n's pool x pool grey block means. Each block sums its red, green and blue
-    bytes as integers and weighs them once: a third of the time of weighing every pixel in float."""
+    bytes as integers and weighs them once: a third of the time of weighing every pixel in float.
+    `grey` frames (a grey ray caster's, 1000 x the grey value) sum one integer a pixel."""
     rows = height // pool
     cols = width // pool
-    base = n * height * width * 3
+    values = ti.static(1 if grey else 3)
+    base = n * height * width * values
     for col in range(cols):
         red, green, blue = 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
         for d_row in range(pool):
-            pixel = base + ((row * pool + d_row) * width + col * pool) * 3
+            pixel = base + ((row * pool + d_row) * width + col * pool) * values
             for k in range(pool):
-                red += ti.cast(frames[pixel + 3 * k], ti.i32)
-                green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
-                blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
-        grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
+                if ti.static(grey):
+                    red += frames[pixel + k]
+                else:
+                    red += ti.cast(frames[pixel + 3 * k], ti.i32)
+                    green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
+                    blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
+        grey_sum = 0.0
+        if ti.static(grey):
+            grey_sum = red / 1000.0
+        else:
+            grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
         pooled[(n * rows + row) * cols + col] = grey_sum / (pool * pool)
 
 
@@ -88,7 +98,7 @@ def grey_block_means(frames: FLAT_U8, pooled: FLAT_F32, count: ti.i32, height: t
     """The mean grey value of every pool x pool block of each frame (the blocks that fit); the outer
     loop runs over (frame, block row)."""
     for n, row in ti.ndrange(count, height // pool):
-        block_means_row(frames, pooled, n, row, height, width, pool)
+        block_means_row(frames, pooled, n, row, height, width, pool, False)
 
 
 @ti.func
@@ -137,10 +147,10 @@ def window_column_step(sums: ti.template(), base, row, col, rows, cols, window):
 
 @ti.kernel
 def contrast_thumbnails(
-    frames: FLAT_U8, pooled: FLAT_F32, sums: FLAT_F32, centred: FLAT_F32, out: FLAT_F32, count: ti.i32,
-    height: ti.i32, width: ti.i32, pool: ti.i32, window: ti.i32, floor: ti.f32,
+    frames: ti.types.ndarray(ndim=1), pooled: FLAT_F32, sums: FLAT_F32, centred: FLAT_F32, out: FLAT_F32,
+    count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32, window: ti.i32, floor: ti.f32, grey: ti.template(),
 ):
-    """Per frame (the parallel loop): its grey block means, each minus their local mean, over the
+    """Per frame (the parallel loop; RGB uint8, or a grey ray caster's int32 with `grey`): its grey block means, each minus their local mean, over the
     local standard deviation plus `floor`, then mean-centred and scaled to unit length (a zero
     thumbnail stays zero). One launch in place of a dozen torch passes over small images; `sums`
     is scratch of the same shape. The box filters are running sums, along rows and then down
@@ -152,7 +162,7 @@ def contrast_thumbnails(
     for n in range(count):
         base = n * size
         for row in range(rows):
-            block_means_row(frames, pooled, n, row, height, width, pool)
+            block_means_row(frames, pooled, n, row, height, width, pool, grey)
         window_row_sums(pooled, sums, base, rows, cols, window, False)
         for col in range(cols):
             total = window_column_start(sums, base, col, rows, cols, window)

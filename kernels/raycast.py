@@ -63,6 +63,7 @@ from typing import NamedTuple
 import numpy as np
 
 from anl_ti.runtime import ti
+from kernels.hog import GREY_PER_MILLE
 
 LIGHT_FIELDS = ("row", "col", "height", "intensity", "radius")
 LIGHT_ROW, LIGHT_COL, LIGHT_HEIGHT, LIGHT_INTENSITY, LIGHT_RADIUS = (LIGHT_FIELDS.index(name) for name in LIGHT_FIELDS)
@@ -148,11 +149,15 @@ def pack_textures(textures: np.ndarray) -> np.ndarray:
 class RayCaster:
     """Owns the texture bank on the Taichi side and the per-row and per-column tables."""
 
-    def __init__(self, textures: np.ndarray, camera: CameraConfig = CameraConfig()):
+    def __init__(self, textures: np.ndarray, camera: CameraConfig = CameraConfig(), grey: bool = False):
         count, size, size_x, channels = textures.shape
         if size != size_x or channels != CHANNELS or size & (size - 1):
             raise ValueError(f"textures must be (N, T, T, 3) with T a power of two, got {textures.shape}")
         self.camera = camera
+        # grey: each pixel one int32, 1000 x its BT.601 grey value (kernels/hog.py GREY_PER_MILLE), exactly
+        # what the RGB pixel's bytes give: thumbnails read one value a pixel instead of three.
+        self.grey = grey
+        self.pixel_values = 1 if grey else CHANNELS
         self.texture_size = size
         self.size_bits = size.bit_length() - 1
         self.levels = self.size_bits + 1
@@ -178,7 +183,8 @@ class RayCaster:
         self.column_plane.from_numpy(column_planes(camera))
 
     def render(self, poses, scenes: Scenes, world_index=None, out=None):
-        """Frames (N, H, W, 3) uint8 for poses (N, 3) (row, col, angle in radians).
+        """Frames (N, H, W, 3) uint8 for poses (N, 3) (row, col, angle in radians); a `grey` caster's
+        are (N, H, W) int32, 1000 x the grey value of the same pixels.
 
         `world_index` (N,) says which world each frame is in (default: frame n in
         world n). `out`, a C-contiguous NumPy array or torch tensor, is written in
@@ -186,7 +192,7 @@ class RayCaster:
         """
         views = pose_views(poses)  # (N, 4)
         count = views.shape[0]
-        expected = (count, self.camera.height, self.camera.width, CHANNELS)
+        expected = (count, self.camera.height, self.camera.width) + (() if self.grey else (CHANNELS,))
         if world_index is None:
             world_index = np.arange(count, dtype=np.int32)
         world_index = _as_array(world_index, np.int32)
@@ -194,8 +200,9 @@ class RayCaster:
         in_range = count == 0 or 0 <= int(world_index.min()) <= int(world_index.max()) < worlds
         if tuple(world_index.shape) != (count,) or not in_range:
             raise ValueError(f"world_index must be ({count},) with values in 0..{worlds - 1}")
+        dtype = np.int32 if self.grey else np.uint8
         if out is None:
-            out = np.empty(expected, dtype=np.uint8)
+            out = np.empty(expected, dtype=dtype)
         if tuple(out.shape) != expected:
             raise ValueError(f"out has shape {tuple(out.shape)}, expected {expected}")
         if count == 0:
@@ -211,16 +218,23 @@ class RayCaster:
             _as_array(scenes.ambient, np.float32),
             _as_array(scenes.light_count, np.int32),
             *scene_light_maps(scenes, self.camera),
-            _flat_view(out),
+            _flat_view(out, dtype),
         )
         return out
 
     @ti.func
     def _write_pixel(self, frames: ti.template(), pixel, texel, scale):
-        """Texel times a fixed-point brightness (BRIGHTNESS_ONE = 1), rounded, clamped, stored."""
+        """Texel times a fixed-point brightness (BRIGHTNESS_ONE = 1), rounded, clamped, stored (grey: the
+        three bytes weighed per mille, summed)."""
+        grey = 0
         for channel in ti.static(range(CHANNELS)):
-            value = (((texel >> (8 * channel)) & 0xFF) * scale + BRIGHTNESS_ONE // 2) // BRIGHTNESS_ONE
-            frames[pixel + channel] = ti.cast(ti.min(value, 255), ti.u8)
+            value = ti.min((((texel >> (8 * channel)) & 0xFF) * scale + BRIGHTNESS_ONE // 2) // BRIGHTNESS_ONE, 255)
+            if ti.static(self.grey):
+                grey += GREY_PER_MILLE[channel] * ti.cast(value, ti.i32)
+            else:
+                frames[pixel + channel] = ti.cast(value, ti.u8)
+        if ti.static(self.grey):
+            frames[pixel] = grey
 
     @ti.func
     def _mip_level(self, depth):
@@ -279,13 +293,13 @@ class RayCaster:
         light_count: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
         light_map: ti.types.ndarray(dtype=ti.f32, ndim=4),  # (U, R + 1, C + 1, LIGHT_MAP_LEVELS)
         light_map_index: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (Bw,)
-        frames: ti.types.ndarray(dtype=ti.u8, ndim=1),  # (N * H * W * 3,) a flat view: one index per pixel
+        frames: ti.types.ndarray(ndim=1),  # (N * H * W * 3,) uint8 or (grey) (N * H * W,) int32, a flat view
     ):
         texels_per_cell = ti.static(self.texture_size / self.camera.texture_tile)
         texel_mask = ti.static(self.texture_size - 1)
         eye = ti.static(self.camera.eye_height)
         ceiling = ti.static(self.camera.wall_height)
-        row_stride = ti.static(self.camera.width * CHANNELS)
+        row_stride = ti.static(self.camera.width * self.pixel_values)
         grid_rows = occupancy.shape[1]
         grid_cols = occupancy.shape[2]
         max_steps = grid_rows + grid_cols  # a ray leaves the grid after at most this many crossings
@@ -301,7 +315,7 @@ class RayCaster:
             ray_col = dir_col - dir_row * plane
             has_lights = light_count[w] > 0
             world_ambient = ambient[w]
-            column = (n * self.camera.height * self.camera.width + x) * CHANNELS  # pixel (n, 0, x)
+            column = (n * self.camera.height * self.camera.width + x) * self.pixel_values  # pixel (n, 0, x)
 
             # DDA over the grid, front to back. The rows not yet drawn are one run [top, bottom):
             # ceiling rows finish from the top, floor, block-top and face rows from the bottom.
@@ -421,7 +435,7 @@ class RayCaster:
                 for level in ti.static(range(LIGHT_MAP_LEVELS)):
                     light += ti.max(0.0, 1.0 - ti.abs(at_level - level)) * column_light[level]
                 scale = ti.cast(wall_shade * light * BRIGHTNESS_ONE + 0.5, ti.u32)
-            self._write_pixel(frames, column + y * self.camera.width * CHANNELS, texel, scale)
+            self._write_pixel(frames, column + y * self.camera.width * self.pixel_values, texel, scale)
             y -= 1
         return y + 1
 
@@ -509,12 +523,15 @@ def pose_views(poses) -> np.ndarray:
     return np.stack([poses[:, 0], poses[:, 1], -np.sin(angle), np.cos(angle)], axis=1).astype(np.float32)
 
 
-def _flat_view(out):
-    """A 1-D view of `out` that shares its memory (never a copy)."""
+def _flat_view(out, dtype):
+    """A 1-D view of `out`, a NumPy array or torch tensor of `dtype`, that shares its memory (never a copy)."""
+    name = np.dtype(dtype).name
     if isinstance(out, np.ndarray):
-        if out.dtype != np.uint8 or not out.flags.c_contiguous:
-            raise ValueError("out must be a C-contiguous uint8 array")
+        if out.dtype != dtype or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous {name} array")
         return out.reshape(-1)
+    if str(out.dtype).removeprefix("torch.") != name:
+        raise ValueError(f"out must be a {name} tensor, got {out.dtype}")
     return out.view(-1)  # torch raises if the tensor is not contiguous
 
 

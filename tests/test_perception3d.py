@@ -186,10 +186,14 @@ def test_render_does_not_render_again_a_world_described_at_the_last_begin(env, f
     torch.testing.assert_close(perception.likelihood(frames, env), fresh.likelihood(frames, env))
 
 
-@pytest.mark.parametrize("name", RENDERED)
 @pytest.mark.parametrize("share", [0.1, 0.9])  # under DENSE_SHARE the views are gathered, over it not
-def test_render_likelihood_on_a_support_is_the_likelihood_there(name, share, env, frames):
-    perception = build_perception(name, points=CELL_CENTRE)
+def test_render_lcn_likelihood_on_a_support_is_the_likelihood_there(share, env, frames):
+    """render-lcn alone is asked for the likelihood on a support (plain render stays dense)."""
+    from anl_ti.pipeline import SupportLikelihood
+
+    assert not isinstance(build_perception("render"), SupportLikelihood)
+    perception = build_perception("render-lcn", points=CELL_CENTRE)
+    assert isinstance(perception, SupportLikelihood)
     perception.begin(env)
     generator = torch.Generator().manual_seed(0)
     support = torch.rand(BATCH, NUM_ORIENTATIONS, 12, 12, generator=generator) < share
@@ -360,6 +364,21 @@ def test_contrast_thumbnails_match_a_numpy_loop(frames, pool):
     normalised -= normalised.mean(axis=1, keepdims=True)
     expected = normalised / np.linalg.norm(normalised, axis=1, keepdims=True)
     torch.testing.assert_close(contrast_thumbnails(frames, pool), torch.from_numpy(expected).float(), atol=1e-4, rtol=0)
+
+
+def test_contrast_thumbnails_of_a_grey_casters_frames_equal_those_of_the_rgb_frames(env):
+    """render-lcn renders its views grey (one int32 a pixel): the same thumbnails as from RGB."""
+    from anl_ti.envs.maze3d import shared_ray_caster
+
+    camera = view_camera(env.config.camera, VIEW_POOL)
+    cells = np.argwhere(env.scenes.occupancy[0] == 0)[:24]
+    poses = env._render_poses(cells + 0.3, np.arange(len(cells)) % NUM_ORIENTATIONS)
+    index = np.zeros(len(cells), dtype=np.int32)
+    rgb = torch.from_numpy(shared_ray_caster(env.config.texture_seed, camera).render(poses, env.scenes, index))
+    grey = torch.from_numpy(shared_ray_caster(env.config.texture_seed, camera, grey=True).render(poses, env.scenes,
+                                                                                              index))
+    torch.testing.assert_close(contrast_thumbnails(grey, VIEW_POOL), contrast_thumbnails(rgb, VIEW_POOL),
+                               atol=1e-5, rtol=0)
 
 
 def test_contrast_thumbnails_see_through_uneven_light(frames):

@@ -101,6 +101,21 @@ def test_frames_are_written_into_the_given_tensor_without_a_copy():
         caster.render(poses, scenes, world_index, out=np.zeros((6, CAMERA.width, CAMERA.height, 3), np.uint8).transpose(0, 2, 1, 3))
 
 
+def test_a_grey_caster_writes_the_grey_value_of_each_rgb_pixel_exactly():
+    """A grey ray caster's int32 pixels are 1000 x the BT.601 grey of the RGB caster's bytes, to the
+    integer, with and without point lights; a tensor of the wrong dtype is refused."""
+    from kernels.hog import GREY_PER_MILLE
+
+    _, scenes, poses, world_index = _random_frames(20, seed=5)
+    frames = shared_ray_caster(0, CAMERA).render(poses, scenes, world_index).astype(np.int32)
+    grey = shared_ray_caster(0, CAMERA, grey=True).render(poses, scenes, world_index)
+    assert grey.dtype == np.int32 and grey.shape == frames.shape[:3]
+    np.testing.assert_array_equal(grey, frames @ np.array(GREY_PER_MILLE, dtype=np.int32))
+    with pytest.raises(ValueError, match="int32"):
+        shared_ray_caster(0, CAMERA, grey=True).render(poses, scenes, world_index,
+                                                        out=torch.empty(grey.shape, dtype=torch.uint8))
+
+
 def test_lights_are_a_property_of_the_world():
     bank, scenes, poses, world_index = _random_frames(5, seed=4)
     caster = shared_ray_caster(0, CAMERA)

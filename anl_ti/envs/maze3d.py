@@ -130,9 +130,9 @@ class MemoryImages:
 
 
 @functools.lru_cache(maxsize=4)
-def shared_ray_caster(texture_seed: int, camera: CameraConfig) -> RayCaster:
-    """One renderer per texture bank and camera in a process, so its kernel compiles once."""
-    return RayCaster(make_texture_bank(texture_seed).images, camera)
+def shared_ray_caster(texture_seed: int, camera: CameraConfig, grey: bool = False) -> RayCaster:
+    """One renderer per texture bank, camera and output (RGB or grey) in a process, so its kernel compiles once."""
+    return RayCaster(make_texture_bank(texture_seed).images, camera, grey)
 
 
 def disc_hits_wall(occupancy: np.ndarray, env: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:

@@ -38,13 +38,19 @@ policy, seen textures, 220 -> 119 s, accuracy 0.962 -> 0.964 (within one cell 0.
 Rendering at the thumbnail's own 15 x 27 (a sixteenth of the rays) lost accuracy (0.985 -> 0.965
 on 200 episodes); 30 x 54 did not (0.985 both).
 
-Both are SupportLikelihoods (anl_ti/pipeline.py): `likelihood_on(frames, env, support)` gives the
-likelihood on the states of the predicted belief's support only, which the filter asks for at every
-step after the first. For each world and chunk of its environments the product is then taken with
-the views of their supports' union alone, gathered, once that union is under DENSE_SHARE of the
+`render-lcn` is a SupportLikelihood (anl_ti/pipeline.py): `likelihood_on(frames, env, support)` gives
+the likelihood on the states of the predicted belief's support only, which the filter asks for at
+every step after the first. For each world and chunk of its environments the product is then taken
+with the views of their supports' union alone, gathered, once that union is under DENSE_SHARE of the
 world's states: on the shipped K = 10 policy's 1000 test episodes the union covers every state for
 the first two steps, half of them by the sixth, a few hundred to a few thousand states after the
-tenth, and the likelihood takes 20 s in place of 50 s.
+tenth, and the likelihood takes 20 s in place of 50 s. Leaving out the states under 1e-12 of the
+peak is an approximation, measured to change nothing that matters through `render-lcn`: ANL's
+accuracy moved by at most one episode in a thousand in each of the six Maze3D columns and not at
+all on the office, lights on or off, nor did Markov's by more than one. Not so through `render`,
+whose thumbnails see the office with its lights off wrong with confidence: the states left out then
+often held the truth (Markov 0.556 -> 0.530 there, explore 0.601 -> 0.582, Markov on Maze3D K = 10
+0.866 -> 0.859), so `render` is asked for the whole likelihood at every step.
 
 Memory: 405 floats per view, about 88 MB per world at 4 points (200 MB at 9); rendering runs in
 chunks of RENDER_CHUNK frames so that at most one chunk of full frames is held at once.
@@ -103,14 +109,15 @@ def thumbnails(frames: torch.Tensor, pool: int = THUMBNAIL_POOL) -> torch.Tensor
 
 
 def contrast_thumbnails(frames: torch.Tensor, pool: int = THUMBNAIL_POOL) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, H/pool * W/pool) unit, mean-centred, locally contrast-normalised
-    thumbnails; in one Taichi launch (kernels/hog.py)."""
-    count, height, width, _ = frames.shape
+    """(N, H, W, 3) uint8, or a grey ray caster's (N, H, W) int32 -> (N, H/pool * W/pool) unit,
+    mean-centred, locally contrast-normalised thumbnails; in one Taichi launch (kernels/hog.py)."""
+    count, height, width = frames.shape[:3]
     size = (height // pool) * (width // pool)
     pooled, sums, centred, out = (torch.empty(count * size) for _ in range(4))  # (N * h * w,) each
     if count:
         thumbnail_kernels.contrast_thumbnails(frames.contiguous().view(-1), pooled, sums, centred, out,
-                                              count, height, width, pool, CONTRAST_WINDOW, CONTRAST_FLOOR)
+                                              count, height, width, pool, CONTRAST_WINDOW, CONTRAST_FLOOR,
+                                              frames.dim() == 3)
     return out.view(count, size)
 
 
@@ -138,7 +145,8 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
     """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
     the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
     uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(env's camera,
-    view_pool)` instead of the env's own camera. `known` maps id(world) to the (V, 4 F, D)
+    view_pool)` instead of the env's own camera, and grey ((N, h, w) int32, kernels/raycast.py; the
+    grey values the RGB frames give, one read a pixel instead of three). `known` maps id(world) to the (V, 4 F, D)
     descriptions of a world described before with the same arguments: those are not rendered again."""
     known = known or {}
     representatives, world = unique_worlds(env)
@@ -148,7 +156,7 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
     renderer = env.renderer
     if view_pool is not None:
         camera = view_camera(camera, view_pool)
-        renderer = shared_ray_caster(env.config.texture_seed, camera)
+        renderer = shared_ray_caster(env.config.texture_seed, camera, grey=True)
     states = NUM_ORIENTATIONS * height * width
     free = [np.argwhere(grid == FREE) for grid in occupancy]  # (F_u, 2) each
     per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
@@ -168,8 +176,7 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
                 for start in range(0, len(cells), RENDER_CHUNK):
                     stop = min(start + RENDER_CHUNK, len(cells))
                     poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
-                    frames = torch.empty(stop - start, camera.height, camera.width, 3, dtype=torch.uint8)
-                    renderer.render(poses, env.scenes, world_index=np.full(stop - start, b), out=frames)
+                    frames = torch.from_numpy(renderer.render(poses, env.scenes, world_index=np.full(stop - start, b)))
                     described += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
             if views is None:
                 views = torch.empty(len(free), len(points), per_world + 1, described[0].shape[1])
@@ -214,12 +221,6 @@ class RenderPerception(Perception):
 
     def likelihood(self, frames, env) -> torch.Tensor:
         return self._likelihood(frames, env, None)
-
-    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
-        """The likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere: for each world and
-        chunk of its environments, the products with the views of their supports' union only, where that
-        union is under DENSE_SHARE of the world's states (gathering them costs about half of what it saves)."""
-        return self._likelihood(frames, env, support)
 
     def _likelihood(self, frames, env, support: torch.Tensor | None) -> torch.Tensor:
         self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
@@ -266,6 +267,14 @@ class ContrastRenderPerception(RenderPerception):
     describe = staticmethod(contrast_thumbnails)
     cell_points = FINE_CELL_POINTS
     view_pool = VIEW_POOL
+
+    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
+        """The likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere: for each world and
+        chunk of its environments, the products with the views of their supports' union only, where that
+        union is under DENSE_SHARE of the world's states (gathering them costs about half of what it saves).
+        `render` has no likelihood_on: through its thumbnails a confidently wrong belief is common (the
+        office with its lights off), and the states it would leave out held the truth (module docstring)."""
+        return self._likelihood(frames, env, support)
 
 
 def similarity_exp_(cosine: torch.Tensor, sharpness: float) -> torch.Tensor:
