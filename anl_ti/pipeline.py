@@ -62,7 +62,8 @@ class Perception(Protocol):
 
 @runtime_checkable
 class SupportLikelihood(Protocol):
-    """A perception that can leave states out: the likelihood on a support only (`PerceptionFilter`)."""
+    """A perception that can leave states out: the likelihood on a support only (`PerceptionFilter`).
+    Being one says that its likelihood rarely favours a state left out (SUPPORT_SHARE) that much."""
 
     def likelihood_on(self, observation: Any, env: Environment, support: torch.Tensor) -> torch.Tensor:
         """(B, 4, H, W) float32: the likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere."""
@@ -93,8 +94,10 @@ class PredictCorrectFilter(Protocol):
 
 
 # The likelihood is asked for only at the states whose predicted belief is at least this share of
-# its peak. A state below it would need a likelihood 1e12 times its peak's to matter, and the
-# states left out of a step are back in the next if the transition brings them mass.
+# its peak: a state below it matters only if it matches the frame 1e12 times better than the peak
+# does, which a perception declares unlikely by being a SupportLikelihood (render-lcn's is measured
+# in anl_ti/perception/render.py). A state left out of one step is back in the next if the
+# transition brings it mass.
 SUPPORT_SHARE = 1e-12
 
 
@@ -146,8 +149,9 @@ class PerceptionFilter:
 
     Where the perception is a SupportLikelihood and the filter a PredictCorrectFilter, a step
     predicts first and asks for the likelihood on the predicted belief's support only
-    (`belief_support`): the same belief but for mass below SUPPORT_SHARE of the peak, for a
-    fraction of the likelihood's cost once the belief has narrowed."""
+    (`belief_support`): the belief the whole likelihood gives but for the states under
+    SUPPORT_SHARE of the peak, which get none, for a fraction of the likelihood's cost once the
+    belief has narrowed."""
 
     def __init__(self, perception: Perception, belief_filter: Filter):
         self.perception = perception
