@@ -51,12 +51,18 @@ def check_config(config: Eval3DBenchConfig) -> None:
     unknown = [name for name in config.perceptions if name not in BENCH_PERCEPTIONS]
     if unknown:
         raise AnlError(f"unknown perception '{unknown[0]}' (choose from {', '.join(BENCH_PERCEPTIONS)})")
-    if not 1 <= config.worlds <= TEST_WORLDS:
-        raise AnlError(f"worlds must be between 1 and {TEST_WORLDS} (the test worlds), got {config.worlds}")
-    if not 1 <= config.episodes_per_world <= EPISODES_PER_WORLD:
-        raise AnlError(f"episodes per world must be between 1 and {EPISODES_PER_WORLD}, got {config.episodes_per_world}")
-    if config.landmarks not in LANDMARK_COUNTS:
-        raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {config.landmarks}")
+    check_episode_choice(config.worlds, config.episodes_per_world, config.landmarks)
+
+
+def check_episode_choice(worlds: int, episodes_per_world: int, landmarks: int) -> None:
+    """A one-line error unless the first `episodes_per_world` episodes of the first `worlds` test
+    worlds of K = `landmarks` exist."""
+    if not 1 <= worlds <= TEST_WORLDS:
+        raise AnlError(f"worlds must be between 1 and {TEST_WORLDS} (the test worlds), got {worlds}")
+    if not 1 <= episodes_per_world <= EPISODES_PER_WORLD:
+        raise AnlError(f"episodes per world must be between 1 and {EPISODES_PER_WORLD}, got {episodes_per_world}")
+    if landmarks not in LANDMARK_COUNTS:
+        raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {landmarks}")
 
 
 def bench_episodes(test_set: EpisodeSet, worlds: int, per_world: int) -> EpisodeSet:

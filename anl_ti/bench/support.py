@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from anl_ti.bench.eval3d import bench_episodes
+from anl_ti.bench.eval3d import bench_episodes, check_episode_choice
 from anl_ti.envs.maze3d_spec import GRID_SIZE
 from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
@@ -23,12 +23,10 @@ from anl_ti.methods.registry import MethodSpec, build_method
 from anl_ti.models.checkpoint import maze3d_checkpoint_path
 from anl_ti.pipeline import PerceptionFilter
 from anl_ti.runtime import init_taichi
-from anl_ti.world.maze_world import LANDMARK_COUNTS
-from anl_ti.world.test_worlds import EPISODES_PER_WORLD, TEST_EPISODES
+from anl_ti.world.test_worlds import EPISODES_PER_WORLD
 
 PERCEPTION = "render-lcn"
 METHODS = ("anl", "markov")  # anl: the shipped checkpoint of the landmark count
-TEST_WORLDS = TEST_EPISODES // EPISODES_PER_WORLD
 
 
 @dataclass(frozen=True)
@@ -43,12 +41,7 @@ class SupportBenchConfig:
 def check_config(config: SupportBenchConfig) -> None:
     if config.method not in METHODS:
         raise AnlError(f"unknown method '{config.method}' (choose from {', '.join(METHODS)})")
-    if not 1 <= config.worlds <= TEST_WORLDS:
-        raise AnlError(f"worlds must be between 1 and {TEST_WORLDS} (the test worlds), got {config.worlds}")
-    if not 1 <= config.episodes_per_world <= EPISODES_PER_WORLD:
-        raise AnlError(f"episodes per world must be between 1 and {EPISODES_PER_WORLD}, got {config.episodes_per_world}")
-    if config.landmarks not in LANDMARK_COUNTS:
-        raise AnlError(f"landmarks must be one of {', '.join(map(str, LANDMARK_COUNTS))}, got {config.landmarks}")
+    check_episode_choice(config.worlds, config.episodes_per_world, config.landmarks)
 
 
 class TimedLikelihood:
