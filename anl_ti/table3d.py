@@ -280,10 +280,6 @@ def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None)
     return results_table.run_table(Maze3DLayout(config), report)
 
 
-def format_markdown(cells: list[Cell], config: TableConfig) -> str:
-    return results_table.format_markdown(Maze3DLayout(config), cells)
-
-
 def write_table(cells: list[Cell], config: TableConfig, markdown_path: str | Path) -> Path:
     """Write the Markdown table and its CSV beside it, both whole or neither; returns the CSV's path."""
     return results_table.write_table(Maze3DLayout(config), cells, markdown_path)

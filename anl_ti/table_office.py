@@ -152,10 +152,6 @@ def run_table(config: OfficeTableConfig, report: Callable[[results_table.Cell], 
     return results_table.run_table(OfficeLayout(config), report)
 
 
-def format_markdown(cells, config: OfficeTableConfig) -> str:
-    return results_table.format_markdown(OfficeLayout(config), cells)
-
-
 def write_table(cells, config: OfficeTableConfig, markdown_path) -> Path:
     """Write the Markdown table and its CSV beside it, both whole or neither; returns the CSV's path."""
     return results_table.write_table(OfficeLayout(config), cells, markdown_path)

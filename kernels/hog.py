@@ -18,7 +18,8 @@ from anl_ti.runtime import ti
 FLAT_U8 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 FLAT_F32 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 GREY_WEIGHTS = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
-GREY_PER_MILLE = (299, 587, 114)  # the same weights, times 1000: a grey ray caster's exact integer pixels
+GREY_SCALE = 1000  # a grey ray caster's pixels: GREY_SCALE x the grey value, exact integers
+GREY_PER_MILLE = tuple(round(weight * GREY_SCALE) for weight in GREY_WEIGHTS)  # (299, 587, 114)
 UNIT_EPSILON = 1e-12  # torch.nn.functional.normalize's: below this length a row is not scaled up
 
 
@@ -69,25 +70,25 @@ def cell_histograms(
 def block_means_row(frames: ti.template(), pooled: ti.template(), n, row, height, width, pool, grey: ti.template()):
     """Row `row` of frame n's pool x pool grey block means. Each block sums its red, green and blue
     bytes as integers and weighs them once: a third of the time of weighing every pixel in float.
-    `grey` frames (a grey ray caster's, 1000 x the grey value) sum one integer a pixel."""
+    `grey` frames (a grey ray caster's, GREY_SCALE x the grey value) sum one integer a pixel."""
     rows = height // pool
     cols = width // pool
     values = ti.static(1 if grey else 3)
     base = n * height * width * values
     for col in range(cols):
-        red, green, blue = 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
+        grey_total, red, green, blue = 0, 0, 0, 0  # local sums: += on the output would be an atomic add per pixel
         for d_row in range(pool):
             pixel = base + ((row * pool + d_row) * width + col * pool) * values
             for k in range(pool):
                 if ti.static(grey):
-                    red += frames[pixel + k]
+                    grey_total += frames[pixel + k]
                 else:
                     red += ti.cast(frames[pixel + 3 * k], ti.i32)
                     green += ti.cast(frames[pixel + 3 * k + 1], ti.i32)
                     blue += ti.cast(frames[pixel + 3 * k + 2], ti.i32)
         grey_sum = 0.0
         if ti.static(grey):
-            grey_sum = red / 1000.0
+            grey_sum = grey_total / GREY_SCALE
         else:
             grey_sum = GREY_WEIGHTS[0] * red + GREY_WEIGHTS[1] * green + GREY_WEIGHTS[2] * blue
         pooled[(n * rows + row) * cols + col] = grey_sum / (pool * pool)
@@ -150,9 +151,9 @@ def contrast_thumbnails(
     frames: ti.types.ndarray(ndim=1), pooled: FLAT_F32, sums: FLAT_F32, centred: FLAT_F32, out: FLAT_F32,
     count: ti.i32, height: ti.i32, width: ti.i32, pool: ti.i32, window: ti.i32, floor: ti.f32, grey: ti.template(),
 ):
-    """Per frame (the parallel loop; RGB uint8, or a grey ray caster's int32 with `grey`): its grey block means, each minus their local mean, over the
-    local standard deviation plus `floor`, then mean-centred and scaled to unit length (a zero
-    thumbnail stays zero). One launch in place of a dozen torch passes over small images; `sums`
+    """Per frame (the parallel loop; RGB uint8, or a grey ray caster's int32 with `grey`): its grey
+    block means, each minus their local mean, over the local standard deviation plus `floor`, then
+    mean-centred and scaled to unit length (a zero thumbnail stays zero). One launch in place of a dozen torch passes over small images; `sums`
     is scratch of the same shape. The box filters are running sums, along rows and then down
     columns: a few operations per pixel whatever the window."""
     rows = height // pool

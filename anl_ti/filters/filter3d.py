@@ -122,7 +122,6 @@ class Filter3D:
     def reset(self, env, likelihood: torch.Tensor) -> torch.Tensor:
         """The uniform prior over env.maps' free states, corrected by the first likelihood."""
         self.prepare(env.maps, self.motion or MotionModel.of_env(env))
-        self._check(likelihood, "likelihood")
         return self.update(self.prior().to(likelihood.dtype), likelihood)
 
     def transition(self, belief: torch.Tensor, actions) -> torch.Tensor:

@@ -145,9 +145,10 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
     """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
     the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
     uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(env's camera,
-    view_pool)` instead of the env's own camera, and grey ((N, h, w) int32, kernels/raycast.py; the
-    grey values the RGB frames give, one read a pixel instead of three). `known` maps id(world) to the (V, 4 F, D)
-    descriptions of a world described before with the same arguments: those are not rendered again."""
+    view_pool)` instead of the env's own camera, and grey ((N, h, w) int32, kernels/raycast.py: the
+    grey values the RGB frames give, one read a pixel instead of three). `known` maps id(world) to
+    the (V, 4 F, D) descriptions of a world described before with the same arguments: those are not
+    rendered again."""
     known = known or {}
     representatives, world = unique_worlds(env)
     occupancy = env_occupancy(env)[representatives]  # (U, H, W)
