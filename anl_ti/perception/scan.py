@@ -1,0 +1,106 @@
+"""`scan`: the paper's setting by geometry: a depth scan read from the frame, matched against the map design.
+
+The depth-scan network (anl_ti/models/depth_scan.py) reads a horizontal scan of SCAN_RAYS
+log depths, each with its standard deviation, from the frame alone. begin() ray-casts, on
+each world's occupancy (the map design: nothing but walls and free cells), the scan every
+state would see from a 3 x 3 grid of points in its cell (kernels/scan.py `cast_scans`); the
+likelihood of a state is then the mean over its points of
+
+    exp(-1/2 sum_k min(sharpness (mu_k - m_k)^2 / (sigma_k^2 + floor^2), cap))
+
+(kernels/scan.py `scan_log_likelihood`): a Gaussian in log depth with the network's own
+uncertainty plus a floor (the map scans are taken at points, the agent stands anywhere),
+capped per ray so that one wrong ray (an occluder, a bad guess) cannot rule a state out, and
+tempered by `sharpness` (neighbouring rays see the same wall, so their errors are not
+independent). The result is scaled so that its peak is 1 in each environment.
+
+What it reads at test time: the frames, the occupancy and the camera; no textures, no
+scenes, no memory images of its own, no true pose. It is a SupportLikelihood
+(anl_ti/pipeline.py): after the first steps of an episode the kernel visits only the
+predicted belief's support.
+"""
+import numpy as np
+import torch
+
+from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.envs.maze3d import QUARTER_TURN
+from anl_ti.models.depth_scan import DepthScanCNN
+from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
+from kernels.scan import angle_views, cast_scans, scan_log_likelihood, scan_planes
+
+# Where in its cell a state is seen from: a 3 x 3 grid of (row, col) offsets, each point the
+# centre of a ninth of the cell.
+CELL_POINTS = tuple((row, col) for row in (1 / 6, 1 / 2, 5 / 6) for col in (1 / 6, 1 / 2, 5 / 6))
+# Defaults measured on validation episodes (docs/results.md): the tempering of the rays' product
+# and the standard deviation of log depth added to the network's own.
+SCAN_SHARPNESS = 0.5
+SCAN_STD_FLOOR = 0.1
+FRAME_CHUNK = 1024  # frames per network pass
+
+
+def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS) -> np.ndarray:
+    """(U, H, W) uint8 occupancy -> (U, 4 H W, P, K) float32 log depth of the scan of every state
+    (flat index o H W + row W + col) from each of its P points."""
+    worlds, rows, cols = occupancy.shape
+    offsets = np.asarray(points, dtype=np.float64)  # (P, 2)
+    orientation, row, col = np.meshgrid(np.arange(NUM_ORIENTATIONS), np.arange(rows), np.arange(cols), indexing="ij")
+    cells = np.column_stack([row.ravel(), col.ravel()])  # (S, 2) in flat-state order
+    positions = (cells[:, None, :] + offsets[None]).reshape(-1, 2)  # (S P, 2)
+    angles = np.repeat(orientation.ravel() * QUARTER_TURN, len(offsets))
+    views = angle_views(positions, angles)
+    states = len(cells)
+    out = np.empty((worlds, states, len(offsets), len(planes)), dtype=np.float32)
+    occupancy = np.ascontiguousarray(occupancy, dtype=np.uint8)
+    depth = np.empty((len(views), len(planes)), dtype=np.float32)
+    for w in range(worlds):
+        cast_scans(views, np.full(len(views), w, dtype=np.int32), occupancy, planes, depth)
+        out[w] = np.log(depth).reshape(states, len(offsets), len(planes))
+    return out
+
+
+class ScanPerception(Perception):
+    name = "scan"
+
+    def __init__(self, model: DepthScanCNN, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR):
+        self.model = model
+        self.sharpness = sharpness
+        self.std_floor = std_floor
+        self.map_scans: np.ndarray | None = None  # (U, S, P, K)
+        self.free: torch.Tensor | None = None  # (U, S) bool
+        self.world: torch.Tensor | None = None  # (B,) int64
+        self.grid: tuple[int, int] = (0, 0)  # H, W
+
+    def begin(self, env) -> None:
+        representatives, self.world = unique_worlds(env)
+        occupancy = env_occupancy(env)[representatives]  # (U, H, W)
+        self.grid = tuple(occupancy.shape[1:])
+        planes = scan_planes(self.model.rays, env.config.camera.tan_half_fov)
+        self.map_scans = map_log_scans(occupancy, planes)
+        free = torch.from_numpy(occupancy == 0)  # (U, H, W)
+        self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
+
+    def predict(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 60, 108, 3) uint8 -> log depth (N, K) and log std (N, K), without autograd."""
+        with torch.no_grad():
+            parts = [self.model(chunk) for chunk in frames.split(FRAME_CHUNK)]
+        return torch.cat([part[0] for part in parts]), torch.cat([part[1] for part in parts])
+
+    def likelihood(self, frames, env) -> torch.Tensor:
+        self._require_begun(self.map_scans is not None)
+        return self._likelihood(check_frames(frames, env), self.free[self.world])
+
+    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
+        self._require_begun(self.map_scans is not None)
+        return self._likelihood(check_frames(frames, env), self.free[self.world] & support.flatten(1))
+
+    def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor) -> torch.Tensor:
+        """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
+        log_depth, log_std = self.predict(frames)
+        inv_var = self.sharpness / (torch.exp(2.0 * log_std) + self.std_floor**2)  # (B, K)
+        log_likelihood = torch.empty(asked.shape, dtype=torch.float32)
+        scan_log_likelihood(log_depth.contiguous(), inv_var.contiguous(), self.map_scans,
+                            self.world.to(torch.int32), asked.to(torch.uint8).contiguous(), log_likelihood)
+        peak = log_likelihood.amax(dim=1, keepdim=True)
+        likelihood = torch.exp(log_likelihood - peak)  # (B, S); excluded states underflow to 0
+        likelihood[~asked] = 0.0  # also where nothing was asked (the peak is then the exclusion itself)
+        return likelihood.view(len(frames), NUM_ORIENTATIONS, *self.grid)

@@ -1,0 +1,208 @@
+"""Supervised training of the depth-scan network (anl_ti/models/depth_scan.py) on the simulator's own depths.
+
+Training may use what the simulator knows (the true pose, the exact geometry): it is
+supervision, not test-time information. Each chunk of data is `worlds` training worlds (a
+training design, textures and landmarks drawn from the seen split, lit at random: the
+paper's own suggestion for robustness to the light), `frames_per_world` frames each at
+uniformly random poses where the agent fits, and the true scan of each frame, ray-cast on
+the world's occupancy from the same pose (kernels/scan.py). A world serves
+`chunks_per_world` chunks before new ones are drawn. Validation is a fixed set of frames on
+the held-out validation designs.
+
+The loss is the Gaussian negative log likelihood of the true log depths (`scan_nll`);
+reported beside it, the mean absolute error of log depth (0.1 is a 10 % depth error).
+A run writes its state (model, optimizer, samples seen, the best validation) to `state_path`
+after every validation, atomically, and resumes from it; the best model's weights go to
+`output`.
+"""
+import io
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from anl_ti.datasets import load_maze3d_designs
+from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, RANDOM_LIGHTS, random_start
+from anl_ti.errors import AnlError
+from anl_ti.fileio import atomic_write
+from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
+from anl_ti.world.maze_world import LANDMARK_COUNTS
+from kernels.scan import angle_views, cast_scans, scan_planes
+
+VALIDATION_SEED = 12345
+
+
+@dataclass(frozen=True)
+class ScanTrainingConfig:
+    minutes: float | None = None
+    steps: int | None = None  # gradient steps
+    batch_size: int = 64
+    worlds: int = 8  # worlds per chunk of data
+    frames_per_world: int = 128
+    chunks_per_world: int = 4
+    learning_rate: float = 1e-3
+    validation_frames: int = 1024
+    validate_every: int = 500  # gradient steps
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.minutes is None and self.steps is None:
+            raise AnlError("give the scan training a budget: minutes or steps")
+        for name in ("batch_size", "worlds", "frames_per_world", "chunks_per_world", "validation_frames",
+                     "validate_every"):
+            if getattr(self, name) < 1:
+                raise AnlError(f"{name.replace('_', ' ')} must be positive, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class ScanBatch:
+    frames: torch.Tensor  # (N, 60, 108, 3) uint8
+    log_depth: torch.Tensor  # (N, K) float32 true log depth of each ray
+
+
+def true_scans(env: Maze3D, positions: np.ndarray, orientations: np.ndarray, world_index: np.ndarray,
+               rays: int) -> np.ndarray:
+    """(N, K) float32 depths of the first occupied cell along each ray from each pose, in cells."""
+    planes = scan_planes(rays, env.config.camera.tan_half_fov)
+    out = np.empty((len(positions), rays), dtype=np.float32)
+    views = angle_views(positions, orientations * QUARTER_TURN)
+    cast_scans(views, world_index.astype(np.int32), np.ascontiguousarray(env.scenes.occupancy), planes, out)
+    return out
+
+
+class ScanSampler:
+    """Chunks of (frame, true scan) pairs from training (or validation) worlds, lit at random."""
+
+    def __init__(self, designs: str, config: ScanTrainingConfig, rays: int, seed: int):
+        self.rng = np.random.default_rng(seed)
+        self.designs = load_maze3d_designs(designs).designs
+        self.config = config
+        self.rays = rays
+        self.envs = {landmarks: Maze3D(Maze3DConfig(landmarks=landmarks, lights=RANDOM_LIGHTS, textures="seen"),
+                                       config.worlds) for landmarks in LANDMARK_COUNTS}
+        self.env = None
+        self.chunks_left = 0
+
+    def _new_worlds(self) -> None:
+        self.env = self.envs[LANDMARK_COUNTS[self.rng.integers(len(LANDMARK_COUNTS))]]
+        designs = self.designs[self.rng.integers(len(self.designs), size=self.config.worlds)]
+        self.env.reset(seed=int(self.rng.integers(2**62)), designs=designs)
+        self.chunks_left = self.config.chunks_per_world
+
+    def chunk(self) -> ScanBatch:
+        if self.chunks_left == 0:
+            self._new_worlds()
+        self.chunks_left -= 1
+        env = self.env
+        per_world = self.config.frames_per_world
+        world_index = np.repeat(np.arange(env.batch_size), per_world)
+        positions = np.empty((len(world_index), 2))
+        orientations = np.empty(len(world_index), dtype=np.int64)
+        for n, w in enumerate(world_index):
+            positions[n], orientations[n] = random_start(env.worlds[w], env.config.agent_radius, self.rng)
+        camera = env.config.camera
+        frames = torch.empty(len(world_index), camera.height, camera.width, 3, dtype=torch.uint8)
+        poses = np.column_stack([positions, orientations * QUARTER_TURN])
+        env.renderer.render(poses, env.observed_scenes, world_index=world_index.astype(np.int32), out=frames)
+        depth = true_scans(env, positions, orientations, world_index, self.rays)
+        return ScanBatch(frames, torch.from_numpy(np.log(depth)))
+
+
+def validation_batch(config: ScanTrainingConfig, rays: int) -> ScanBatch:
+    """A fixed set of frames on the validation designs (the same for every run of the config)."""
+    sampler = ScanSampler("validation", config, rays, VALIDATION_SEED)
+    parts, count = [], 0
+    while count < config.validation_frames:
+        parts.append(sampler.chunk())
+        count += len(parts[-1].frames)
+    frames = torch.cat([part.frames for part in parts])[: config.validation_frames]
+    log_depth = torch.cat([part.log_depth for part in parts])[: config.validation_frames]
+    return ScanBatch(frames, log_depth)
+
+
+def scan_figures(model: DepthScanCNN, batch: ScanBatch, chunk: int = 512) -> dict[str, float]:
+    """The NLL and the mean absolute log-depth error of `model` on `batch`."""
+    nll, error = 0.0, 0.0
+    with torch.no_grad():
+        for start in range(0, len(batch.frames), chunk):
+            frames, target = batch.frames[start:start + chunk], batch.log_depth[start:start + chunk]
+            log_depth, log_std = model(frames)
+            nll += float(scan_nll(log_depth, log_std, target)) * len(frames)
+            error += float((log_depth - target).abs().mean()) * len(frames)
+    return {"nll": nll / len(batch.frames), "log_depth_error": error / len(batch.frames)}
+
+
+def _without_budget(config: dict) -> dict:
+    """A run's settings less its budget, which a resumed run may extend."""
+    return {key: value for key, value in config.items() if key not in ("minutes", "steps")}
+
+
+def _save_state(path: Path, state: dict) -> None:
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write(path, lambda f: f.write(buffer.getvalue()))
+
+
+def train_depth_scan(
+    config: ScanTrainingConfig, state_path: str | Path, save_best: Callable[[DepthScanCNN, dict], None],
+    report: Callable[[dict], None] | None = None, model: DepthScanCNN | None = None,
+) -> dict:
+    """Train (or resume from `state_path`) for the budget; `save_best(model, figures)` on every new
+    best validation NLL. Returns the last validation's figures."""
+    torch.manual_seed(config.seed)
+    model = model if model is not None else DepthScanCNN()
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    state_path = Path(state_path)
+    steps, seconds_before, best = 0, 0.0, math.inf
+    if state_path.exists():
+        state = torch.load(state_path, weights_only=True)
+        if _without_budget(state["config"]) != _without_budget(asdict(config)):
+            raise AnlError(f"{state_path}: a run of another configuration; remove it or use its settings")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        steps, seconds_before, best = state["steps"], state["seconds"], state["best_nll"]
+    sampler = ScanSampler("train", config, model.rays, config.seed + steps)  # a resumed run draws new data
+    validation = validation_batch(config, model.rays)
+    start = time.perf_counter()
+    figures: dict = {}
+
+    def elapsed() -> float:
+        return seconds_before + time.perf_counter() - start
+
+    def budget_left() -> bool:
+        return not ((config.steps is not None and steps >= config.steps) or
+                    (config.minutes is not None and elapsed() >= config.minutes * 60.0))
+
+    train_loss = 0.0
+    while budget_left():
+        chunk = sampler.chunk()
+        order = torch.randperm(len(chunk.frames))
+        for batch_start in range(0, len(order), config.batch_size):
+            index = order[batch_start:batch_start + config.batch_size]
+            log_depth, log_std = model(chunk.frames[index])
+            loss = scan_nll(log_depth, log_std, chunk.log_depth[index])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            train_loss += float(loss.detach())
+            steps += 1
+            if steps % config.validate_every == 0 or not budget_left():
+                figures = {"steps": steps, "seconds": round(elapsed(), 1),
+                           "train_nll": train_loss / max(1, steps % config.validate_every or config.validate_every),
+                           **scan_figures(model, validation)}
+                train_loss = 0.0
+                if figures["nll"] < best:
+                    best = figures["nll"]
+                    save_best(model, figures)
+                _save_state(state_path, {"config": asdict(config), "model": model.state_dict(),
+                                         "optimizer": optimizer.state_dict(), "steps": steps,
+                                         "seconds": elapsed(), "best_nll": best})
+                if report is not None:
+                    report(figures)
+            if not budget_left():
+                break
+    return figures
