@@ -583,6 +583,83 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
     _print_result(figures, as_json, line)
 
 
+def _distributed_reporter():
+    """Rank 0's progress, a line each (a launcher's log is no terminal to rewrite a line on), and a line per
+    validation as `anl train` prints it."""
+    validation = _training_reporter()
+
+    def report(kind: str, figures: dict) -> None:
+        if kind == "progress":
+            click.echo(f"{figures['phase']}: {_format_progress(figures)}", err=True)
+        else:
+            validation(kind, figures)
+
+    return report
+
+
+@_fails_cleanly
+def _train_distributed(env, landmarks, device, rank_timeout, as_json, **options):
+    """Train the ANL model on every rank of a torchrun launch (anl_ti.train.distributed); run it as
+    torchrun --standalone --nproc-per-node P -m anl_ti.train.distributed ENV [the options of anl train]."""
+    from anl_ti.train.a3c import train_config
+    from anl_ti.train.distributed import train_distributed
+    from anl_ti.train.ranks import RankLost, rank_from_env
+
+    rank = rank_from_env(device, rank_timeout)
+    try:
+        config = train_config(env, landmarks=None if landmarks is None else int(landmarks), workers=rank.world_size,
+                              **options)
+        limits.check_memory(limits.training_bytes(config.size, config.episode_length, 1, config.envs_per_worker),
+                            f"training m={config.size} with {config.envs_per_worker} environments a rank")
+        limits.check_memory(limits.eval_bytes(config.size, config.episode_length, config.validation_episodes),
+                            f"{config.validation_episodes} validation episodes")
+    except AnlError:
+        if rank.rank == 0:
+            raise
+        sys.exit(USAGE_ERROR)  # every rank refuses alike; rank 0 says why
+    try:
+        result = train_distributed(config, rank, None if as_json or rank.rank else _distributed_reporter())
+    except RankLost as exc:
+        if exc.speaks:
+            click.echo(f"anl: error: {exc}", err=True)
+        sys.exit(USAGE_ERROR)
+    if rank.rank != 0:
+        return
+    figures = {"env": env, "m": config.size, "l": config.episode_length, **result.__dict__}
+    measured = "" if result.best_validation_episodes is None else f" (on {result.best_validation_episodes} validation episodes)"
+    seconds = result.allreduce_seconds_per_update
+    line = (
+        f"{env} m={config.size} l={config.episode_length} ranks={result.ranks} ({result.backend}) steps={result.steps} "
+        f"steps/s={_figure(result.steps_per_second, '.0f')} best_val_acc={_figure(result.best_validation_acc, '.3f')}"
+        f"{measured} all-reduce={result.allreduce_bytes / 1024:.0f} KiB "
+        f"{'-' if seconds is None else f'{seconds * 1000:.1f}'} ms/update time={result.seconds / 60:.1f}min "
+        f"-> {result.output}"
+    )
+    _print_result(figures, as_json, line)
+
+
+# `python -m anl_ti.train.distributed`: anl train's options (less -j: torchrun's --nproc-per-node sets the
+# processes), the device and the ranks' time-out.
+train_distributed_command = click.Command(
+    "anl_ti.train.distributed", callback=_train_distributed, help=_train_distributed.__doc__,
+    context_settings=main.context_settings,
+    params=[param for param in train.params if param.name != "workers"] + [
+        click.Option(["--device"], type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
+                     help="cpu: gloo; cuda: NCCL, the gradients all-reduced through this rank's GPU"),
+        click.Option(["--rank-timeout"], type=_FiniteFloat(0, limits.RANK_TIMEOUT_MAX_S, min_open=True),
+                     default=limits.RANK_TIMEOUT_DEFAULT_S, show_default=True,
+                     help="seconds a rank waits for the others in a collective (longer than a validation); "
+                          "a dead rank is named at once"),
+    ],
+)
+
+
+def train_distributed_main() -> None:
+    """The entry point of `torchrun ... -m anl_ti.train.distributed`, with anl's one-line errors."""
+    main.add_command(train_distributed_command)  # not one of `anl`'s commands: only this entry point adds it
+    main([train_distributed_command.name, *sys.argv[1:]], prog_name="torchrun ... -m")
+
+
 @main.group()
 def bench():
     """Speed benchmarks, each against a reference run side by side."""

@@ -36,6 +36,9 @@ LEARNING_RATE_MAX = 1.0
 ENTROPY_WEIGHT_MAX = 10.0  # a bonus this large drowns the returns: the policy stays uniform
 MINUTES_MAX = 1e6
 EVAL_EVERY_MAX_SECONDS = 1e8
+# A distributed run's collectives wait this long for every rank (it must outlast rank 0's validation).
+RANK_TIMEOUT_DEFAULT_S = 120.0
+RANK_TIMEOUT_MAX_S = 86_400.0
 RENDER_BATCH_MAX = 65_536
 FILTER3D_BATCH_MAX = 4096  # environments of one batched step: 70 x 70 x 4 beliefs take a few buffers of 320 MB at most
 

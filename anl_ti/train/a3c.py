@@ -147,19 +147,51 @@ def actor_critic_loss(
     return policy_loss + config.value_weight * critic_loss
 
 
+class Learner:
+    """How a rollout's loss becomes one optimizer step: backward on `local`, the gradients averaged by
+    `average` (across the ranks of a distributed run; None in A3C), clipped, handed to `shared` (unless it
+    is `local`, as in a distributed rank) and stepped by `optimizer`."""
+
+    def __init__(self, local: torch.nn.Module, shared: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                 max_grad_norm: float, average: Callable[[torch.nn.Module], None] | None = None):
+        self.local, self.shared, self.optimizer = local, shared, optimizer
+        self.max_grad_norm, self.average = max_grad_norm, average
+
+    def pull(self) -> None:
+        """Bring the local weights up to the shared ones."""
+        if self.local is not self.shared:
+            self.local.load_state_dict(self.shared.state_dict())
+
+    def update(self, loss: torch.Tensor) -> bool:
+        """One step from `loss`; False where it was dropped for a non-finite gradient."""
+        self.optimizer.zero_grad()
+        self.local.zero_grad()
+        loss.backward()
+        if self.average is not None:
+            self.average(self.local)
+        norm = torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.max_grad_norm)
+        # A non-finite gradient would turn every shared weight into NaN: that update is dropped.
+        if not torch.isfinite(norm):
+            return False
+        if self.local is not self.shared:
+            hand_gradients(self.local, self.shared)
+        self.optimizer.step()
+        return True
+
+
 def run_episode(
-    spec: EnvSpec, env: Environment, updater: BeliefUpdater, worlds, local: torch.nn.Module, shared: torch.nn.Module,
-    optimizer: torch.optim.Optimizer, config: TrainConfig, stats: torch.Tensor, rank: int,
+    spec: EnvSpec, env: Environment, updater: BeliefUpdater, worlds, local: torch.nn.Module, learner: Learner,
+    config: TrainConfig, stats: torch.Tensor, rank: int,
 ) -> None:
     """One batch of episodes, with an update every `rollout_steps` steps."""
-    local.load_state_dict(shared.state_dict())  # before the reset: a trained perception begins with these weights
+    learner.pull()  # before the reset: a trained perception begins with these weights
     observation = env.reset(worlds=worlds)
     belief = updater.reset(env, observation)
     history = start_history(env.batch_size)  # (B, 5)
     length = config.episode_length
     while env.step_count < length:
         if env.step_count > 0:
-            local.load_state_dict(shared.state_dict())
+            learner.pull()
             # Truncated backpropagation through time: the last rollout's graph is spent, and the per-world
             # part of a trained perception is recomputed with the weights just loaded.
             belief = belief.detach()
@@ -186,15 +218,7 @@ def run_episode(
         loss = actor_critic_loss(
             torch.stack(log_probs), torch.stack(entropies), torch.stack(values), torch.stack(rewards), bootstrap, config
         )
-        optimizer.zero_grad()
-        local.zero_grad()
-        loss.backward()
-        norm = torch.nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
-        # A non-finite gradient would turn every shared weight into NaN: that update is dropped.
-        if torch.isfinite(norm):
-            hand_gradients(local, shared)
-            optimizer.step()
-        else:
+        if not learner.update(loss):
             stats[rank, STATS_SKIPPED] += 1
         stats[rank, STATS_STEPS] += len(rewards) * env.batch_size
     stats[rank, STATS_EPISODES] += env.batch_size
@@ -232,11 +256,11 @@ def worker_main(rank, config, shared, adam_state, stats, stop, errors, phase=A3C
             return
         env = spec.make_env(config.size, config.episode_length, config.envs_per_worker)
         updater = spec.updater_for(local)
+        learner = Learner(local, shared, optimizer, config.max_grad_norm)
         warm = False
         while running():
             cpu_start, steps_start = time.process_time(), float(stats[rank, STATS_STEPS])
-            run_episode(spec, env, updater, training.draw(config.envs_per_worker), local, shared, optimizer, config, stats,
-                        rank)
+            run_episode(spec, env, updater, training.draw(config.envs_per_worker), local, learner, config, stats, rank)
             if warm:
                 stats[rank, STATS_TIMED_STEPS] += float(stats[rank, STATS_STEPS]) - steps_start
                 stats[rank, STATS_CPU_SECONDS] += time.process_time() - cpu_start
@@ -330,12 +354,14 @@ class _Run:
 
 
 class _Validator:
-    """Evaluates the shared policy on held-out mazes, keeps the best, saves, logs, reports."""
+    """Evaluates the shared policy on held-out mazes, keeps the best, saves, logs, reports; `columns` are
+    logged after csv_fields in every row (a distributed run's ranks)."""
 
-    def __init__(self, run: _Run, report):
+    def __init__(self, run: _Run, report, columns: dict | None = None):
         self.run = run
         self.validation = run.spec.validation_worlds(run.config.size, run.config.validation_episodes)
-        self.fields = csv_fields(run.spec)
+        self.columns = columns or {}
+        self.fields = csv_fields(run.spec) + tuple(self.columns)
         self.report = report
         if not run.log_text:
             run.log_text = ",".join(self.fields) + "\n"
@@ -373,7 +399,7 @@ class _Validator:
             "phase": phase, "seconds": round(run.seconds, 1), "steps": run.steps, "steps_per_second": round(rate, 1),
             "train_acc": round(train_acc, 4),
             **{f"validation_{name}": share for name, share in result.metrics.items()},
-            "best_validation_acc": run.best_acc,
+            "best_validation_acc": run.best_acc, **self.columns,
         }
         self._log(row)
         run.save()
@@ -498,12 +524,8 @@ def _warmup_phase(run: _Run, validate: _Validator, report) -> None:
     validate(WARMUP_PHASE, math.nan, 0.0)
 
 
-def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
-    """Train until the step or time budget is spent (or Ctrl-C, or SIGTERM); returns the figures.
-
-    `report(kind, figures)` is called with kind "progress" every half second and
-    "validation" after each evaluation of the shared model.
-    """
+def check_config(config: TrainConfig) -> None:
+    """Refuse a config that cannot run, and an output that cannot be written, before any work."""
     if config.steps is None and config.minutes is None:
         raise AnlError("give a budget: --minutes T or --steps N")
     if config.workers < 1 or config.envs_per_worker < 1 or config.teacher_envs < 1:
@@ -519,6 +541,16 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
         raise AnlError(f"{output} exists: pass --resume to continue it, or choose another -o")
     check_output_path(output, "checkpoint")
     check_output_path(output.with_suffix(".csv"), "training log")
+
+
+def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:
+    """Train until the step or time budget is spent (or Ctrl-C, or SIGTERM); returns the figures.
+
+    `report(kind, figures)` is called with kind "progress" every half second and
+    "validation" after each evaluation of the shared model.
+    """
+    check_config(config)
+    output = Path(config.output)
     init_taichi()
     torch.set_num_threads(1)  # workers and imitation alike: extra torch threads only spin on 2 shared cores
     run = _Run(config)

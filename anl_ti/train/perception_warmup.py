@@ -77,15 +77,31 @@ def score(model: PerceptionCNN, episodes: EpisodeSet, landmarks: int) -> dict[st
     return likelihood_figures(likelihood, true_states)
 
 
+class WarmupRound:
+    """The warm start's step on `model`, a PerceptionCNN or a DDP replica of one (anl_ti.train.data_parallel):
+    each call trains on one draw of episodes (one world) and returns the loss and likelihood figures."""
+
+    def __init__(self, model: PerceptionCNN, config: WarmupConfig, optimizer: torch.optim.Optimizer | None = None):
+        self.optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+        self.env = Maze3D(Maze3DConfig(), config.queries)
+        self.perception = LearnedPerception(model)
+
+    def __call__(self, episodes: EpisodeSet) -> dict:
+        likelihood, true_states = _likelihood_at(self.perception, self.env, episodes)
+        loss = likelihood_loss(likelihood, true_states)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return {"loss": float(loss.detach()), **likelihood_figures(likelihood.detach(), true_states)}
+
+
 def warm_up(
     model: PerceptionCNN, config: WarmupConfig, draw: Callable[[int], EpisodeSet],
     report: Callable[[dict], None] | None = None, optimizer: torch.optim.Optimizer | None = None,
 ) -> dict:
     """Train `model` in place for the budget; `draw(count)` gives each round's episodes (one world).
     `report(figures)` after every round. Returns the rounds, seconds and the last round's figures."""
-    optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=config.learning_rate)
-    env = Maze3D(Maze3DConfig(), config.queries)
-    perception = LearnedPerception(model)
+    train_round = WarmupRound(model, config, optimizer)
     start = time.perf_counter()
     rounds, figures = 0, {}
     while True:
@@ -93,14 +109,9 @@ def warm_up(
         if (config.rounds is not None and rounds >= config.rounds) or (
                 config.minutes is not None and seconds >= config.minutes * 60.0):
             break
-        likelihood, true_states = _likelihood_at(perception, env, draw(config.queries))
-        loss = likelihood_loss(likelihood, true_states)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        round_figures = train_round(draw(config.queries))
         rounds += 1
-        figures = {"round": rounds, "seconds": time.perf_counter() - start, "loss": float(loss.detach()),
-                   **likelihood_figures(likelihood.detach(), true_states)}
+        figures = {"round": rounds, "seconds": time.perf_counter() - start, **round_figures}
         if report is not None:
             report(figures)
     return {"rounds": rounds, "seconds": time.perf_counter() - start, **figures}
