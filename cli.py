@@ -630,7 +630,8 @@ def _train_distributed(env, landmarks, device, rank_timeout, as_json, **options)
     seconds = result.allreduce_seconds_per_update
     line = (
         f"{env} m={config.size} l={config.episode_length} ranks={result.ranks} ({result.backend}) steps={result.steps} "
-        f"steps/s={_figure(result.steps_per_second, '.0f')} best_val_acc={_figure(result.best_validation_acc, '.3f')}"
+        f"steps/s={_figure(result.steps_per_second, '.0f')} steps/cpu-s/rank={_figure(result.steps_per_cpu_second, '.0f')} "
+        f"best_val_acc={_figure(result.best_validation_acc, '.3f')}"
         f"{measured} all-reduce={result.allreduce_bytes / 1024:.0f} KiB "
         f"{'-' if seconds is None else f'{seconds * 1000:.1f}'} ms/update time={result.seconds / 60:.1f}min "
         f"-> {result.output}"

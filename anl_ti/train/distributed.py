@@ -47,6 +47,7 @@ class DistributedResult:
     steps: int
     seconds: float
     steps_per_second: float | None  # all ranks together, from their first batch on; None before it
+    steps_per_cpu_second: float | None  # rank 0's steps over its own CPU time, from its first batch on
     best_validation_acc: float | None
     best_validation_episodes: int | None
     output: str
@@ -97,6 +98,7 @@ class _Trainer:
         self.average = GradientAverage(group)
         self.lockstep = Lockstep(group, self.model)
         self.rate = None  # steps/s of all ranks in the phase running, from its first round on
+        self.cpu_rate = None  # this rank's steps per CPU-second in that phase
         self.skipped = 0
         self.figures = {"phase": "starting", "steps": self.steps, "steps_per_second": None, "train_acc": math.nan,
                         "seconds": self.seconds, "best_validation_acc": math.nan}
@@ -124,7 +126,7 @@ class _Trainer:
         config, group = self.config, self.group
         start = last_eval = time.perf_counter()
         seconds_before = self.seconds
-        first = None  # (time, steps) after the first round: the rate leaves out the kernels' compilation
+        first = None  # (time, CPU time, steps) after the first round: the rates leave out the kernels' compilation
         counted = [0.0, 0.0]  # episodes and accurate ones since the last validation, all ranks
         self.figures = {**self.figures, "phase": phase}
         while True:
@@ -139,9 +141,11 @@ class _Trainer:
             self.skipped += int(skipped)
             counted = [counted[0] + episodes, counted[1] + accurate]
             if first is None:
-                first = (now, self.steps)
+                first = (now, time.process_time(), self.steps)
             elif now > first[0]:
-                self.rate = (self.steps - first[1]) / (now - first[0])
+                self.rate = (self.steps - first[2]) / (now - first[0])
+                cpu_seconds = time.process_time() - first[1]
+                self.cpu_rate = (self.steps - first[2]) / group.world_size / cpu_seconds if cpu_seconds > 0 else None
             train_acc = counted[1] / counted[0] if counted[0] > 0 else math.nan
             self.figures = {**self.figures, "steps": self.steps, "steps_per_second": self.rate,
                             "train_acc": train_acc, "seconds": self.seconds}
@@ -242,7 +246,7 @@ class _Trainer:
         average = self.average
         run = self.run
         return DistributedResult(
-            steps=self.steps, seconds=self.seconds, steps_per_second=self.rate,
+            steps=self.steps, seconds=self.seconds, steps_per_second=self.rate, steps_per_cpu_second=self.cpu_rate,
             best_validation_acc=run.best_acc if run is not None and run.validation_episodes is not None else None,
             best_validation_episodes=run.validation_episodes if run is not None else None,
             output=config.output, ranks=self.group.world_size, backend=self.group.config.backend,
