@@ -4,7 +4,9 @@ With the `learned` perception, A3C updates one set of weights: the policy
 (anl_ti/models/policy3d.py) and the perceptual CNN (anl_ti/models/perception3d.py)
 whose likelihoods, through the belief update, are the policy's input; checkpoints
 hold both under the prefixes `policy.` and `perception.` (architecture "anl3d").
-With a fixed perception (`render`: the views at every state of the known map;
+With `scan` the model holds the depth-scan network (anl_ti/models/depth_scan.py) as its
+perception, trained supervised before the policy and kept fixed by A3C (architecture
+"anl3d-scan"), so that one file is all the agent needs. With a fixed perception (`render`: the views at every state of the known map;
 `hog`) the model is the policy alone, `perception` is None, and the architecture
 names the perception ("anl3d-render"), so that a checkpoint says what it sees through.
 `forward` is the policy's, so the model is a `Policy` of the pipeline.
@@ -12,11 +14,15 @@ names the perception ("anl3d-render"), so that a checkpoint says what it sees th
 import torch
 from torch import nn
 
+from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.models.policy3d import Policy3D
 
 ARCHITECTURE = "anl3d"  # the policy and the learned CNN
 LEARNED = "learned"
+SCAN = "scan"
+# Perceptions whose weights the model holds, by name: the module of each.
+PERCEPTION_MODULES = {LEARNED: PerceptionCNN, SCAN: DepthScanCNN}
 FIXED_PERCEPTIONS = ("render", "render-lcn", "hog")  # perceptions without weights a policy can be trained through
 PERCEPTION_PREFIX = "perception."
 
@@ -28,7 +34,7 @@ def architecture_for(perception: str) -> str:
 
 def perception_of(architecture: str) -> str | None:
     """The perception an ANL3D architecture sees through; None for another architecture."""
-    for perception in (LEARNED, *FIXED_PERCEPTIONS):
+    for perception in (*PERCEPTION_MODULES, *FIXED_PERCEPTIONS):
         if architecture_for(perception) == architecture:
             return perception
     return None
@@ -38,7 +44,8 @@ class ANL3D(nn.Module):
     def __init__(self, grid_size: int, episode_length: int, perception: str = LEARNED):
         super().__init__()
         self.policy = Policy3D(grid_size, episode_length)
-        self.perception = PerceptionCNN() if perception == LEARNED else None
+        module = PERCEPTION_MODULES.get(perception)
+        self.perception = module() if module is not None else None
 
     @property
     def size(self) -> int:

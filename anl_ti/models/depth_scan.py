@@ -1,40 +1,64 @@
 """The depth-scan network: a first-person frame -> a horizontal depth scan with its uncertainty.
 
 In the ray-cast worlds a wall's extent on screen is a function of its depth alone (it spans
-focal * height / depth rows about the horizon), so each frame column says how far the first
-wall is, whatever the textures and the light. The network reads that column by column:
-three strided convolutions shrink the frame (60 x 108 -> 4 x 31), the rows left are folded into
-the channels (every column sees the whole height), a 1-D convolution along the columns mixes
-neighbours, and the columns are pooled to `rays` strips, one per ray of the scan
-(kernels/scan.py `scan_planes`: strip k's centre is ray k). Out come, per ray, the log of the
-depth in cells and the log of its standard deviation (trained by the Gaussian negative log
-likelihood, so the network says where it cannot tell: a dark frame, a far wall).
+focal * height / depth rows about the horizon), and where a near wall fills the column, the
+scale of its texture and its shade still tell the depth: each frame column says how far the
+first wall is, whatever the textures and the light. The network reads the frame strip by
+strip. The frame's 108 columns are cut into `rays` strips of equal width (18 of 6 columns:
+strip k's centre is ray k of kernels/scan.py `scan_planes`); each strip becomes a profile
+down its 60 rows of STRIP_FEATURES values (the mean R, G, B of its pixels and the mean
+absolute grey differences across and down: edges and texture scale); a 1-D convolution
+along the rows, shared by the strips, reads each profile, and a 1-D convolution across the
+strips mixes neighbours. Out come, per ray, the log of the depth in cells and the log of its
+standard deviation (trained by the Gaussian negative log likelihood, so that the network
+says where it cannot tell: a dark frame, a far wall).
 
-Input (N, 60, 108, 3) uint8 RGB, channels-last, normalised inside to [-1, 1].
+Input (N, 60, 108, 3) uint8 RGB.
 """
 import math
 
 import torch
 from torch import nn
 
-from anl_ti.models.perception3d import CHANNELS, FRAME_HEIGHT, FRAME_WIDTH, PIXEL_HALF_RANGE
+from anl_ti.models.perception3d import FRAME_HEIGHT, FRAME_WIDTH, PIXEL_HALF_RANGE
 
-SCAN_RAYS = 16
-CONV_CHANNELS = (16, 32, 32)
-CONV_KERNELS = ((6, 6), (3, 3), (3, 3))
-CONV_STRIDES = ((3, 3), (2, 1), (2, 1))  # after the first, the columns are kept
-COLUMN_CHANNELS = 64
-COLUMN_KERNEL = 3
+SCAN_RAYS = 18  # strips of 6 columns
+STRIP_FEATURES = 5  # mean R, G, B; mean |grey difference| across and down
+GREY_WEIGHTS = (0.299, 0.587, 0.114)  # BT.601
+ROW_CHANNELS = 16
+ROW_KERNEL = 5
+ROW_STRIDES = (2, 2, 1)  # 60 -> 30 -> 15 -> 15 rows
+STRIP_CHANNELS = 48
+STRIP_KERNEL = 3
 OUTPUTS_PER_RAY = 2  # log depth, log standard deviation
 # The standard deviation of log depth is kept in [MIN_LOG_STD, MAX_LOG_STD]: never a zero
 # variance (an infinitely sharp likelihood), never a ray that says nothing at all.
 MIN_LOG_STD, MAX_LOG_STD = math.log(0.02), math.log(2.0)
-# The output starts at the depth of a typical corridor wall, about 4 cells.
-INITIAL_LOG_DEPTH = math.log(4.0)
+# The output starts at the depth of a typical wall, about 3.5 cells.
+INITIAL_LOG_DEPTH = math.log(3.5)
 
 
-def _conv_size(size: int, kernel: int, stride: int) -> int:
-    return (size - kernel) // stride + 1
+def _rows_after(rows: int, strides) -> int:
+    for stride in strides:
+        rows = (rows - 1) // stride + 1  # 'same' padding
+    return rows
+
+
+def strip_profiles(frames: torch.Tensor, rays: int) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N * rays, STRIP_FEATURES, H): each strip's mean colour and mean absolute
+    grey differences (across the columns, down the rows) in every row."""
+    count, rows, cols, _ = frames.shape
+    width = cols // rays
+    rgb = frames.float().mul_(1.0 / PIXEL_HALF_RANGE).sub_(1.0)  # (N, H, W, 3)
+    grey = rgb @ torch.tensor(GREY_WEIGHTS)  # (N, H, W)
+    colour = rgb.view(count, rows, rays, width, 3).mean(dim=3)  # (N, H, K, 3)
+    # Differences within each strip's columns, and down each row pair (the last row repeated).
+    across = (grey[:, :, 1:] - grey[:, :, :-1]).abs()  # (N, H, W - 1)
+    across = torch.nn.functional.pad(across, (0, 1), mode="replicate").view(count, rows, rays, width).mean(dim=3)
+    down = (grey[:, 1:] - grey[:, :-1]).abs().view(count, rows - 1, rays, width).mean(dim=3)  # (N, H - 1, K)
+    down = torch.cat([down, down[:, -1:]], dim=1)  # (N, H, K)
+    strips = torch.cat([colour, across.unsqueeze(-1), down.unsqueeze(-1)], dim=-1)  # (N, H, K, 5)
+    return strips.permute(0, 2, 3, 1).reshape(count * rays, STRIP_FEATURES, rows)
 
 
 class DepthScanCNN(nn.Module):
@@ -42,29 +66,30 @@ class DepthScanCNN(nn.Module):
 
     def __init__(self, rays: int = SCAN_RAYS):
         super().__init__()
+        if FRAME_WIDTH % rays:
+            raise ValueError(f"the frame's {FRAME_WIDTH} columns do not split into {rays} strips")
         self.rays = rays
-        layers, channels, rows, cols = [], CHANNELS, FRAME_HEIGHT, FRAME_WIDTH
-        for out_channels, kernel, stride in zip(CONV_CHANNELS, CONV_KERNELS, CONV_STRIDES):
-            layers += [nn.Conv2d(channels, out_channels, kernel, stride=stride), nn.ReLU()]
-            channels = out_channels
-            rows, cols = _conv_size(rows, kernel[0], stride[0]), _conv_size(cols, kernel[1], stride[1])
-        self.convs = nn.Sequential(*layers)
-        self.column = nn.Conv1d(channels * rows, COLUMN_CHANNELS, COLUMN_KERNEL, padding=COLUMN_KERNEL // 2)
-        self.head = nn.Conv1d(COLUMN_CHANNELS, OUTPUTS_PER_RAY, 1)
+        layers, channels = [], STRIP_FEATURES
+        for stride in ROW_STRIDES:
+            layers += [nn.Conv1d(channels, ROW_CHANNELS, ROW_KERNEL, stride=stride, padding=ROW_KERNEL // 2), nn.ReLU()]
+            channels = ROW_CHANNELS
+        self.rows = nn.Sequential(*layers)
+        profile = ROW_CHANNELS * _rows_after(FRAME_HEIGHT, ROW_STRIDES)
+        padding = STRIP_KERNEL // 2
+        self.strips = nn.Sequential(
+            nn.Conv1d(profile, STRIP_CHANNELS, STRIP_KERNEL, padding=padding), nn.ReLU(),
+            nn.Conv1d(STRIP_CHANNELS, STRIP_CHANNELS, STRIP_KERNEL, padding=padding), nn.ReLU(),
+            nn.Conv1d(STRIP_CHANNELS, OUTPUTS_PER_RAY, 1),
+        )
         with torch.no_grad():
-            self.head.bias.copy_(torch.tensor([INITIAL_LOG_DEPTH, 0.5 * (MIN_LOG_STD + MAX_LOG_STD)]))
-        self.to(memory_format=torch.channels_last)
+            self.strips[-1].bias.copy_(torch.tensor([INITIAL_LOG_DEPTH, 0.5 * (MIN_LOG_STD + MAX_LOG_STD)]))
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = frames.permute(0, 3, 1, 2).float().mul_(1.0 / PIXEL_HALF_RANGE).sub_(1.0)  # (N, 3, H, W)
-        x = self.convs(x).contiguous()  # (N, C, h, w)
-        x = x.flatten(1, 2)  # (N, C * h, w): every column sees its whole height
-        x = torch.relu(self.column(x))  # (N, COLUMN_CHANNELS, w)
-        x = nn.functional.adaptive_avg_pool1d(x, self.rays)  # (N, COLUMN_CHANNELS, K)
-        out = self.head(x)  # (N, 2, K)
-        log_depth = out[:, 0]
-        log_std = out[:, 1].clamp(MIN_LOG_STD, MAX_LOG_STD)
-        return log_depth, log_std
+        count = frames.shape[0]
+        x = self.rows(strip_profiles(frames, self.rays))  # (N K, C, h)
+        x = x.view(count, self.rays, -1).transpose(1, 2)  # (N, C h, K): a strip's whole profile, strips along
+        out = self.strips(x)  # (N, 2, K)
+        return out[:, 0], out[:, 1].clamp(MIN_LOG_STD, MAX_LOG_STD)
 
 
 def scan_nll(log_depth: torch.Tensor, log_std: torch.Tensor, target_log_depth: torch.Tensor) -> torch.Tensor:

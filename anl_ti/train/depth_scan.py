@@ -26,11 +26,13 @@ import numpy as np
 import torch
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, RANDOM_LIGHTS, random_start
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, RANDOM_LIGHTS, random_start
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
+from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, save_checkpoint
 from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
 from anl_ti.world.maze_world import LANDMARK_COUNTS
+from anl_ti.world.views import QUARTER_TURN, render_poses
 from kernels.scan import angle_views, cast_scans, scan_planes
 
 VALIDATION_SEED = 12345
@@ -40,7 +42,7 @@ VALIDATION_SEED = 12345
 class ScanTrainingConfig:
     minutes: float | None = None
     steps: int | None = None  # gradient steps
-    batch_size: int = 64
+    batch_size: int = 128
     worlds: int = 8  # worlds per chunk of data
     frames_per_world: int = 128
     chunks_per_world: int = 4
@@ -106,7 +108,7 @@ class ScanSampler:
             positions[n], orientations[n] = random_start(env.worlds[w], env.config.agent_radius, self.rng)
         camera = env.config.camera
         frames = torch.empty(len(world_index), camera.height, camera.width, 3, dtype=torch.uint8)
-        poses = np.column_stack([positions, orientations * QUARTER_TURN])
+        poses = render_poses(positions, orientations)
         env.renderer.render(poses, env.observed_scenes, world_index=world_index.astype(np.int32), out=frames)
         depth = true_scans(env, positions, orientations, world_index, self.rays)
         return ScanBatch(frames, torch.from_numpy(np.log(depth)))
@@ -134,6 +136,13 @@ def scan_figures(model: DepthScanCNN, batch: ScanBatch, chunk: int = 512) -> dic
             nll += float(scan_nll(log_depth, log_std, target)) * len(frames)
             error += float((log_depth - target).abs().mean()) * len(frames)
     return {"nll": nll / len(batch.frames), "log_depth_error": error / len(batch.frames)}
+
+
+def save_scan_model(path: str | Path, model: DepthScanCNN, figures: dict, config: ScanTrainingConfig,
+                    command: str) -> None:
+    """The network alone, in the checkpoint format (architecture depth-scan), with how it was trained."""
+    save_checkpoint(path, {"env": "maze3d", "architecture": SCAN_ARCHITECTURE, "rays": model.rays,
+                           "model": model.state_dict(), "training": {**figures, "command": command, **asdict(config)}})
 
 
 def _without_budget(config: dict) -> dict:

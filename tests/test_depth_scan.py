@@ -1,0 +1,102 @@
+"""The depth-scan network and its supervised training: strip profiles, true scans from the simulator, a
+tiny run that lowers its loss, and a resumed run that continues where it stopped."""
+import numpy as np
+import pytest
+import torch
+
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
+from anl_ti.errors import AnlError
+from anl_ti.models.depth_scan import SCAN_RAYS, STRIP_FEATURES, DepthScanCNN, scan_nll, strip_profiles
+from anl_ti.runtime import init_taichi
+from anl_ti.train.depth_scan import ScanSampler, ScanTrainingConfig, scan_figures, train_depth_scan, true_scans
+
+TINY = ScanTrainingConfig(steps=12, batch_size=16, worlds=2, frames_per_world=32, chunks_per_world=2,
+                          validation_frames=64, validate_every=6)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def taichi():
+    init_taichi()
+
+
+def test_strip_profiles_are_the_strips_means():
+    frames = torch.randint(0, 256, (2, 60, 108, 3), dtype=torch.uint8)
+    profiles = strip_profiles(frames, SCAN_RAYS).view(2, SCAN_RAYS, STRIP_FEATURES, 60)
+    rgb = frames.float() / 127.5 - 1.0
+    width = 108 // SCAN_RAYS
+    k, row = 5, 17
+    strip = rgb[1, row, k * width:(k + 1) * width]  # (6, 3)
+    assert torch.allclose(profiles[1, k, :3, row], strip.mean(0), atol=1e-5)
+    # Across: each column's difference to the next one (the strip's last to the next strip's first).
+    grey = rgb[1, row, k * width:(k + 1) * width + 1] @ torch.tensor((0.299, 0.587, 0.114))  # (7,)
+    assert torch.allclose(profiles[1, k, 3, row], (grey[1:] - grey[:-1]).abs().mean(), atol=1e-5)
+    below = rgb[1, row + 1, k * width:(k + 1) * width] @ torch.tensor((0.299, 0.587, 0.114))
+    assert torch.allclose(profiles[1, k, 4, row], (below - grey[:-1]).abs().mean(), atol=1e-5)
+
+
+def test_network_shapes_and_bounded_uncertainty():
+    model = DepthScanCNN()
+    log_depth, log_std = model(torch.randint(0, 256, (3, 60, 108, 3), dtype=torch.uint8))
+    assert log_depth.shape == log_std.shape == (3, SCAN_RAYS)
+    assert torch.all(log_std >= np.log(0.02) - 1e-6) and torch.all(log_std <= np.log(2.0) + 1e-6)
+    with pytest.raises(ValueError):
+        DepthScanCNN(rays=17)
+
+
+def test_true_scans_face_the_wall_ahead():
+    env = Maze3D(Maze3DConfig(), 1)
+    env.reset(seed=0)
+    world = env.worlds[0]
+    row, col = map(int, world.free_cells()[0])
+    # The first wall straight ahead (east) along the agent's row.
+    wall = next(c for c in range(col + 1, world.occupancy.shape[1]) if world.occupancy[row, c])
+    depth = true_scans(env, np.array([[row + 0.5, col + 0.5]]), np.array([0]), np.array([0]), 2)
+    # The two rays of a 2-ray scan are the strips' centres: +-tan(45)/2 off the axis, so their depth
+    # along the view direction is at most the distance to that wall.
+    assert np.all(depth <= wall - (col + 0.5) + 1e-5)
+    assert np.all(depth > 0)
+
+
+def test_sampler_gives_frames_and_their_scans():
+    sampler = ScanSampler("train", TINY, SCAN_RAYS, seed=1)
+    chunk = sampler.chunk()
+    assert chunk.frames.shape == (64, 60, 108, 3) and chunk.frames.dtype == torch.uint8
+    assert chunk.log_depth.shape == (64, SCAN_RAYS)
+    assert torch.all(torch.isfinite(chunk.log_depth))
+
+
+def test_tiny_training_lowers_the_loss_and_resumes(tmp_path):
+    torch.manual_seed(0)
+    sampler = ScanSampler("train", TINY, SCAN_RAYS, seed=2)
+    batch = sampler.chunk()
+    model = DepthScanCNN()
+    before = float(scan_nll(*model(batch.frames), batch.log_depth))
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for _ in range(30):
+        loss = scan_nll(*model(batch.frames), batch.log_depth)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert float(scan_nll(*model(batch.frames), batch.log_depth)) < before - 0.1
+
+    saved = []
+    state = tmp_path / "state.pt"
+    figures = train_depth_scan(TINY, state, lambda m, f: saved.append(f["steps"]))
+    assert figures["steps"] == TINY.steps and saved and saved[0] == TINY.validate_every
+    longer = ScanTrainingConfig(**{**TINY.__dict__, "steps": 18})
+    assert train_depth_scan(longer, state, lambda m, f: None)["steps"] == 18
+    other = ScanTrainingConfig(**{**TINY.__dict__, "batch_size": 8})
+    with pytest.raises(AnlError, match="another configuration"):
+        train_depth_scan(other, state, lambda m, f: None)
+
+
+def test_scan_figures_of_a_perfect_prediction():
+    class Perfect(DepthScanCNN):
+        def forward(self, frames):
+            return self.target[: len(frames)], torch.full_like(self.target[: len(frames)], -3.0)
+
+    sampler = ScanSampler("validation", TINY, SCAN_RAYS, seed=3)
+    batch = sampler.chunk()
+    model = Perfect()
+    model.target = batch.log_depth
+    assert scan_figures(model, batch, chunk=len(batch.frames))["log_depth_error"] == pytest.approx(0.0, abs=1e-6)
