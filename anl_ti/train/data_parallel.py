@@ -32,8 +32,11 @@ class Replica(DistributedDataParallel):
 
 
 def replica(model: torch.nn.Module, group: RankGroup) -> Replica:
-    """`model` wrapped for `group`; DDP's construction gives every rank rank 0's weights."""
-    return Replica(model, device_ids=None if group.device.type == "cpu" else [group.device.index])
+    """`model` wrapped for `group`; DDP's construction gives every rank rank 0's weights. A model on the
+    CPU is all-reduced over gloo also where the group's backend is NCCL (which takes GPU tensors only)."""
+    if next(model.parameters()).device.type == "cpu":
+        return Replica(model, process_group=group.cpu_process_group)
+    return Replica(model, device_ids=[group.device.index])
 
 
 def train_supervised(

@@ -101,9 +101,14 @@ class _Trainer:
         self.cpu_rate = None  # this rank's steps per CPU-second in that phase
         self.skipped = 0
         self.figures = {"phase": "starting", "steps": self.steps, "steps_per_second": None, "train_acc": math.nan,
-                        "seconds": self.seconds, "best_validation_acc": math.nan}
+                        "seconds": self.seconds, "best_validation_acc": self._best()}
         if group.rank == 0 and report is not None:
             group.progress = lambda: report("progress", dict(self.figures))
+
+    def _best(self) -> float:
+        """The best validation accuracy so far (rank 0), NaN before any."""
+        measured = self.run is not None and self.run.validation_episodes is not None
+        return self.run.best_acc if measured else math.nan
 
     def _hold_run(self) -> None:
         check_config(self.config)
@@ -150,8 +155,7 @@ class _Trainer:
             self.figures = {**self.figures, "steps": self.steps, "steps_per_second": self.rate,
                             "train_acc": train_acc, "seconds": self.seconds}
             if self.run is not None:
-                self.run.steps, self.run.seconds, self.run.rate = self.steps, self.seconds, self.rate
-                self.run.skipped_updates = self.skipped
+                self.run.steps, self.run.seconds = self.steps, self.seconds
                 if stop and group.stop_requested:
                     self.run.save()  # as `anl train` on SIGTERM: saved, not validated
                 elif stop or now - last_eval >= config.eval_every_seconds:
@@ -166,7 +170,7 @@ class _Trainer:
         self.figures = {**self.figures, "phase": f"{phase}: validating"}
         with torch.random.fork_rng(devices=[]):  # the validation leaves the training's random stream as it was
             self.validate(phase, train_acc, self.rate or 0.0)
-        self.figures = {**self.figures, "phase": phase, "best_validation_acc": self.run.best_acc}
+        self.figures = {**self.figures, "phase": phase, "best_validation_acc": self._best()}
 
     def warm_up(self) -> bool:
         """The perception's supervised warm start through DDP (3D, --perception learned)."""
@@ -243,12 +247,11 @@ class _Trainer:
             if self.run is not None:
                 self.run.save()  # the weights of the last whole update, equal on every rank
             raise
-        average = self.average
-        run = self.run
+        average, best = self.average, self._best()
         return DistributedResult(
             steps=self.steps, seconds=self.seconds, steps_per_second=self.rate, steps_per_cpu_second=self.cpu_rate,
-            best_validation_acc=run.best_acc if run is not None and run.validation_episodes is not None else None,
-            best_validation_episodes=run.validation_episodes if run is not None else None,
+            best_validation_acc=None if math.isnan(best) else best,
+            best_validation_episodes=self.run.validation_episodes if self.run is not None else None,
             output=config.output, ranks=self.group.world_size, backend=self.group.config.backend,
             updates=average.updates, allreduce_bytes=average.bytes,
             allreduce_seconds_per_update=average.seconds / average.updates if average.updates else None,

@@ -85,6 +85,7 @@ class RankGroup:
         self.rank, self.world_size = config.rank, config.world_size
         self.stop_requested = False
         self.progress: Callable[[], None] | None = None  # rank 0's report, called from the heartbeat thread
+        self.cpu_process_group = None  # for CPU tensors under NCCL (DDP of a CPU model): a gloo group of all ranks
         self._closing = threading.Event()
         self._thread = None
         self._previous_handlers = {}
@@ -107,6 +108,8 @@ class RankGroup:
         except (RuntimeError, OSError) as exc:  # the rendezvous did not complete
             raise AnlError(f"rank {config.rank}: could not join the run at {config.master_addr}:{config.master_port} "
                            f"({_first_line(exc)})") from None
+        if config.backend != BACKENDS["cpu"]:
+            self.cpu_process_group = dist.new_group(backend=BACKENDS["cpu"])
         self.store.add(self._beat_key(self.rank), 0)
         for signum in (signal.SIGTERM, signal.SIGINT):
             self._previous_handlers[signum] = signal.signal(signum, self._request_stop)
@@ -137,7 +140,10 @@ class RankGroup:
             except (RuntimeError, OSError):  # the store is gone; the next collective names who went
                 return
             if self.progress is not None and time.monotonic() >= next_report:
-                self.progress()
+                try:
+                    self.progress()
+                except OSError:  # a closed stderr must not stop the heartbeat, or the peers take this rank for dead
+                    self.progress = None
                 next_report = time.monotonic() + PROGRESS_SECONDS
 
     def _beats(self) -> list[int]:
@@ -222,7 +228,7 @@ class GradientAverage:
         offset = 0
         for parameter in parameters:
             count = parameter.numel()
-            parameter.grad = flat[offset:offset + count].view_as(parameter).clone()
+            parameter.grad = flat[offset:offset + count].view_as(parameter)
             offset += count
 
 
