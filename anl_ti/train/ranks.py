@@ -158,8 +158,8 @@ class RankGroup:
             after = self._beats()
         except (RuntimeError, OSError):
             host = "the torchrun agent of node 0" if self.config.agent_store else "rank 0"
-            return RankLost(f"rank {self.rank}: the run's store at {where} is gone ({host} holds it), so the run "
-                            "stopped")
+            return RankLost(f"{host} stopped answering (the run's store at {where}, which it holds, is gone), "
+                            "so the run stopped")
         dead = [rank for rank in range(self.world_size) if rank != self.rank and after[rank] == before[rank]]
         if not dead:
             return RankLost(f"rank {self.rank}: a collective failed while every rank is alive "
