@@ -9,10 +9,17 @@ scan is what the frame's columns show at eye height, sampled.
 
   cast_scans(views, world_index, occupancy, planes, out)
       views (N, 4) row, col, dir_row, dir_col; out (N, K) depth in cells.
-  scan_log_likelihood(mean, inv_var, map_scans, world, support, out)
+  scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, support, out)
       the log-likelihood of B predicted log-depth scans at every state of their world's map
       scans (U, S, P, K): S states, each seen from P points of its cell; robust per ray
       (a squared error capped at RAY_COST_CAP), the P points of a state averaged.
+
+A frame tells the shape of its scan better than its scale (a near wall's depth is read from
+the scale of its texture, which differs between textures), so the predicted scan may be off
+by one offset o in log depth, a Gaussian of precision `offset_precision` (0: any offset, the
+shape alone counts). At each point the offset that explains the scan best is taken (the
+precision-weighted mean residual, shrunk towards 0 by the prior) and the cost is that of the
+residuals about it plus the prior's o^2 term.
 """
 import numpy as np
 
@@ -93,6 +100,7 @@ def cast_scans(
 def scan_log_likelihood(
     mean: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (B, K) predicted log depth
     inv_var: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (B, K) 1 / variance of each ray's log depth
+    offset_precision: ti.f32,  # 1 / variance of the scan's offset in log depth
     map_scans: ti.types.ndarray(dtype=ti.f32, ndim=4),  # (U, S, P, K) log depth seen from each point
     world: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (B,) the map of each environment
     support: ti.types.ndarray(dtype=ti.u8, ndim=2),  # (B, S) nonzero: asked for (walls are never asked)
@@ -105,10 +113,13 @@ def scan_log_likelihood(
         if support[b, s] != 0:
             w = world[b]
             # log mean_p exp(-cost_p / 2), as a running log-sum-exp so that it never underflows.
-            peak = -0.5 * _point_cost(mean, inv_var, map_scans, b, w, s, 0, rays)
+            precision = offset_precision
+            for k in range(rays):
+                precision += inv_var[b, k]
+            peak = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, 0, rays)
             total = 1.0
             for p in range(1, points):
-                term = -0.5 * _point_cost(mean, inv_var, map_scans, b, w, s, p, rays)
+                term = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, p, rays)
                 if term > peak:
                     total = total * ti.exp(peak - term) + 1.0
                     peak = term
@@ -119,9 +130,15 @@ def scan_log_likelihood(
 
 
 @ti.func
-def _point_cost(mean: ti.template(), inv_var: ti.template(), map_scans: ti.template(), b, w, s, p, rays):
-    cost = 0.0
+def _point_cost(mean: ti.template(), inv_var: ti.template(), offset_precision, precision, map_scans: ti.template(),
+                b, w, s, p, rays):
+    """The robust cost of point p's scan about its best offset; `precision` = offset_precision + sum_k inv_var."""
+    weighted = 0.0
     for k in range(rays):
-        error = mean[b, k] - map_scans[w, s, p, k]
+        weighted += inv_var[b, k] * (mean[b, k] - map_scans[w, s, p, k])
+    offset = weighted / precision
+    cost = offset_precision * offset * offset
+    for k in range(rays):
+        error = mean[b, k] - map_scans[w, s, p, k] - offset
         cost += ti.min(error * error * inv_var[b, k], RAY_COST_CAP)
     return cost

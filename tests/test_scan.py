@@ -63,15 +63,19 @@ def test_scan_planes_span_the_field_of_view_symmetrically():
     assert planes[0] > -1 and planes[-1] < 1 and np.all(np.diff(planes) > 0)
 
 
-def reference_log_likelihood(mean, inv_var, map_scans, world, support):
-    """The module's formula in NumPy: log mean_p exp(-1/2 sum_k min(z^2, cap))."""
-    cost = np.minimum((mean[:, None, None, :] - map_scans[world]) ** 2 * inv_var[:, None, None, :], RAY_COST_CAP)
-    cost = cost.sum(-1)  # (B, S, P)
+def reference_log_likelihood(mean, inv_var, map_scans, world, support, offset_precision):
+    """The module's formula in NumPy: log mean_p exp(-1/2 (prior o^2 + sum_k min(w_k (r_k - o)^2, cap))) with
+    o the precision-weighted mean residual shrunk by the prior."""
+    residual = mean[:, None, None, :].astype(np.float64) - map_scans[world]  # (B, S, P, K)
+    weight = inv_var[:, None, None, :].astype(np.float64)
+    offset = (weight * residual).sum(-1, keepdims=True) / (weight.sum(-1, keepdims=True) + offset_precision)
+    cost = np.minimum((residual - offset) ** 2 * weight, RAY_COST_CAP).sum(-1) + offset_precision * offset[..., 0] ** 2
     value = np.log(np.mean(np.exp(-0.5 * cost.astype(np.float64)), axis=-1))
     return np.where(support, value, -np.inf)
 
 
-def test_scan_log_likelihood_matches_reference():
+@pytest.mark.parametrize("offset_precision", [0.0, 4.0, 1e6])
+def test_scan_log_likelihood_matches_reference(offset_precision):
     rng = np.random.default_rng(5)
     batch, worlds, states, points, rays = 5, 2, 30, 4, 6
     map_scans = rng.normal(1.0, 0.5, (worlds, states, points, rays)).astype(np.float32)
@@ -81,8 +85,8 @@ def test_scan_log_likelihood_matches_reference():
     inv_var = rng.uniform(1.0, 30.0, (batch, rays)).astype(np.float32)
     support = rng.random((batch, states)) < 0.7
     out = np.empty((batch, states), dtype=np.float32)
-    scan_log_likelihood(mean, inv_var, map_scans, world, support.astype(np.uint8), out)
-    expected = reference_log_likelihood(mean, inv_var, map_scans, world, support)
+    scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, support.astype(np.uint8), out)
+    expected = reference_log_likelihood(mean, inv_var, map_scans, world, support, offset_precision)
     assert np.all(out[~support] < -1e29)
     # Where the float64 reference is finite the kernel agrees; its log-sum-exp never underflows.
     assert np.allclose(out[support], expected[support], rtol=1e-4, atol=1e-3)
@@ -94,7 +98,20 @@ def test_one_wrong_ray_costs_at_most_the_cap():
     map_scans = np.zeros((1, 2, 1, 4), dtype=np.float32)
     map_scans[0, 1, 0, 2] = 100.0  # state 1 differs from the prediction on one ray, hugely
     out = np.empty((1, 2), dtype=np.float32)
-    scan_log_likelihood(np.zeros((1, 4), np.float32), np.ones((1, 4), np.float32), map_scans,
+    scan_log_likelihood(np.zeros((1, 4), np.float32), np.ones((1, 4), np.float32), 1e9, map_scans,
                         np.zeros(1, np.int32), np.ones((1, 2), np.uint8), out)
     assert out[0, 0] == pytest.approx(0.0, abs=1e-6)
     assert out[0, 1] == pytest.approx(-0.5 * RAY_COST_CAP, abs=1e-5)
+
+
+def test_an_offset_scan_costs_only_the_prior():
+    """A prediction off by a constant in log depth (the whole scan nearer or farther) matches the state's
+    shape: it costs the offset's prior, nothing for the rays."""
+    rng = np.random.default_rng(9)
+    map_scans = rng.normal(1.0, 0.5, (1, 1, 1, 6)).astype(np.float32)
+    shifted = (map_scans[0, 0] + 0.4).astype(np.float32)
+    out = np.empty((1, 1), dtype=np.float32)
+    for precision, expected in ((0.0, 0.0), (2.0, -0.5 * 0.4**2 * 2.0 * 6 / 8)):
+        scan_log_likelihood(shifted, np.ones((1, 6), np.float32), precision, map_scans, np.zeros(1, np.int32),
+                            np.ones((1, 1), np.uint8), out)
+        assert out[0, 0] == pytest.approx(expected, abs=1e-4)

@@ -23,9 +23,10 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS
-from anl_ti.envs.maze3d import QUARTER_TURN
+from anl_ti.world.views import QUARTER_TURN
 from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
+from anl_ti.perception.known_map import PaperMap, Setting
 from kernels.scan import angle_views, cast_scans, scan_log_likelihood, scan_planes
 
 # Where in its cell a state is seen from: a 3 x 3 grid of (row, col) offsets, each point the
@@ -35,6 +36,7 @@ CELL_POINTS = tuple((row, col) for row in (1 / 6, 1 / 2, 5 / 6) for col in (1 / 
 # and the standard deviation of log depth added to the network's own.
 SCAN_SHARPNESS = 0.5
 SCAN_STD_FLOOR = 0.1
+SCAN_OFFSET_STD = 0.3  # the prior on the scan's offset in log depth (kernels/scan.py)
 FRAME_CHUNK = 1024  # frames per network pass
 
 
@@ -60,21 +62,24 @@ def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS)
 
 class ScanPerception(Perception):
     name = "scan"
+    setting = Setting.PAPER
 
-    def __init__(self, model: DepthScanCNN, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR):
+    def __init__(self, model: DepthScanCNN, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR,
+                 offset_std: float = SCAN_OFFSET_STD):
         self.model = model
         self.sharpness = sharpness
         self.std_floor = std_floor
+        self.offset_std = offset_std
         self.map_scans: np.ndarray | None = None  # (U, S, P, K)
         self.free: torch.Tensor | None = None  # (U, S) bool
         self.world: torch.Tensor | None = None  # (B,) int64
         self.grid: tuple[int, int] = (0, 0)  # H, W
 
-    def begin(self, env) -> None:
-        representatives, self.world = unique_worlds(env)
-        occupancy = env_occupancy(env)[representatives]  # (U, H, W)
+    def begin(self, known: PaperMap) -> None:
+        representatives, self.world = unique_worlds(known)
+        occupancy = env_occupancy(known)[representatives]  # (U, H, W)
         self.grid = tuple(occupancy.shape[1:])
-        planes = scan_planes(self.model.rays, env.config.camera.tan_half_fov)
+        planes = scan_planes(self.model.rays, known.camera.tan_half_fov)
         self.map_scans = map_log_scans(occupancy, planes)
         free = torch.from_numpy(occupancy == 0)  # (U, H, W)
         self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
@@ -85,20 +90,21 @@ class ScanPerception(Perception):
             parts = [self.model(chunk) for chunk in frames.split(FRAME_CHUNK)]
         return torch.cat([part[0] for part in parts]), torch.cat([part[1] for part in parts])
 
-    def likelihood(self, frames, env) -> torch.Tensor:
+    def likelihood(self, frames, known: PaperMap) -> torch.Tensor:
         self._require_begun(self.map_scans is not None)
-        return self._likelihood(check_frames(frames, env), self.free[self.world])
+        return self._likelihood(check_frames(frames, known), self.free[self.world])
 
-    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
+    def likelihood_on(self, frames, known: PaperMap, support: torch.Tensor) -> torch.Tensor:
         self._require_begun(self.map_scans is not None)
-        return self._likelihood(check_frames(frames, env), self.free[self.world] & support.flatten(1))
+        return self._likelihood(check_frames(frames, known), self.free[self.world] & support.flatten(1))
 
     def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor) -> torch.Tensor:
         """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
         log_depth, log_std = self.predict(frames)
         inv_var = self.sharpness / (torch.exp(2.0 * log_std) + self.std_floor**2)  # (B, K)
         log_likelihood = torch.empty(asked.shape, dtype=torch.float32)
-        scan_log_likelihood(log_depth.contiguous(), inv_var.contiguous(), self.map_scans,
+        offset_precision = self.sharpness / self.offset_std**2  # math.inf: any offset, the shape alone counts
+        scan_log_likelihood(log_depth.contiguous(), inv_var.contiguous(), offset_precision, self.map_scans,
                             self.world.to(torch.int32), asked.to(torch.uint8).contiguous(), log_likelihood)
         peak = log_likelihood.amax(dim=1, keepdim=True)
         likelihood = torch.exp(log_likelihood - peak)  # (B, S); excluded states underflow to 0
