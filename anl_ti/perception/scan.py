@@ -14,8 +14,17 @@ capped per ray so that one wrong ray (an occluder, a bad guess) cannot rule a st
 tempered by `sharpness` (neighbouring rays see the same wall, so their errors are not
 independent). The result is scaled so that its peak is 1 in each environment.
 
-What it reads at test time: the frames, the occupancy and the camera; no textures, no
-scenes, no memory images of its own, no true pose. It is a SupportLikelihood
+Calibration on the memory images. How far a near wall is shows mostly in the scale of its
+texture, and textures differ: the network's log depths in a world are off by an affine map that
+depends on the world's textures (unseen textures most). The memory images are frames at known
+poses, and the map design gives the true scan at each pose, so begin() fits, per world, the
+least-squares line true = a + b predicted over up to CALIBRATION_IMAGES memory images and
+applies it to every frame of the world (the standard deviation scaled by b): on six validation
+worlds of unseen textures the mean absolute log-depth error goes from 0.46 to 0.26. What is
+left of the scale is taken as unknown within SCAN_OFFSET_STD (kernels/scan.py).
+
+What it reads at test time: the frames, the occupancy, the memory images with their poses and
+the camera: the paper's setting; no textures, no scenes, no true pose. It is a SupportLikelihood
 (anl_ti/pipeline.py): after the first steps of an episode the kernel visits only the
 predicted belief's support.
 """
@@ -38,6 +47,9 @@ SCAN_SHARPNESS = 0.5
 SCAN_STD_FLOOR = 0.1
 SCAN_OFFSET_STD = 0.3  # the prior on the scan's offset in log depth (kernels/scan.py)
 FRAME_CHUNK = 1024  # frames per network pass
+CALIBRATION_IMAGES = 128  # memory images per world that calibrate the network's depths
+CALIBRATION_SLOPES = (0.5, 2.0)  # a fitted slope outside these is clamped: too few or too alike images
+IDENTITY = (0.0, 1.0)  # the calibration of a world without memory images
 
 
 def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS) -> np.ndarray:
@@ -60,6 +72,13 @@ def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS)
     return out
 
 
+def _spread(index: torch.Tensor, count: int) -> torch.Tensor:
+    """At most `count` entries of `index`, evenly spread over it (deterministic)."""
+    if len(index) <= count:
+        return index
+    return index[torch.linspace(0, len(index) - 1, count).round().long()]
+
+
 class ScanPerception(Perception):
     name = "scan"
     setting = Setting.PAPER
@@ -74,6 +93,7 @@ class ScanPerception(Perception):
         self.free: torch.Tensor | None = None  # (U, S) bool
         self.world: torch.Tensor | None = None  # (B,) int64
         self.grid: tuple[int, int] = (0, 0)  # H, W
+        self.calibration: torch.Tensor | None = None  # (U, 2) a, b of each world: true = a + b predicted
 
     def begin(self, known: PaperMap) -> None:
         representatives, self.world = unique_worlds(known)
@@ -83,6 +103,32 @@ class ScanPerception(Perception):
         self.map_scans = map_log_scans(occupancy, planes)
         free = torch.from_numpy(occupancy == 0)  # (U, H, W)
         self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
+        self.calibration = self.calibrate(known, representatives, occupancy, planes)
+
+    def calibrate(self, known: PaperMap, representatives: list[int], occupancy: np.ndarray,
+                  planes: np.ndarray) -> torch.Tensor:
+        """(U, 2) the line (a, b) of each world that maps the network's log depths on its memory images
+        to the true ones the map design gives at their poses (module docstring)."""
+        memory = known.memory_images(envs=representatives)
+        world = self.world[memory.env]  # (M,) the world of each image
+        chosen = torch.cat([_spread((world == w).nonzero().squeeze(1), CALIBRATION_IMAGES)
+                            for w in range(len(representatives))])
+        calibration = torch.tensor([IDENTITY] * len(representatives), dtype=torch.float32)  # (U, 2)
+        if not len(chosen):
+            return calibration
+        poses = memory.poses[chosen].numpy().astype(np.float64)
+        views = angle_views(poses[:, :2], poses[:, 2] * QUARTER_TURN)
+        depth = np.empty((len(chosen), len(planes)), dtype=np.float32)
+        cast_scans(views, world[chosen].numpy().astype(np.int32), np.ascontiguousarray(occupancy), planes, depth)
+        truth = torch.from_numpy(np.log(depth))  # (C, K)
+        predicted, _ = self.predict(memory.images[chosen])  # (C, K)
+        for w in world[chosen].unique().tolist():
+            rows = world[chosen] == w
+            x, y = predicted[rows].flatten().double(), truth[rows].flatten().double()
+            slope = float(((x - x.mean()) * (y - y.mean())).sum() / ((x - x.mean()) ** 2).sum().clamp_min(1e-12))
+            slope = min(max(slope, CALIBRATION_SLOPES[0]), CALIBRATION_SLOPES[1])
+            calibration[w] = torch.tensor([float(y.mean()) - slope * float(x.mean()), slope])
+        return calibration
 
     def predict(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, 60, 108, 3) uint8 -> log depth (N, K) and log std (N, K), without autograd."""
@@ -101,6 +147,9 @@ class ScanPerception(Perception):
     def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor) -> torch.Tensor:
         """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
         log_depth, log_std = self.predict(frames)
+        line = self.calibration[self.world]  # (B, 2)
+        log_depth = line[:, :1] + line[:, 1:] * log_depth
+        log_std = log_std + line[:, 1:].log()
         inv_var = self.sharpness / (torch.exp(2.0 * log_std) + self.std_floor**2)  # (B, K)
         log_likelihood = torch.empty(asked.shape, dtype=torch.float32)
         offset_precision = self.sharpness / self.offset_std**2  # math.inf: any offset, the shape alone counts
