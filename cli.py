@@ -178,8 +178,8 @@ def mazes(env, size, count, generator, seed, output):
 
 
 def _first_person_figures(result: dict) -> str:
-    return (f"method={result['method']} perception={result['perception']} episodes={result['episodes']} "
-            f"acc={result['acc']:.3f} acc_within1={result['acc_within1']:.3f} "
+    return (f"method={result['method']} perception={result['perception']} setting={result['setting']} "
+            f"episodes={result['episodes']} acc={result['acc']:.3f} acc_within1={result['acc_within1']:.3f} "
             f"entropy={result['mean_entropy_final']:.2f} time={result['seconds']:.2f}s")
 
 
@@ -187,12 +187,7 @@ def _format_eval_line(result: dict) -> str:
     if result["env"] == "office":
         return f"office lights={result['lights']} {_first_person_figures(result)}"
     if result["env"] == "maze3d":
-        return (
-            f"maze3d landmarks={result['landmarks']} textures={result['textures']} method={result['method']} "
-            f"perception={result['perception']} episodes={result['episodes']} acc={result['acc']:.3f} "
-            f"acc_within1={result['acc_within1']:.3f} entropy={result['mean_entropy_final']:.2f} "
-            f"time={result['seconds']:.2f}s"
-        )
+        return f"maze3d landmarks={result['landmarks']} textures={result['textures']} {_first_person_figures(result)}"
     ceiling = f" ceiling={_figure(result['ceiling'], '.4f')}" if "ceiling" in result else ""
     return (
         f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "

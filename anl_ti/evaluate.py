@@ -16,6 +16,7 @@ from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.registry import MethodSpec, build_method
+from anl_ti.perception.known_map import Setting, result_setting
 from anl_ti.pipeline import Environment, Method
 from anl_ti.runtime import init_taichi
 
@@ -39,6 +40,7 @@ class EvalResult:
     mean_steps: float
     seconds: float
     steps_per_second: float  # environment steps (episodes x L) per wall-clock second
+    setting: Setting = Setting.PAPER  # what the method saw through (its perception, a planner's world model)
 
     @property
     def acc(self) -> float:
@@ -55,10 +57,17 @@ class EvalResult:
 StepObserver = Callable[[Environment, torch.Tensor | None, Any, torch.Tensor], None]
 
 
+@dataclass(frozen=True)
+class BatchResult:
+    metrics: dict[str, torch.Tensor]  # (B,) flags and figures by name
+    settled_at: torch.Tensor | None  # (B,) each episode's first settled step (NOT_SETTLED: never); None: not asked
+    setting: Setting  # the setting of the updater's perception and of the method's own knowledge
+
+
 @torch.no_grad()
 def run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_ids: np.ndarray, seed: int, progress,
-              on_step: StepObserver | None = None):
-    """One batch of episodes; returns the final metrics and each episode's first settled step (NOT_SETTLED: never).
+              on_step: StepObserver | None = None) -> BatchResult:
+    """One batch of episodes; returns the final metrics, each episode's first settled step and the setting.
     `on_step` (e.g. an episode recorder) sees the reset and every step. A trained policy runs with its own
     perception where its model has one (3D), a baseline with the spec's."""
     updater = spec.updater_for(method.policy) if isinstance(method, PolicyAgent) else spec.updater()
@@ -81,7 +90,7 @@ def run_batch(spec: EnvSpec, method: Method, env: Environment, worlds, episode_i
             settled_at = torch.where((settled_at < 0) & now, env.step_count, settled_at)
         if progress is not None:
             progress(env.batch_size)
-    return spec.measure(env, updater, belief), settled_at
+    return BatchResult(spec.measure(env, updater, belief), settled_at, result_setting(updater.setting, method.setting))
 
 
 def evaluate(
@@ -103,16 +112,17 @@ def evaluate(
     flags = {name: np.zeros(config.episodes) for name in spec.reported}
     settled_at = np.full(config.episodes, NOT_SETTLED)
     # Compile (or load) the kernels on one episode so that the timing is of the work.
-    run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64), config.seed, None)
+    first = run_batch(spec, method, spec.make_env(worlds.size, length, 1), worlds[:1], np.zeros(1, dtype=np.int64),
+                      config.seed, None)
     start = time.perf_counter()
     for begin in range(0, config.episodes, config.batch_size):
         end = min(begin + config.batch_size, config.episodes)
         env = spec.make_env(worlds.size, length, end - begin)
-        metrics, settled = run_batch(spec, method, env, worlds[begin:end], np.arange(begin, end), config.seed, progress)
+        batch = run_batch(spec, method, env, worlds[begin:end], np.arange(begin, end), config.seed, progress)
         for name, share in flags.items():
-            share[begin:end] = metrics[name].numpy()
-        if settled is not None:
-            settled_at[begin:end] = settled.numpy()
+            share[begin:end] = batch.metrics[name].numpy()
+        if batch.settled_at is not None:
+            settled_at[begin:end] = batch.settled_at.numpy()
     seconds = time.perf_counter() - start
     accurate = flags["acc"].astype(bool)
     mean_steps = float(settled_at[accurate].mean()) if accurate.any() and spec.settled else float("nan")
@@ -122,6 +132,7 @@ def evaluate(
         mean_steps=mean_steps,
         seconds=seconds,
         steps_per_second=config.episodes * length / seconds,
+        setting=first.setting,
     )
 
 
@@ -163,10 +174,13 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
     # A method may add figures of its own (e.g. the planner's ceiling).
     extra = method.summary() if hasattr(method, "summary") else {}
     # The env kind's options that say which setting ran (not where a model's weights came from).
-    setting = {name: value for name, value in request.env_options if not name.endswith("checkpoint")}
+    shown = {name: value for name, value in request.env_options if not name.endswith("checkpoint")}
+    # What the method knew of the map at test time (anl_ti/perception/known_map.py), for the kinds with a choice.
+    information = {"setting": str(result.setting)} if spec.first_person else {}
     return {
         "env": request.env,
-        **setting,
+        **shown,
+        **information,
         "m": request.size,
         "l": request.episode_length,
         "method": request.method,

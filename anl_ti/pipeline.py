@@ -22,6 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 import torch
 
 from anl_ti.conventions import NUM_ACTIONS
+from anl_ti.perception.known_map import PaperMap, Setting
 
 HISTORY = 5  # the last actions the policy sees
 NO_ACTION = NUM_ACTIONS  # the history's padding before the first action (the actions are 0..2)
@@ -48,15 +49,22 @@ class Environment(Protocol):
     def true_states(self) -> torch.Tensor:
         """(B, 3) int64 row, col, orientation: the belief cell each agent is in."""
 
+    def known_map(self, setting: Setting) -> PaperMap:
+        """What a perception of `setting` may know of the current worlds (anl_ti/perception/known_map.py):
+        a PaperMap (paper) or a KnownWorld (known-world); never the environment itself."""
+
 
 @runtime_checkable
 class Perception(Protocol):
-    """The perceptual model: an observation -> a likelihood over every state."""
+    """The perceptual model: an observation -> a likelihood over every state. It receives the known map
+    of its declared setting, not the environment."""
 
-    def begin(self, env: Environment) -> None:
+    setting: Setting
+
+    def begin(self, known: PaperMap) -> None:
         """Called after each reset that brings new worlds (e.g. to compute memory features once per world)."""
 
-    def likelihood(self, observation: Any, env: Environment) -> torch.Tensor:
+    def likelihood(self, observation: Any, known: PaperMap) -> torch.Tensor:
         """(B, 4, H, W) float32, >= 0, 0 on wall cells."""
 
 
@@ -65,7 +73,7 @@ class SupportLikelihood(Protocol):
     """A perception that can leave states out: the likelihood on a support only (`PerceptionFilter`).
     Being one says that its likelihood rarely favours a state left out (SUPPORT_SHARE) that much."""
 
-    def likelihood_on(self, observation: Any, env: Environment, support: torch.Tensor) -> torch.Tensor:
+    def likelihood_on(self, observation: Any, known: PaperMap, support: torch.Tensor) -> torch.Tensor:
         """(B, 4, H, W) float32: the likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere."""
 
 
@@ -127,8 +135,10 @@ class BeliefUpdater(Protocol):
 
     `PerceptionFilter` composes any Perception with any Filter; an environment
     kind may give a fused one instead (Maze2D: `anl_ti.filters.maze2d.FusedDepthFilter`),
-    which must give the same beliefs.
+    which must give the same beliefs. `setting` is what its perception knows of the map.
     """
+
+    setting: Setting
 
     def reset(self, env: Environment, observation: Any) -> torch.Tensor:
         """The belief after the first observation of fresh episodes."""
@@ -151,22 +161,30 @@ class PerceptionFilter:
     predicts first and asks for the likelihood on the predicted belief's support only
     (`belief_support`): the belief the whole likelihood gives but for the states under
     SUPPORT_SHARE of the peak, which get none, for a fraction of the likelihood's cost once the
-    belief has narrowed."""
+    belief has narrowed.
+
+    The perception sees the known map of its own setting, built at each reset (`Environment.known_map`)."""
 
     def __init__(self, perception: Perception, belief_filter: Filter):
         self.perception = perception
         self.filter = belief_filter
+        self.known: PaperMap | None = None  # the known map of the episodes since the last reset
+
+    @property
+    def setting(self) -> Setting:
+        return self.perception.setting
 
     def reset(self, env: Environment, observation: Any) -> torch.Tensor:
-        self.perception.begin(env)
-        return self.filter.reset(env, self.perception.likelihood(observation, env))
+        self.known = env.known_map(self.perception.setting)
+        self.perception.begin(self.known)
+        return self.filter.reset(env, self.perception.likelihood(observation, self.known))
 
     def step(self, belief: torch.Tensor, actions: torch.Tensor, observation: Any, env: Environment) -> torch.Tensor:
         if isinstance(self.perception, SupportLikelihood) and isinstance(self.filter, PredictCorrectFilter):
             belief_bar = self.filter.predict(belief, actions)
-            likelihood = self.perception.likelihood_on(observation, env, belief_support(belief_bar))
+            likelihood = self.perception.likelihood_on(observation, self.known, belief_support(belief_bar))
             return self.filter.update(belief_bar, likelihood)
-        return self.filter.step(belief, actions, self.perception.likelihood(observation, env), env)
+        return self.filter.step(belief, actions, self.perception.likelihood(observation, self.known), env)
 
     def peaks(self, belief: torch.Tensor) -> BeliefPeaks:
         return belief_peaks(belief)
@@ -181,7 +199,7 @@ class TrainedPerceptionFilter(PerceptionFilter):
     backward pass has a graph of its own."""
 
     def refresh(self, env: Environment) -> None:
-        self.perception.begin(env)
+        self.perception.begin(self.known)
 
 
 @dataclass(frozen=True)
@@ -232,6 +250,7 @@ class Method(Protocol):
     """A localization method, as the evaluator runs it."""
 
     name: str
+    setting: Setting  # what it knows of the map itself, beyond its updater's perception (AML 3D's world model)
 
     def begin(self, env: Environment, episode_ids, seed: int) -> None:
         """Called once per batch of fresh episodes with their global indices (B,) int64; draw randomness

@@ -4,7 +4,9 @@ A `TableLayout` says what one table is: its rows and columns, how a cell is eval
 (or why it is skipped), the paper's figure of a cell, the header, the notes and the
 CSV's fields. The functions here run a layout's cells in row order, format them as
 Markdown (accuracy and seconds in bold, the paper's in brackets, a mean column) and as
-CSV, and write both files together. `anl table maze2d` (anl_ti/table.py) and
+CSV, and write both files together. A layout whose results name their information setting
+(`names_setting`: the 3D tables) tags every row with it, and puts the paper's figures only
+beside rows of the paper's setting: a known-world row is a reference, not a comparison. `anl table maze2d` (anl_ti/table.py) and
 `anl table maze3d` (anl_ti/table3d.py) are two layouts.
 """
 import csv
@@ -18,6 +20,7 @@ from typing import Callable
 from anl_ti.errors import AnlError
 from anl_ti.fileio import write_together
 from anl_ti.limits import check_output_path
+from anl_ti.perception.known_map import SETTING_LABELS, Setting
 
 PAPER_FIELDS = ("paper_acc", "paper_seconds")
 NOTE_FIELD = "note"
@@ -33,6 +36,18 @@ class Cell:
     note: str = ""  # why it was skipped
     paper: tuple[float, float] | None = None  # the paper's (accuracy, seconds per 1000 episodes)
 
+    @property
+    def setting(self) -> Setting | None:
+        """What the cell's method knew of the map (None: skipped, or a table whose results do not say)."""
+        named = (self.result or {}).get("setting")
+        return None if named is None else Setting(named)
+
+    @property
+    def compared(self) -> tuple[float, float] | None:
+        """The paper's figure where it compares: beside a cell of the paper's setting (or of a table
+        without settings); None beside a known-world cell, a reference."""
+        return None if self.setting == Setting.KNOWN_WORLD else self.paper
+
 
 class TableLayout(ABC):
     """What one table is. `extras` are (result key, label) figures shown beside the accuracy."""
@@ -42,6 +57,7 @@ class TableLayout(ABC):
     extras: tuple[tuple[str, str], ...] = ()
     key_fields: tuple[str, ...] = ()  # the CSV's leading columns: what names the cell
     result_fields: tuple[str, ...] = ()  # the CSV's columns taken from the cell's result
+    names_setting: bool = False  # every row tagged with its results' information setting
 
     def __init__(self, config):
         self.config = config  # the table's config: its `settings` are the columns
@@ -128,15 +144,21 @@ def _cell_text(layout: TableLayout, cell: Cell) -> str:
     # A cell merged in from a run on another number of episodes says so: its seconds are of those.
     if cell.result is not None and cell.result["episodes"] != layout.config.episodes:
         ours += f" ({cell.result['episodes']} episodes)"
-    return ours if cell.paper is None else f"{ours} {_paper_text([cell.paper])}"
+    return ours if cell.compared is None else f"{ours} {_paper_text([cell.compared])}"
 
 
 def _mean_text(layout: TableLayout, row: list[Cell]) -> str:
     """The row's mean, ours only where every cell ran (a partial mean would not compare)."""
     run = [cell.result for cell in row if cell.result is not None]
     ours = "—" if len(run) < len(row) else _figures_text(layout, run)
-    papers = [cell.paper for cell in row if cell.paper is not None]
+    papers = [cell.compared for cell in row if cell.compared is not None]
     return ours if len(papers) < len(row) else f"{ours} {_paper_text(papers)}"
+
+
+def setting_text(row: list[Cell]) -> str:
+    """A row's tag: the settings of its cells that ran ("—" where none did)."""
+    settings = list(dict.fromkeys(cell.setting for cell in row if cell.setting is not None))
+    return ", ".join(SETTING_LABELS[setting] for setting in settings) or "—"
 
 
 def _rows(cells: list[Cell]) -> list[list[Cell]]:
@@ -148,17 +170,19 @@ def _rows(cells: list[Cell]) -> list[list[Cell]]:
 
 def format_markdown(layout: TableLayout, cells: list[Cell]) -> str:
     headers = [layout.column_header(column) for column in layout.columns]
+    tag = ["setting"] if layout.names_setting else []
     lines = [
         f"# {layout.title}",
         "",
         layout.intro(),
         "",
-        "| method | " + " | ".join(headers) + " | mean |",
-        "| --- |" + " --- |" * (len(headers) + 1),
+        "| " + " | ".join(["method", *tag, *headers, "mean"]) + " |",
+        "|" + " --- |" * (len(tag) + len(headers) + 2),
     ]
     for row in _rows(cells):
-        cells_text = " | ".join(_cell_text(layout, cell) for cell in row)
-        lines.append(f"| {layout.row_label(row[0].row)} (`{row[0].row}`) | {cells_text} | {_mean_text(layout, row)} |")
+        texts = [f"{layout.row_label(row[0].row)} (`{row[0].row}`)", *([setting_text(row)] if tag else []),
+                 *(_cell_text(layout, cell) for cell in row), _mean_text(layout, row)]
+        lines.append("| " + " | ".join(texts) + " |")
     skipped = list(dict.fromkeys(f"`{cell.row}` skipped: {cell.note}" for cell in cells if cell.result is None))
     notes = layout.notes(cells) + skipped
     if notes:

@@ -7,7 +7,9 @@ as `anl eval maze3d --landmarks K [--unseen-textures] --method M --perception P`
 (`anl_ti.evaluate.eval_request`, `run_eval`). A `learned` row takes its CNN from the
 shipped ANL checkpoint of its K where that one is an `anl3d` model (policy and CNN), else
 from the committed warm start checkpoints/training/maze3d-warmup-perception.pt. The cells,
-the Markdown and the CSV come from anl_ti/results_table.py.
+the Markdown and the CSV come from anl_ti/results_table.py. Every row is tagged with its
+information setting (anl_ti/perception/known_map.py), and the paper's figures stand only beside
+rows of the paper's setting.
 """
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +43,20 @@ WARM_START_NOTE = "the supervised warm start: no shipped checkpoint of these K h
 SHIPPED_NOTE = "the shipped ANL model, policy and CNN"
 PERCEPTION_LABELS = {"hog": "hog", "render": "render", "render-lcn": "render, contrast-normalised", LEARNED: "learned CNN"}
 WITHIN_ONE = ("acc_within1", "within 1")
+SETTINGS_NOTE = (
+    "Settings. `paper`: the method knew what the paper's agent knows, the map design and the memory images "
+    "(frames at about 6 % of the states, with their poses); only these rows are compared with the paper's figures. "
+    "`known world`: it also rendered the test world's own textured views (`render`, `render-lcn`, and AML's world "
+    "model, the view at each hypothesis' predicted state): a reference of what the whole textured world gives, "
+    "which a real agent seldom has, with no paper figure beside it."
+)
+KNOWN_WORLD_NOTE = (
+    "`render-lcn` renders the test world's own views, textures included (9 views of every free state, about "
+    "122,000 a world), so the unseen-textures columns test no generalisation of perception through it; random "
+    "actions through it (`markov:render-lcn`) already beat the paper's ANL, and the shipped known-world ANL "
+    "policies imitate the scripted explore-then-turn teacher (A3C did not improve on it)."
+)
+RENDERED = ("render", "render-lcn")  # the perceptions that render the world's views
 
 
 @dataclass(frozen=True)
@@ -158,8 +174,9 @@ class Maze3DLayout(results_table.TableLayout):
     title = "Maze3D: this project beside the paper"
     extras = (WITHIN_ONE,)
     key_fields = ("method", "perception", "landmarks", "textures")
-    result_fields = ("episodes", "acc", "acc_within1", "mean_entropy_final", "seconds", "steps_per_second",
-                     "perception_weights")
+    result_fields = ("setting", "episodes", "acc", "acc_within1", "mean_entropy_final", "seconds",
+                     "steps_per_second", "perception_weights")
+    names_setting = True
 
     @property
     def rows(self) -> tuple[str, ...]:
@@ -170,7 +187,8 @@ class Maze3DLayout(results_table.TableLayout):
             "Each cell, in bold: accuracy (the final belief's most likely state is the agent's cell and orientation), "
             "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
             f"{self.config.episodes} episodes on the 20 fixed test worlds of the column (seed {self.config.seed}); "
-            "after it, in brackets, the paper's Table 2 (accuracy; seconds per 1000 episodes). Columns: the test "
+            "after it, in brackets, the paper's Table 2 (accuracy; seconds per 1000 episodes), beside the rows of "
+            "the paper's setting only. Columns: the test "
             "worlds' textures (seen: the training split; unseen: held out), landmarks K. "
             + results_table.machine_note()
         )
@@ -220,7 +238,9 @@ class Maze3DLayout(results_table.TableLayout):
     def notes(self, cells: list[Cell]) -> list[str]:
         rows = list(dict.fromkeys(cell.row for cell in cells))
         methods = {parse_row(row)[0] for row in rows}
+        perceptions = {cell.result["perception"] for cell in cells if cell.result is not None}
         notes = [
+            SETTINGS_NOTE,
             "Perceptual models. `hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
             "against the memory images' (anl_ti/perception/hog.py). `render`: the views rendered at every free "
             "state of the known map from 4 points of its cell, compared with the frame pixel by pixel "
@@ -233,6 +253,8 @@ class Maze3DLayout(results_table.TableLayout):
             "ImageNet weights can be downloaded here, so `hog` stands in for them (and `render` bounds what any "
             "features could give); in brackets beside our baselines are the paper's ResNet-18 figures.",
         ]
+        if perceptions & set(RENDERED):
+            notes.append(KNOWN_WORLD_NOTE)
         notes += [_weights_note(row, [cell for cell in cells if cell.row == row])
                   for row in rows if parse_row(row)[1] == LEARNED]
         if methods & {"aml-fast", "aml-slow"}:

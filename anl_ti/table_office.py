@@ -4,7 +4,8 @@ A row is a Maze3D table row (`METHOD:PERCEPTION`, or `anl`: the office checkpoin
 checkpoints/office.pt, seeing through the perception it was trained with) or `transfer`:
 the shipped Maze3D K = 10 checkpoint on the office without fine-tuning, as `anl transfer
 maze3d-to-office` runs it. A column is the lighting of the test frames; the map is always
-known lit (the paper's setting). Every cell runs the 1000 seeded test episodes of the one
+known lit (as in the paper). Every row is tagged with its information setting, and the paper's
+figures stand only beside rows of the paper's setting (anl_ti/table3d.py). Every cell runs the 1000 seeded test episodes of the one
 office plan as `anl eval office` does; the paper's figures are its Table 2 office columns.
 """
 from dataclasses import dataclass
@@ -18,7 +19,9 @@ from anl_ti.evaluate import TRANSFER_LANDMARKS, eval_request, run_eval, transfer
 from anl_ti.models.anl3d import LEARNED
 from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
-from anl_ti.table3d import CHECKPOINT_METHOD, PERCEPTION_LABELS, WITHIN_ONE, check_episodes, check_rows, parse_row
+from anl_ti.table3d import (
+    CHECKPOINT_METHOD, PERCEPTION_LABELS, SETTINGS_NOTE, WITHIN_ONE, check_episodes, check_rows, parse_row,
+)
 from anl_ti.world.test_worlds import TEST_EPISODES
 
 ENV = "office"
@@ -62,7 +65,9 @@ class OfficeLayout(results_table.TableLayout):
     title = "The office: this project beside the paper"
     extras = (WITHIN_ONE,)
     key_fields = ("row", "method", "perception", "lights")
-    result_fields = ("episodes", "acc", "acc_within1", "mean_entropy_final", "seconds", "steps_per_second")
+    result_fields = ("setting", "episodes", "acc", "acc_within1", "mean_entropy_final", "seconds",
+                     "steps_per_second")
+    names_setting = True
 
     @property
     def rows(self) -> tuple[str, ...]:
@@ -73,7 +78,8 @@ class OfficeLayout(results_table.TableLayout):
             "Each cell, in bold: accuracy (the final belief's most likely state is the agent's cell and orientation), "
             "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
             f"{self.config.episodes} seeded test episodes on the office plan (seed {self.config.seed}); after it, in "
-            "brackets, the paper's Table 2 office figure (accuracy; seconds per 1000 episodes). Columns: the test "
+            "brackets, the paper's Table 2 office figure (accuracy; seconds per 1000 episodes), beside the rows of "
+            "the paper's setting only. Columns: the test "
             "frames lit with the office's ceiling panels (lights on) or by a dim ambient and its windows (lights "
             "off); the map, and so every memory image and rendered view, is always known lit. "
             + results_table.machine_note()
@@ -123,6 +129,7 @@ class OfficeLayout(results_table.TableLayout):
     def notes(self, cells: list[results_table.Cell]) -> list[str]:
         rows = list(dict.fromkeys(cell.row for cell in cells))
         notes = [
+            SETTINGS_NOTE,
             "Perceptual models. `hog`: histograms of oriented gradients against the memory images "
             "(anl_ti/perception/hog.py). `render`: the views rendered lit at every free state of the plan from 4 "
             "points of its cell, compared "

@@ -133,11 +133,12 @@ def test_the_method_plans_valid_actions_and_same_seed_same_actions():
     maps = torch.from_numpy(random_maps(3, 6, rng))
     features = unit_features(3, NUM_ORIENTATIONS * 36, 3, rng)
     length = 6
-    env = SimpleNamespace(batch_size=3, maps=maps, step_count=0, config=SimpleNamespace(episode_length=length))
+    env = SimpleNamespace(batch_size=3, maps=maps, step_count=0, config=SimpleNamespace(episode_length=length),
+                          known_map=lambda setting: None)  # the features below stand for the known world's
 
     def run(seed):
         method = ActiveMarkovLocalization3D(AMLConfig(lookahead=2, greedy=2, max_states=4),
-                                            lambda env: StateFeatures(features, identity_rows(3, features.shape[1]), torch.arange(3),
+                                            lambda known: StateFeatures(features, identity_rows(3, features.shape[1]), torch.arange(3),
                                                                           log_likelihood))
         method.begin(env, np.arange(3), seed)
         taken = []

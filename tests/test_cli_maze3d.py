@@ -5,9 +5,10 @@ import pytest
 from click.testing import CliRunner
 
 from anl_ti.models.checkpoint import checkpoint_perception, maze3d_checkpoint_path
+from anl_ti.perception.registry import build_perception
 from cli import main
 
-KEYS = {"env", "landmarks", "textures", "method", "perception", "episodes", "acc", "acc_within1",
+KEYS = {"env", "landmarks", "textures", "method", "perception", "setting", "episodes", "acc", "acc_within1",
         "mean_entropy_final", "seconds", "steps_per_second"}
 
 
@@ -26,6 +27,7 @@ def test_markov_with_hog_reports_the_3d_figures(markov_hog):
     assert KEYS <= set(markov_hog)
     assert markov_hog["env"] == "maze3d" and markov_hog["episodes"] == 2 and markov_hog["landmarks"] == 5
     assert markov_hog["textures"] == "seen" and markov_hog["perception"] == "hog"
+    assert markov_hog["setting"] == "paper"  # hog reads the memory images alone
     assert 0 <= markov_hog["acc"] <= markov_hog["acc_within1"] <= 1
     assert markov_hog["mean_entropy_final"] > 0
 
@@ -42,7 +44,9 @@ def test_aml_with_rendered_views_on_unseen_textures_and_a_maze_file(tmp_path):
     result = run("eval", "maze3d", "--method", "aml-fast", "--perception", "render", "--unseen-textures",
                  "--landmarks", "0", "--mazes", str(designs), "-n", "2", "-l", "3")
     assert result.exit_code == 0, result.output
-    assert result.output.startswith("maze3d landmarks=0 textures=unseen method=aml-fast perception=render episodes=2 ")
+    # Rendered views, and AML's world model renders them too: the known world's setting, named.
+    assert result.output.startswith("maze3d landmarks=0 textures=unseen method=aml-fast perception=render "
+                                    "setting=known-world episodes=2 ")
 
 
 def test_the_used_by_form_names_what_works_without_a_checkpoint(monkeypatch, tmp_path):
@@ -91,3 +95,4 @@ def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
     assert (figures["env"], figures["method"], figures["landmarks"]) == ("maze3d", "anl", 5)
     trained_through = checkpoint_perception(maze3d_checkpoint_path(5))
     assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", trained_through, 2)
+    assert figures["setting"] == build_perception(trained_through).setting

@@ -8,10 +8,11 @@ from click.testing import CliRunner
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, disc_hits_wall, sweep
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, disc_hits_wall, sweep
 from anl_ti.errors import AnlError
 from anl_ti.world.maze_world import landmark_grid_cells
 from anl_ti.world.test_worlds import test_episodes, test_worlds
+from anl_ti.world.views import QUARTER_TURN
 from cli import main
 
 CONFIG = Maze3DConfig()

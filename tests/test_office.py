@@ -117,7 +117,7 @@ def _invoke(*args):
 
 def test_eval_office_runs_a_baseline_with_the_lights_on_and_off():
     lit = _invoke("eval", "office", "--method", "markov", "-n", "1")
-    assert lit.exit_code == 0 and lit.stdout.startswith("office lights=on method=markov perception=hog episodes=1 ")
+    assert lit.exit_code == 0 and lit.stdout.startswith("office lights=on method=markov perception=hog setting=paper episodes=1 ")
     dark = _invoke("eval", "office", "--method", "markov", "--lights", "off", "-n", "2", "--json")
     assert dark.exit_code == 0, dark.output
     dark = json.loads(dark.stdout)
@@ -172,13 +172,15 @@ def test_transfer_runs_a_maze3d_checkpoint_through_its_own_perception(tmp_path, 
     assert (figures["transfer"], figures["env"], figures["method"]) == ("maze3d-to-office", "office", "anl")
     assert (figures["perception"], figures["lights"], figures["episodes"]) == (perception, "off", 2)
     assert figures["checkpoint"] == str(path)
+    assert figures["setting"] == "paper"  # learned and hog read the memory images alone
 
 
 def test_transfer_prints_one_result_line(tmp_path):
     path = _tiny_checkpoint(tmp_path / "maze3d.pt", "maze3d", "hog")
     line = _invoke("transfer", "maze3d-to-office", "--checkpoint", str(path), "-n", "1")
     assert line.exit_code == 0 and len(line.stdout.strip().splitlines()) == 1
-    assert line.stdout.startswith(f"maze3d-to-office lights=on checkpoint={path} method=anl perception=hog episodes=1 ")
+    assert line.stdout.startswith(f"maze3d-to-office lights=on checkpoint={path} method=anl perception=hog "
+                                  "setting=paper episodes=1 ")
 
 
 def test_transfer_refuses_a_checkpoint_of_another_env(tmp_path):

@@ -10,6 +10,7 @@ from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.models.perception3d import FEATURE_SIZE, PerceptionCNN, similarity_likelihood
 from anl_ti.perception.hog import hog_descriptors
+from anl_ti.perception.known_map import KnownWorld, Setting
 from anl_ti.perception.learned import LearnedPerception
 from anl_ti.perception.memory import memory_cosine_likelihood, memory_layout, padded, unit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
@@ -19,6 +20,7 @@ from anl_ti.perception.render import (
 )
 from anl_ti.perception.state_features import state_features
 from anl_ti.world.maze_world import WorldConfig
+from anl_ti.world.views import render_poses, shared_ray_caster
 from kernels.hog import GREY_WEIGHTS
 from reference_hog import reference_hog
 
@@ -40,6 +42,11 @@ def frames(env):
     return env.render()
 
 
+def known(env, perception):
+    """The known map a perception of this setting receives of env's current worlds."""
+    return env.known_map(perception.setting)
+
+
 def walls(env) -> torch.Tensor:
     return torch.from_numpy(env.scenes.occupancy == 1)  # (B, H, W)
 
@@ -55,10 +62,11 @@ def check_likelihood(likelihood, env):
 @pytest.mark.parametrize("name", sorted(PERCEPTIONS))
 def test_every_model_gives_a_likelihood_over_every_state(name, env, frames):
     perception = build_perception(name)
-    perception.begin(env)
-    likelihood = perception.likelihood(frames, env)
+    perception.begin(known(env, perception))
+    likelihood = perception.likelihood(frames, known(env, perception))
     check_likelihood(likelihood, env)
-    torch.testing.assert_close(perception.likelihood(frames, env), likelihood)  # same input, same output
+    # Same input, same output.
+    torch.testing.assert_close(perception.likelihood(frames, known(env, perception)), likelihood)
 
 
 def test_cnn_features_and_bf16(frames):
@@ -83,15 +91,16 @@ def test_environments_sharing_a_world_get_what_separate_copies_of_it_get(name, e
     torch.manual_seed(0)
     model = build_perception(name)
     rendered = []
-    original = Maze3D.memory_images
+    original = KnownWorld.memory_images
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(Maze3D, "memory_images", lambda self, envs=None: rendered.append(list(envs)) or original(self, envs))
-        model.begin(shared)
-        from_shared = model.likelihood(shared.render(), shared).detach()
+        patch.setattr(KnownWorld, "memory_images", lambda self, envs=None: rendered.append(list(envs)) or original(self, envs))
+        shared_map = known(shared, model)
+        model.begin(shared_map)
+        from_shared = model.likelihood(shared.render(), shared_map).detach()
     if name not in RENDERED:
         assert rendered == [[0, 1]]
-    model.begin(separate)
-    torch.testing.assert_close(from_shared, model.likelihood(separate.render(), separate).detach())
+    model.begin(known(separate, model))
+    torch.testing.assert_close(from_shared, model.likelihood(separate.render(), known(separate, model)).detach())
 
 
 def test_memory_cosine_likelihood_matches_a_loop(env):
@@ -112,10 +121,10 @@ def test_memory_cosine_likelihood_matches_a_loop(env):
 
 def test_gradients_reach_the_cnn_through_frames_and_memory_images(env, frames):
     perception = LearnedPerception()
-    perception.begin(env)
+    perception.begin(known(env, perception))
     captured = []
     hook = perception.model.register_forward_hook(lambda module, args, output: captured.append(output))
-    likelihood = perception.likelihood(frames, env)
+    likelihood = perception.likelihood(frames, known(env, perception))
     hook.remove()
     loss = (likelihood * torch.rand_like(likelihood)).sum()
     frame_grad, memory_grad = torch.autograd.grad(loss, [captured[0], perception.memory.features], retain_graph=True)
@@ -129,13 +138,13 @@ def test_gradients_reach_the_cnn_through_frames_and_memory_images(env, frames):
 @pytest.mark.parametrize("points", [CELL_CENTRE, CELL_POINTS])
 def test_render_finds_a_state_from_its_own_view(env, points, name):
     perception = build_perception(name, points=points)
-    perception.begin(env)
+    perception.begin(known(env, perception))
     # A frame from the first point of a free cell of each world (no landmarks: other states may see the same view).
     states = [(*map(int, np.argwhere(env.scenes.occupancy[b] == 0)[5 + 7 * b]), b + 2) for b in range(BATCH)]
     offset = np.asarray(points[0])
-    poses = env._render_poses(np.array([[r, c] + offset for r, c, _ in states]), np.array([o for *_, o in states]))
+    poses = render_poses(np.array([[r, c] + offset for r, c, _ in states]), np.array([o for *_, o in states]))
     frames = torch.from_numpy(env.renderer.render(poses, env.scenes))
-    likelihood = perception.likelihood(frames, env)
+    likelihood = perception.likelihood(frames, known(env, perception))
     for b, (row, col, orientation) in enumerate(states):
         assert likelihood[b, orientation, row, col] == likelihood[b].max()
     if perception.view_pool is not None:  # views rendered with fewer rays than the frame: close, not equal
@@ -155,12 +164,12 @@ def test_render_renders_a_world_once_for_consecutive_episodes_in_it(env, monkeyp
     calls = []
     original = render.state_views
     monkeypatch.setattr(render, "state_views", lambda *args, **kwargs: calls.append(1) or original(*args, **kwargs))
-    perception.begin(env)
-    perception.begin(env)
+    perception.begin(known(env, perception))
+    perception.begin(known(env, perception))
     assert len(calls) == 1
     fresh = Maze3D(TINY, BATCH)
     fresh.reset(seed=4)
-    perception.begin(fresh)
+    perception.begin(known(fresh, perception))
     assert len(calls) == 2
 
 
@@ -172,18 +181,19 @@ def test_render_does_not_render_again_a_world_described_at_the_last_begin(env, f
     first = Maze3D(TINY, 1)
     first.reset(seed=0, worlds=env.worlds[:1])
     perception = build_perception("render", points=CELL_CENTRE)
-    perception.begin(first)
+    perception.begin(known(first, perception))
     rendered = []
     original = RayCaster.render
     monkeypatch.setattr(RayCaster, "render", lambda self, poses, *args, **kwargs: rendered.append(len(poses))
                         or original(self, poses, *args, **kwargs))
-    perception.begin(env)
+    perception.begin(known(env, perception))
     free_states = [int((env.scenes.occupancy[b] == 0).sum()) * 4 for b in range(BATCH)]
     assert sum(rendered) == sum(free_states[1:])
     monkeypatch.setattr(RayCaster, "render", original)
     fresh = build_perception("render", points=CELL_CENTRE)
-    fresh.begin(env)
-    torch.testing.assert_close(perception.likelihood(frames, env), fresh.likelihood(frames, env))
+    fresh.begin(known(env, fresh))
+    torch.testing.assert_close(perception.likelihood(frames, known(env, perception)),
+                               fresh.likelihood(frames, known(env, fresh)))
 
 
 @pytest.mark.parametrize("share", [0.1, 0.9])  # under DENSE_SHARE the views are gathered, over it not
@@ -194,12 +204,12 @@ def test_render_lcn_likelihood_on_a_support_is_the_likelihood_there(share, env, 
     assert not isinstance(build_perception("render"), SupportLikelihood)
     perception = build_perception("render-lcn", points=CELL_CENTRE)
     assert isinstance(perception, SupportLikelihood)
-    perception.begin(env)
+    perception.begin(known(env, perception))
     generator = torch.Generator().manual_seed(0)
     support = torch.rand(BATCH, NUM_ORIENTATIONS, 12, 12, generator=generator) < share
     support &= ~walls(env)[:, None]
-    full = perception.likelihood(frames, env)
-    on_support = perception.likelihood_on(frames, env, support)
+    full = perception.likelihood(frames, known(env, perception))
+    on_support = perception.likelihood_on(frames, known(env, perception), support)
     assert torch.all(on_support[~support] == 0)
     torch.testing.assert_close(on_support[support], full[support])
 
@@ -232,10 +242,10 @@ def test_pruned_filter_steps_give_the_dense_belief(env, frames):
 
 def test_hog_peaks_at_a_memory_image_of_the_same_view(env):
     perception = build_perception("hog")
-    perception.begin(env)
+    perception.begin(known(env, perception))
     memory = env.memory_images()
     first = [int(torch.nonzero(memory.env == b)[0]) for b in range(BATCH)]
-    likelihood = perception.likelihood(memory.images[first], env)
+    likelihood = perception.likelihood(memory.images[first], known(env, perception))
     for b, m in enumerate(first):
         row, col, orientation = memory.cells[m].tolist()
         assert likelihood[b, orientation, row, col] == pytest.approx(1.0, abs=1e-4)
@@ -256,9 +266,9 @@ def test_hog_of_a_vertical_edge_votes_for_horizontal_gradients():
                                  dtype=torch.uint8), torch.zeros(BATCH, 60, 108, 3)])
 def test_wrong_frames_are_one_line_errors(env, bad):
     perception = build_perception("hog")
-    perception.begin(env)
+    perception.begin(known(env, perception))
     with pytest.raises(AnlError, match="frames must be uint8") as error:
-        perception.likelihood(bad, env)
+        perception.likelihood(bad, known(env, perception))
     assert "\n" not in str(error.value)
 
 
@@ -268,21 +278,21 @@ def test_unknown_perception_and_likelihood_before_begin_are_one_line_errors(env,
     with pytest.raises(AnlError, match="perception 'hog'"):
         build_perception("hog", colour=True)
     with pytest.raises(AnlError, match="call begin"):
-        build_perception("render").likelihood(frames, env)
+        build_perception("render").likelihood(frames, env.known_map(Setting.KNOWN_WORLD))
 
 
 @pytest.mark.parametrize("name", sorted(PERCEPTIONS))
 def test_state_features_describe_the_view_at_each_state(name, env):
     torch.manual_seed(0)
     perception = build_perception(name)
-    features = state_features(perception, env)
+    features = state_features(perception, env.known_map(Setting.KNOWN_WORLD))
     height, width = env.maps.shape[1:]
     rng = np.random.default_rng(5)
     free = np.argwhere(env.maps[1].numpy() == 0)
     row, col = free[rng.integers(len(free))]
     orientation = 3
     state = torch.tensor([[(orientation * height + row) * width + col]])
-    poses = env._render_poses(np.array([[row + 0.5, col + 0.5]]), np.array([orientation]))
+    poses = render_poses(np.array([[row + 0.5, col + 0.5]]), np.array([orientation]))
     frame = torch.empty(1, 60, 108, 3, dtype=torch.uint8)
     env.renderer.render(poses, env.scenes, world_index=np.array([1]), out=frame)
     got = features.of_states(torch.tensor([1]), state)[0, 0]
@@ -325,15 +335,13 @@ def test_views_rendered_with_fewer_rays_describe_their_own_pose_best(env):
     """render-lcn renders its views at view_camera(camera, VIEW_POOL): the same field of view at fewer
     pixels. Each such view is closer to the full frame of its own pose than to that of any pose that
     looks different (the tiny worlds have no landmarks: two poses facing a bare wall look alike)."""
-    from anl_ti.envs.maze3d import shared_ray_caster
-
     camera = env.config.camera
     small = view_camera(camera, VIEW_POOL)
     assert small.width * THUMBNAIL_POOL == camera.width * VIEW_POOL and small.focal_length < camera.focal_length
     rng = np.random.default_rng(8)
     free = np.argwhere(env.scenes.occupancy[0] == 0)
     chosen = free[rng.choice(len(free), size=12, replace=False)] + rng.uniform(0.2, 0.8, size=(12, 2))
-    poses = env._render_poses(chosen, rng.integers(0, 4, size=12))
+    poses = render_poses(chosen, rng.integers(0, 4, size=12))
     world = np.zeros(12, dtype=np.int64)
     full = torch.from_numpy(env.renderer.render(poses, env.scenes, world_index=world))
     fewer = torch.from_numpy(shared_ray_caster(env.config.texture_seed, small).render(poses, env.scenes,
@@ -368,11 +376,9 @@ def test_contrast_thumbnails_match_a_numpy_loop(frames, pool):
 
 def test_contrast_thumbnails_of_a_grey_casters_frames_equal_those_of_the_rgb_frames(env):
     """render-lcn renders its views grey (one int32 a pixel): the same thumbnails as from RGB."""
-    from anl_ti.envs.maze3d import shared_ray_caster
-
     camera = view_camera(env.config.camera, VIEW_POOL)
     cells = np.argwhere(env.scenes.occupancy[0] == 0)[:24]
-    poses = env._render_poses(cells + 0.3, np.arange(len(cells)) % NUM_ORIENTATIONS)
+    poses = render_poses(cells + 0.3, np.arange(len(cells)) % NUM_ORIENTATIONS)
     index = np.zeros(len(cells), dtype=np.int32)
     rgb = torch.from_numpy(shared_ray_caster(env.config.texture_seed, camera).render(poses, env.scenes, index))
     grey = torch.from_numpy(shared_ray_caster(env.config.texture_seed, camera, grey=True).render(poses, env.scenes,

@@ -72,7 +72,10 @@ def test_perception_contract():
     worlds = open_grids(5, 9, 3)
     env = Maze2D(Maze2DConfig(size=9, episode_length=2), batch_size=5)
     observation = env.reset(worlds=worlds)
-    likelihood = DepthPerception().likelihood(observation, env)
+    perception = DepthPerception()
+    known = env.known_map(perception.setting)
+    perception.begin(known)
+    likelihood = perception.likelihood(observation, known)
     assert likelihood.shape == (5, 4, 9, 9) and likelihood.dtype == torch.float32
     assert bool((likelihood >= 0).all()) and bool((likelihood * (env.maps == WALL).unsqueeze(1) == 0).all())
     for b in range(5):
@@ -137,8 +140,10 @@ def test_fused_peaks_are_those_of_its_belief_and_an_older_belief_is_safe_to_pass
     # `first` is the buffer the next step writes: passing it again must read its old content.
     observation, _, _ = env.step(actions)
     again = updater.step(first, actions, observation, env)
-    composed = PerceptionFilter(DepthPerception(), Maze2DFilter())
-    assert torch.allclose(again, Maze2DFilter().step(kept, actions, composed.perception.likelihood(observation, env), env),
+    perception = DepthPerception()
+    known = env.known_map(perception.setting)
+    perception.begin(known)
+    assert torch.allclose(again, Maze2DFilter().step(kept, actions, perception.likelihood(observation, known), env),
                           rtol=1e-5, atol=1e-7)
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from anl_ti.envs.maze3d import random_start, shared_ray_caster
+from anl_ti.envs.maze3d import random_start
+from anl_ti.world.views import shared_ray_caster
 from anl_ti.render.reference import render_reference
 from anl_ti.world.maze_world import Lighting, WorldConfig, random_world, stack_worlds
 from anl_ti.world.textures import SPLITS, make_texture_bank

@@ -5,16 +5,27 @@ from dataclasses import replace
 from click.testing import CliRunner
 
 from anl_ti import table
+from anl_ti.results_table import seconds_text
 from anl_ti.paper import MAZE2D_SETTINGS, MAZE2D_TABLE
 from cli import main
 
 SETTINGS = ((7, 15), (15, 20))
 
 
-def test_every_paper_row_has_every_setting():
-    assert set(MAZE2D_TABLE) == {"markov", "aml-fast", "aml-slow", "anl"}
-    assert all(tuple(row) == MAZE2D_SETTINGS for row in MAZE2D_TABLE.values())
-    assert MAZE2D_TABLE["aml-slow"][(21, 60)] == (0.958, 13554)
+def test_each_cell_shows_its_run_beside_the_papers_figure_of_the_same_row_and_column():
+    """The cells' figures come from their own results; the bracket beside each from the one table of the
+    paper's figures (anl_ti/paper.py), the paper's Table 1, for that method and column."""
+    config = table.TableConfig(methods=("markov", "anl"), episodes=9, settings=MAZE2D_SETTINGS)
+    cells = [table.Cell(method, column, {"acc": 0.01 * index, "acc_argmax": 0.5, "seconds": 1.0 + index,
+                                         "episodes": 9}, paper=table.Maze2DLayout(config).paper(method, column))
+             for method in config.methods for index, column in enumerate(MAZE2D_SETTINGS)]
+    rows = {line.split(" | ")[0]: line.split(" | ") for line in table.format_markdown(cells, config).splitlines()
+            if line.startswith("| Markov") or line.startswith("| Active")}
+    for method, label in (("markov", "| Markov Localization (`markov`)"), ("anl", "| Active Neural Localization (`anl`)")):
+        for index, column in enumerate(MAZE2D_SETTINGS):
+            accuracy, seconds = MAZE2D_TABLE[method][column]
+            assert rows[label][1 + index].startswith(f"**{0.01 * index:.3f}")
+            assert rows[label][1 + index].endswith(f"(paper {accuracy:.3f}; {seconds_text(seconds)} s)")
 
 
 def test_table_runs_rows_skips_missing_checkpoints_and_writes_both_files(tmp_path, monkeypatch):

@@ -5,9 +5,9 @@ import os
 import pytest
 from click.testing import CliRunner
 
-from anl_ti import table3d
+from anl_ti import results_table, table3d
 from anl_ti.errors import AnlError
-from anl_ti.paper import MAZE3D_SETTINGS, MAZE3D_TABLE, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
+from anl_ti.paper import MAZE3D_SETTINGS, MAZE3D_TABLE
 from cli import main
 
 
@@ -17,13 +17,35 @@ def no_shipped_checkpoints(tmp_path, monkeypatch):
     monkeypatch.setattr(table3d, "maze3d_checkpoint_path", lambda landmarks: tmp_path / f"maze3d-k{landmarks}.pt")
 
 
-def test_paper_figures_cover_every_row_and_column():
-    assert set(MAZE3D_TABLE) == {"markov", "aml-fast", "aml-slow", "anl"}
-    assert all(tuple(row) == MAZE3D_SETTINGS for row in MAZE3D_TABLE.values())
-    assert MAZE3D_TABLE["markov"][("unseen", 0)] == (0.652, 2489)
-    assert MAZE3D_TABLE["anl"][("seen", 10)] == (0.889, 297)
-    assert all(tuple(row) == OFFICE_SETTINGS for row in OFFICE_TABLE.values())
-    assert OFFICE_TABLE["anl"]["no lights"] == (0.505, 2699) and OFFICE_FROM_MAZE3D == (0.921, 2756)
+def fake_result(row: str, column: tuple[str, int]) -> dict:
+    """A cell's result as run_eval gives it, with figures that tell the cells apart."""
+    method, perception = table3d.parse_row(row)
+    index = MAZE3D_SETTINGS.index(column)
+    setting = "known-world" if perception in table3d.RENDERED else "paper"
+    return {"env": "maze3d", "method": method, "perception": perception, "setting": setting, "episodes": 7,
+            "acc": 0.1 + 0.01 * index, "acc_within1": 0.5, "mean_entropy_final": 1.0, "seconds": 10.0 + index,
+            "steps_per_second": 1.0, "perception_weights": ""}
+
+
+def test_the_paper_figures_stand_beside_the_paper_settings_rows_only(monkeypatch):
+    """Each cell shows its own run's figures; the paper's figure of the same method and column (from the one
+    table in anl_ti/paper.py) only beside a row of the paper's setting; a known-world row is tagged a reference."""
+    monkeypatch.setattr(table3d.Maze3DLayout, "evaluate", lambda self, row, column: fake_result(row, column))
+    config = table3d.table_config(("markov:hog", "markov:render"), episodes=7)
+    cells = table3d.run_table(config)
+    markdown = results_table.format_markdown(table3d.Maze3DLayout(config), cells)
+    lines = {line.split(" | ")[0]: line.split(" | ") for line in markdown.splitlines() if line.startswith("| Markov")}
+    paper_row, known_row = lines["| Markov Localization, hog (`markov:hog`)"], lines[
+        "| Markov Localization, render (`markov:render`)"]
+    assert paper_row[1] == "paper" and known_row[1] == "known world"
+    for index, column in enumerate(MAZE3D_SETTINGS):
+        accuracy, seconds = MAZE3D_TABLE["markov"][column]
+        assert paper_row[2 + index].startswith(f"**{0.1 + 0.01 * index:.3f} (0.500 within 1); {10.0 + index:.3g} s**")
+        assert paper_row[2 + index].endswith(f"(paper {accuracy:.3f}; {results_table.seconds_text(seconds)} s)")
+        assert "paper" not in known_row[2 + index]
+    mean = sum(MAZE3D_TABLE["markov"][column][0] for column in MAZE3D_SETTINGS) / len(MAZE3D_SETTINGS)
+    assert f"(paper {mean:.3f};" in paper_row[-1] and "paper" not in known_row[-1]
+    assert table3d.SETTINGS_NOTE in markdown and table3d.KNOWN_WORLD_NOTE in markdown
 
 
 def test_rows_and_columns_are_chosen_and_checked():
@@ -67,11 +89,12 @@ def test_cli_table_maze3d_writes_the_cells_asked_beside_the_paper(tmp_path, monk
     assert result.stdout == markdown
     assert result.stderr.count("\n") == 4  # a line per cell, then where the files went
     header = next(line for line in markdown.splitlines() if line.startswith("| method"))
-    assert header == "| method | seen, K = 10 | mean |"
+    assert header == "| method | setting | seen, K = 10 | mean |"
     lines = {line.split(" | ")[0]: line for line in markdown.splitlines() if line.startswith("| ")}
     assert set(lines) == {"| method", "| ---", "| Markov Localization, hog (`markov:hog`)",
                           "| Markov Localization, learned CNN (`markov:learned`)", "| Active Neural Localization (`anl`)"}
     assert "within 1); " in lines["| Markov Localization, hog (`markov:hog`)"]
+    assert lines["| Markov Localization, hog (`markov:hog`)"].startswith("| Markov Localization, hog (`markov:hog`) | paper |")
     assert lines["| Markov Localization, hog (`markov:hog`)"].count("(paper 0.716; 2415 s)") == 2  # cell and mean
     assert "skipped (paper 0.889; 297 s)" in lines["| Active Neural Localization (`anl`)"]
     assert "`anl` skipped: no checkpoint" in markdown and "maze3d-k10.pt" in markdown
@@ -79,6 +102,7 @@ def test_cli_table_maze3d_writes_the_cells_asked_beside_the_paper(tmp_path, monk
     assert [(r["method"], r["perception"], r["landmarks"], r["textures"]) for r in rows] == [
         ("markov", "learned", "10", "seen"), ("anl", "", "10", "seen"), ("markov", "hog", "10", "seen")]  # --methods first
     assert rows[2]["episodes"] == "2" and 0 <= float(rows[2]["acc"]) <= float(rows[2]["acc_within1"]) <= 1
+    assert rows[2]["setting"] == rows[0]["setting"] == "paper" and rows[1]["setting"] == ""  # skipped: not run
     assert rows[2]["paper_acc"] == "0.716" and rows[0]["perception_weights"].endswith("maze3d-warmup-perception.pt")
     assert rows[1]["acc"] == "" and rows[1]["note"].startswith("no checkpoint")
 

@@ -7,6 +7,7 @@ from click.testing import CliRunner
 
 from anl_ti import table_office
 from anl_ti.errors import AnlError
+from anl_ti.paper import OFFICE_FROM_MAZE3D, OFFICE_TABLE
 from cli import main
 
 
@@ -23,9 +24,12 @@ def test_rows_are_chosen_and_checked():
 
 
 def test_the_paper_figure_of_each_row_and_lighting():
+    """Our lights on / off are the paper's "lights" / "no lights"; the transfer was reported lit only."""
     layout = table_office.OfficeLayout(table_office.office_table_config())
-    assert layout.paper("anl", ("off",)) == (0.505, 2699) and layout.paper("markov:hog", ("on",)) == (0.517, 2513)
-    assert layout.paper("transfer", ("on",)) == (0.921, 2756) and layout.paper("transfer", ("off",)) is None
+    for lights, paper_column in (("on", "lights"), ("off", "no lights")):
+        for row, method in (("anl", "anl"), ("markov:hog", "markov"), ("markov:render-lcn", "markov")):
+            assert layout.paper(row, (lights,)) == OFFICE_TABLE[method][paper_column]
+    assert layout.paper("transfer", ("on",)) == OFFICE_FROM_MAZE3D and layout.paper("transfer", ("off",)) is None
     assert layout.paper("explore:render", ("on",)) is None  # ours alone
 
 
@@ -39,7 +43,8 @@ def test_cli_table_office_writes_both_lightings_and_skips_a_missing_checkpoint(t
     assert sorted(os.listdir(work)) == ["office-table.csv", "office-table.md"]  # the default --out
     markdown = (work / "office-table.md").read_text()
     assert result.stdout == markdown and result.stderr.count("\n") == 5  # a line per cell, then the files
-    assert "| method | lights on | lights off | mean |" in markdown
+    assert "| method | setting | lights on | lights off | mean |" in markdown
+    assert "| Markov Localization, hog (`markov:hog`) | paper |" in markdown
     assert "(paper 0.249; 2541 s)" in markdown and "skipped (paper 0.934; 2750 s)" in markdown
     assert "`anl` skipped: no checkpoint" in markdown
     rows = list(csv.DictReader((work / "office-table.csv").open()))

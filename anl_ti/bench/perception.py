@@ -16,6 +16,7 @@ import torch
 
 from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, random_start
 from anl_ti.perception.registry import build_perception
+from anl_ti.world.views import render_poses
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,7 @@ def probe_perception(name: str, poses: int = 1000, landmarks: int = 5, seed: int
     samples = [random_start(env.worlds[0], env.config.agent_radius, rng) for _ in range(poses)]
     positions = np.array([position for position, _ in samples])
     orientations = np.array([orientation for _, orientation in samples])
-    frames = torch.from_numpy(env.renderer.render(env._render_poses(positions, orientations), env.scenes,
+    frames = torch.from_numpy(env.renderer.render(render_poses(positions, orientations), env.scenes,
                                                   world_index=np.zeros(poses, dtype=np.int32)))
     height, width = env.scenes.occupancy.shape[1:]
     cells = np.floor(positions).astype(np.int64)
@@ -45,12 +46,13 @@ def probe_perception(name: str, poses: int = 1000, landmarks: int = 5, seed: int
 
     perception = build_perception(name, **options)
     start = time.perf_counter()
-    perception.begin(env)
+    known = env.known_map(perception.setting)
+    perception.begin(known)
     begin_seconds = time.perf_counter() - start
     ranks, hits, log_posteriors, seconds = [], [], [], []
     for k in range(poses):
         start = time.perf_counter()
-        likelihood = perception.likelihood(frames[k : k + 1], env).flatten()  # (4 H W,)
+        likelihood = perception.likelihood(frames[k : k + 1], known).flatten()  # (4 H W,)
         seconds.append(time.perf_counter() - start)
         true_value = likelihood[true_state[k]]
         ranks.append(1 + int((likelihood > true_value).sum()))

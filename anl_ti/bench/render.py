@@ -11,13 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anl_ti.envs.maze3d import QUARTER_TURN, random_start, shared_ray_caster
+from anl_ti.envs.maze3d import random_start
 from anl_ti.errors import AnlError
 from anl_ti.render.reference import render_reference
 from anl_ti.runtime import init_taichi, ti
 from anl_ti.world.maze_world import WorldConfig, random_world, stack_worlds
 from anl_ti.world.office import office_world
 from anl_ti.world.textures import make_texture_bank
+from anl_ti.world.views import QUARTER_TURN, shared_ray_caster
 from kernels.raycast import CameraConfig
 
 DEFAULT_BATCHES = (1, 64, 1024)

@@ -50,13 +50,14 @@ class TimedLikelihood:
 
     def __init__(self, perception, timer: dict):
         self.perception = perception
+        self.setting = perception.setting
         self.timer = timer
 
-    def begin(self, env) -> None:
-        self.perception.begin(env)
+    def begin(self, known) -> None:
+        self.perception.begin(known)
 
-    def likelihood(self, observation, env) -> torch.Tensor:
-        return self._timed(self.perception.likelihood, observation, env)
+    def likelihood(self, observation, known) -> torch.Tensor:
+        return self._timed(self.perception.likelihood, observation, known)
 
     def _timed(self, likelihood, *arguments) -> torch.Tensor:
         start = time.perf_counter()
@@ -68,8 +69,8 @@ class TimedLikelihood:
 class TimedSupportLikelihood(TimedLikelihood):
     """The same, asked for the likelihood on the predicted belief's support (a SupportLikelihood)."""
 
-    def likelihood_on(self, observation, env, support) -> torch.Tensor:
-        return self._timed(self.perception.likelihood_on, observation, env, support)
+    def likelihood_on(self, observation, known, support) -> torch.Tensor:
+        return self._timed(self.perception.likelihood_on, observation, known, support)
 
 
 def timed_spec(spec, wrapper, timer: dict):

@@ -17,6 +17,7 @@ import torch
 from anl_ti.conventions import BLOCKED_AHEAD_DEPTH, NUM_ORIENTATIONS, ORIENTATION_STEP, Action
 from anl_ti.errors import AnlError
 from anl_ti.maze import GENERATORS, MazeSet, has_wall_border, random_design, random_start
+from anl_ti.perception.known_map import PaperMap, Setting
 from kernels import filter2d
 
 
@@ -161,6 +162,12 @@ class Maze2D:
     def true_states(self) -> torch.Tensor:
         """(B, 3) int64 row, col, orientation of every true pose."""
         return torch.from_numpy(self._pose_of_state[self._states])
+
+    def known_map(self, setting: Setting) -> PaperMap:
+        """The map designs, all a Maze2D perception knows (there are no scenes to render)."""
+        if setting != Setting.PAPER:
+            raise AnlError(f"maze2d has no {setting} map: its perception knows the map designs only")
+        return PaperMap(self.maps.clone(), ())
 
     def _observe(self) -> None:
         self._observed[:] = self._flat_depths[self._env_offsets + self._states]

@@ -28,8 +28,6 @@ rendered from `observed_scenes`: the same geometry and textures lit as the confi
 "random": a lighting drawn per episode, `random_lighting`, for training with dynamic
 lighting), so switching the lights off changes the test frames only.
 """
-import functools
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -39,13 +37,15 @@ from anl_ti.conventions import LIGHTS, NUM_ORIENTATIONS, ORIENTATION_STEP, Actio
 from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS, random_design
+from anl_ti.perception.known_map import KnownWorld, MemoryImages, PaperMap, Setting, world_keys
 from anl_ti.world.maze_world import (
     LANDMARK_COUNTS, World, WorldConfig, build_world, random_lighting, relit, stack_lighting, stack_worlds,
+    world_lighting,
 )
 from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
-from kernels.raycast import CameraConfig, RayCaster
+from anl_ti.world.views import render_poses, shared_ray_caster
+from kernels.raycast import CameraConfig
 
-QUARTER_TURN = math.pi / 2
 # Sweeping a move in sub-steps this small (in cells) cannot skip a wall cell or
 # a corner; bisection then finds the contact point to CONTACT_TOLERANCE.
 SUB_STEP = 0.05
@@ -118,21 +118,6 @@ class EpisodeSet:
 
     def episode_worlds(self) -> list:
         return [self.worlds[index] for index in self.world_index]
-
-
-@dataclass(frozen=True)
-class MemoryImages:
-    images: torch.Tensor  # (M, H, W, 3) uint8
-    poses: torch.Tensor  # (M, 3) float32 row, col, orientation
-    cells: torch.Tensor  # (M, 3) int64 belief cell: row, col, orientation
-    env: torch.Tensor  # (M,) int64 environment each image belongs to
-    stride: int
-
-
-@functools.lru_cache(maxsize=4)
-def shared_ray_caster(texture_seed: int, camera: CameraConfig, grey: bool = False) -> RayCaster:
-    """One renderer per texture bank, camera and output (RGB or grey) in a process, so its kernel compiles once."""
-    return RayCaster(make_texture_bank(texture_seed).images, camera, grey)
 
 
 def disc_hits_wall(occupancy: np.ndarray, env: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -337,35 +322,24 @@ class Maze3D:
     def render(self) -> torch.Tensor:
         """(B, H, W, 3) uint8 frames at the current poses."""
         frames = torch.empty(self.batch_size, self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
-        poses = self._render_poses(self.positions, self.orientations)
+        poses = render_poses(self.positions, self.orientations)
         return self.renderer.render(poses, self.observed_scenes, out=frames)
+
+    def known_map(self, setting: Setting) -> PaperMap:
+        """What a perception of `setting` may know of the current worlds (anl_ti/perception/known_map.py):
+        the known world (scenes lit as the map is known, to render views anywhere), or only the paper's
+        map design, memory images, camera and lights."""
+        if self.scenes is None:
+            raise AnlError("call reset() before asking for the known map")
+        known = KnownWorld(self._maps, world_keys(self.worlds), self.config.camera,
+                           tuple(world_lighting(world, "on") for world in self.worlds), scenes=self.scenes,
+                           texture_seed=self.config.texture_seed, memory_stride=self.config.memory_stride)
+        return known if setting == Setting.KNOWN_WORLD else known.paper_map()
 
     def memory_images(self, envs=None) -> MemoryImages:
         """Frames at every `memory_stride`-th free cell centre, 4 orientations, for the given
         environments (default all; about 900 frames, 17 MB, per environment) in one launch."""
-        stride = self.config.memory_stride
-        chosen = range(self.batch_size) if envs is None else [int(b) for b in envs]
-        if any(not 0 <= b < self.batch_size for b in chosen):
-            raise AnlError(f"environment indices must be in 0..{self.batch_size - 1}")
-        cells, owners = [], []
-        for b in chosen:
-            free = self.worlds[b].free_cells()  # (F, 2)
-            on_grid = free[(free[:, 0] % stride == 0) & (free[:, 1] % stride == 0)]
-            cells.append(np.repeat(on_grid, NUM_ORIENTATIONS, axis=0))
-            owners.append(np.full(len(on_grid) * NUM_ORIENTATIONS, b))
-        cells = np.concatenate(cells)
-        owners = np.concatenate(owners)
-        orientations = np.tile(np.arange(NUM_ORIENTATIONS), len(cells) // NUM_ORIENTATIONS)
-        positions = cells + 0.5
-        images = torch.empty(len(cells), self.config.camera.height, self.config.camera.width, 3, dtype=torch.uint8)
-        self.renderer.render(self._render_poses(positions, orientations), self.scenes, world_index=owners, out=images)
-        return MemoryImages(
-            images=images,
-            poses=torch.from_numpy(np.column_stack([positions, orientations]).astype(np.float32)),
-            cells=torch.from_numpy(np.column_stack([cells, orientations]).astype(np.int64)),
-            env=torch.from_numpy(owners.astype(np.int64)),
-            stride=stride,
-        )
+        return self.known_map(Setting.KNOWN_WORLD).memory_images(envs)
 
     def belief_cells(self) -> np.ndarray:
         """(B, 3) int64 belief cell of every environment: row, col, orientation."""
@@ -381,11 +355,6 @@ class Maze3D:
         if self._maps is None:
             raise AnlError("call reset() before reading the maps")
         return self._maps
-
-    @staticmethod
-    def _render_poses(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
-        """(K, 3) row, col, angle for the renderer."""
-        return np.column_stack([positions, orientations * QUARTER_TURN])
 
     def _info(self) -> dict:
         pose = np.column_stack([self.positions, self.orientations]).astype(np.float32)

@@ -167,4 +167,5 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         figures=(("mean_entropy_final", belief_entropy),),
         teachers=("explore",),
         policy_reads_observation=False,
+        first_person=True,
     )

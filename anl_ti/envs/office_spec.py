@@ -130,4 +130,5 @@ def spec(options: OfficeOptions) -> EnvSpec:
         policy_envs=("maze3d",),
         teachers=("explore",),
         policy_reads_observation=False,
+        first_person=True,
     )

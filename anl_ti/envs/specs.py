@@ -55,6 +55,9 @@ class EnvSpec:
     # Whether the policy reads the observation (Maze2D: the depth); the 3D policy sees the frame only
     # through the belief, so imitation keeps no frames.
     policy_reads_observation: bool = True
+    # Seen in first person through a perceptual model of a declared information setting
+    # (anl_ti/perception/known_map.py), which every result of the kind names.
+    first_person: bool = False
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
         """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""

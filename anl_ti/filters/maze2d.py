@@ -10,6 +10,7 @@ states of the observed depth; it gives the same beliefs.
 import torch
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
+from anl_ti.perception.known_map import Setting
 from anl_ti.pipeline import BeliefPeaks, Environment, belief_peaks
 from kernels import filter2d
 
@@ -54,6 +55,8 @@ class FusedDepthFilter:
     step after next; clone it to keep it longer, and never write into it (the
     kernel clears only the states a buffer's last use may have set).
     """
+
+    setting = Setting.PAPER  # the depth maps of the map designs
 
     def __init__(self):
         self._shape = None  # (B, H, W) the buffers are for

@@ -11,6 +11,7 @@ import torch
 from anl_ti.conventions import NUM_ACTIONS
 from anl_ti.errors import AnlError
 from anl_ti.methods.aml_planner import PlannerConfig, depth_world, plan
+from anl_ti.perception.known_map import Setting
 from anl_ti.rng import episode_integers, episode_uniforms
 
 
@@ -62,6 +63,8 @@ class ActiveMarkovLocalization:
     broken as `config.ties` says; see `anl_ti.methods.aml_planner.plan`. A belief
     with a single candidate is already localized: it takes random actions.
     """
+
+    setting = Setting.PAPER  # plans on the depth tables of the map designs
 
     def __init__(self, config: AMLConfig, name: str = "aml"):
         self.config = config

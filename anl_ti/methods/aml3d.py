@@ -29,7 +29,8 @@ import torch
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.methods.aml import AMLConfig
 from anl_ti.methods.aml_planner import least, pick_at_random, sequence_actions
-from anl_ti.perception.state_features import StateFeatures
+from anl_ti.perception.known_map import Setting
+from anl_ti.perception.state_features import SETTING as STATE_FEATURES_SETTING, StateFeatures
 from anl_ti.rng import episode_uniforms
 
 # Largest (environments x sequences x hypotheses x feature size) gathered at once.
@@ -118,9 +119,13 @@ def plan(
 class ActiveMarkovLocalization3D:
     """The Bayes filter with the actions of least expected entropy under a perceptual model's features.
 
-    `state_features(env)` gives the `StateFeatures` of the environments' current worlds (the
-    perceptual model's prediction at every state); it is asked once per batch of episodes.
+    `state_features(known)` gives the `StateFeatures` of a known world's current worlds (the
+    perceptual model's prediction at every state); it is asked once per batch of episodes. That
+    world model renders the world's views, so the method is of the known-world setting whatever
+    perception its filter sees through.
     """
+
+    setting = STATE_FEATURES_SETTING
 
     def __init__(self, config: AMLConfig, state_features: Callable[[object], StateFeatures], name: str = "aml"):
         self.config = config
@@ -131,7 +136,7 @@ class ActiveMarkovLocalization3D:
         length = env.config.episode_length
         self._uniforms = torch.from_numpy(episode_uniforms(seed, episode_ids, length, _TIE_STREAM))  # (B, L)
         self._successors = grid_successors(torch.as_tensor(env.maps))  # (B, S, A)
-        self._features = self.state_features(env)
+        self._features = self.state_features(env.known_map(Setting.KNOWN_WORLD))
         self._plans = torch.zeros(env.batch_size, self.config.lookahead, dtype=torch.int64)  # (B, n_l)
         self._next = torch.zeros(env.batch_size, dtype=torch.int64)  # (B,) position in the plan
         self._left = torch.zeros(env.batch_size, dtype=torch.int64)  # (B,) plan actions still to take

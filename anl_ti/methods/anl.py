@@ -2,6 +2,7 @@
 import numpy as np
 import torch
 
+from anl_ti.perception.known_map import Setting
 from anl_ti.pipeline import Policy, policy_inputs, push_history, run_policy, start_history
 
 
@@ -9,6 +10,7 @@ class PolicyAgent:
     """Acts with a policy (`anl_ti.pipeline.Policy`): its most probable action."""
 
     name = "anl"
+    setting = Setting.PAPER  # sees the map only through its belief and the map design
 
     def __init__(self, policy: Policy):
         self.policy = policy

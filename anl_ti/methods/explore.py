@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 
 from anl_ti.conventions import FREE, ORIENTATION_STEP, Action
+from anl_ti.perception.known_map import Setting
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class ExploreThenTurn:
     """`explore_actions` as a Method of the evaluator."""
 
     name = "explore"
+    setting = Setting.PAPER  # reads only what the policy sees
 
     def __init__(self, config: ExploreConfig = ExploreConfig()):
         self.config = config

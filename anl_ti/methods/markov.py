@@ -3,6 +3,7 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import NUM_ACTIONS
+from anl_ti.perception.known_map import Setting
 from anl_ti.rng import episode_integers
 
 
@@ -10,6 +11,7 @@ class MarkovLocalization:
     """The Bayes filter with uniformly random actions."""
 
     name = "markov"
+    setting = Setting.PAPER  # knows nothing of the map beyond its filter
 
     def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
         actions = episode_integers(seed, episode_ids, env.config.episode_length, NUM_ACTIONS)

@@ -26,6 +26,7 @@ from anl_ti.errors import AnlError
 from anl_ti.envs.maze2d import successor_array
 from anl_ti.maze import reachable_cells
 from anl_ti.methods.optimal import PlannerCache, exact_supports
+from anl_ti.perception.known_map import Setting
 from kernels.planner import CAN, BatchPlanner, PlannerCapacity
 
 NOT_CERTAIN = -1  # the steps of a plan whose value is below 1
@@ -252,6 +253,7 @@ class OptimalLocalization:
     """
 
     name = "optimal"
+    setting = Setting.PAPER  # plans on the map designs
 
     def __init__(self, config: OptimalConfig):
         self._planner = BatchOptimalPlanner(config.cache_capacity)

@@ -14,6 +14,7 @@ exp(k (cos - 1)) at the memory points, with a fixed k, interpolated to every sta
 import torch
 
 from anl_ti.perception.base import Perception, check_frames
+from anl_ti.perception.known_map import PaperMap, Setting
 from anl_ti.perception.memory import MemoryGrid, unit
 from kernels import hog as kernels
 
@@ -55,18 +56,19 @@ def centred_descriptors(frames: torch.Tensor) -> torch.Tensor:
 
 class HogPerception(Perception):
     name = "hog"
+    setting = Setting.PAPER  # the memory images alone
 
     def __init__(self, sharpness: float = HOG_SHARPNESS):
         self.sharpness = sharpness
         self.memory: MemoryGrid | None = None
 
-    def begin(self, env) -> None:
+    def begin(self, known: PaperMap) -> None:
         with torch.no_grad():
-            self.memory = MemoryGrid(env, centred_descriptors)
+            self.memory = MemoryGrid(known, centred_descriptors)
 
-    def likelihood(self, frames, env) -> torch.Tensor:
+    def likelihood(self, frames, known: PaperMap) -> torch.Tensor:
         self._require_begun(self.memory is not None)
-        frames = check_frames(frames, env)
+        frames = check_frames(frames, known)
         with torch.no_grad():
             return self.memory.likelihood(centred_descriptors(frames), self.sharpness)
 

@@ -1,7 +1,7 @@
 """The memory-image path shared by the feature-based models: features of the memory images on the
 stride-s memory grid, cosine similarity with a frame's feature, interpolation to every state.
 
-Memory image m (from `Maze3D.memory_images()`) of environment b at cell (i s, j s) and
+Memory image m (from `PaperMap.memory_images()`) of environment b at cell (i s, j s) and
 orientation o sits in slot o * Hm * Wm + i * Wm + j of b's memory grid (B, 4, Hm * Wm);
 missing points (walls) keep likelihood 0. Features are stored padded per environment,
 (B, P, F) with P the largest count of memory images in one environment, so that one
@@ -15,6 +15,7 @@ from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import env_occupancy, unique_worlds
 from anl_ti.perception.interpolation import InterpolationWeights, build_interpolation, interpolate_memory
+from anl_ti.perception.known_map import PaperMap
 
 
 @dataclass(frozen=True)
@@ -76,11 +77,11 @@ class MemoryGrid:
     """Per-world state of a feature-based model: layout, unit memory features, interpolation weights,
     computed once for each distinct world of the batch (`unique_worlds`)."""
 
-    def __init__(self, env, memory_features_of):
+    def __init__(self, known: PaperMap, memory_features_of):
         """`memory_features_of(images (M, H, W, 3) uint8) -> (M, F)`; called once on all memory images."""
-        representatives, self.world = unique_worlds(env)  # U environments, (B,) world of each
-        occupancy = env_occupancy(env)[representatives]  # (U, H, W)
-        memory = env.memory_images(envs=representatives)
+        representatives, self.world = unique_worlds(known)  # U environments, (B,) world of each
+        occupancy = env_occupancy(known)[representatives]  # (U, H, W)
+        memory = known.memory_images(envs=representatives)
         memory = replace(memory, env=self.world[memory.env])  # rows by world, not by environment
         self.interpolation: InterpolationWeights = build_interpolation(occupancy, memory.stride)
         self.layout = memory_layout(memory, len(representatives), self.interpolation.memory_shape)

@@ -1,9 +1,13 @@
 """`render`: a model-based reference: the views rendered at every free state, compared pixel by pixel.
 
-begin(env) renders, with the env's own ray caster, the frames of every free cell in all 4
+Both render perceptions are of the known-world setting (anl_ti/perception/known_map.py): they render
+the test world's own textured views, which the paper's agent does not have. A reference of what the
+whole world gives, not the paper's problem.
+
+begin(known) renders, with the env's own ray caster, the frames of every free cell in all 4
 orientations at the 4 points (0.25 | 0.75, 0.25 | 0.75) of the cell (about 54,000 frames on
 a 70 x 70 Maze3D world), and keeps each as a small grey thumbnail: 4 x 4-pixel means of the
-luma (60 x 108 -> 15 x 27), mean-centred and scaled to unit length. likelihood(frames, env)
+luma (60 x 108 -> 15 x 27), mean-centred and scaled to unit length. likelihood(frames, known)
 makes the same thumbnail of each frame, takes its cosine (the pixels' correlation) with
 every view, one batched matrix product, maps it to exp(k (cos - 1)) with a fixed k, and
 averages the 4 points of each state: the likelihood of a pose uniform in the cell, at
@@ -38,7 +42,7 @@ policy, seen textures, 220 -> 119 s, accuracy 0.962 -> 0.964 (within one cell 0.
 Rendering at the thumbnail's own 15 x 27 (a sixteenth of the rays) lost accuracy (0.985 -> 0.965
 on 200 episodes); 30 x 54 did not (0.985 both).
 
-`render-lcn` is a SupportLikelihood (anl_ti/pipeline.py): `likelihood_on(frames, env, support)` gives
+`render-lcn` is a SupportLikelihood (anl_ti/pipeline.py): `likelihood_on(frames, known, support)` gives
 the likelihood on the states of the predicted belief's support only, which the filter asks for at
 every step after the first. For each world and chunk of its environments the product is then taken
 with the views of their supports' union alone, gathered, once that union is under DENSE_SHARE of the
@@ -62,11 +66,11 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS
-from anl_ti.envs.maze3d import shared_ray_caster
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
+from anl_ti.perception.known_map import KnownWorld, Setting
+from anl_ti.perception.memory import unit
 from kernels import hog as thumbnail_kernels
 from kernels.raycast import CameraConfig
-from anl_ti.perception.memory import unit
 
 THUMBNAIL_POOL = 4  # pixels per thumbnail pixel along each axis
 VIEW_POOL = 2  # render-lcn's views: rendered at 2 x 2 pixels per thumbnail pixel (module docstring)
@@ -141,23 +145,20 @@ class StateViews:
     world: torch.Tensor  # (B,) int64 world of each environment
 
 
-def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None, known=None) -> StateViews:
+def state_views(known: KnownWorld, describe, points=CELL_CENTRE, view_pool: int | None = None,
+                described=None) -> StateViews:
     """Render every free cell in all 4 orientations from each of `points` (V (row, col) offsets in
     the cell), once per distinct world, and describe each frame: `describe(frames (N, h, w, 3)
-    uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(env's camera,
-    view_pool)` instead of the env's own camera, and grey ((N, h, w) int32, kernels/raycast.py: the
-    grey values the RGB frames give, one read a pixel instead of three). `known` maps id(world) to
-    the (V, 4 F, D) descriptions of a world described before with the same arguments: those are not
-    rendered again."""
-    known = known or {}
-    representatives, world = unique_worlds(env)
-    occupancy = env_occupancy(env)[representatives]  # (U, H, W)
+    uint8) -> (N, D)`. With `view_pool`, the frames are rendered at `view_camera(the frames' camera,
+    view_pool)` instead of the frames' own camera, and grey ((N, h, w) int32, kernels/raycast.py: the
+    grey values the RGB frames give, one read a pixel instead of three). `described` maps id(world
+    key) to the (V, 4 F, D) descriptions of a world described before with the same arguments: those
+    are not rendered again."""
+    described = described or {}
+    representatives, world = unique_worlds(known)
+    occupancy = env_occupancy(known)[representatives]  # (U, H, W)
     _, height, width = occupancy.shape
-    camera = env.config.camera
-    renderer = env.renderer
-    if view_pool is not None:
-        camera = view_camera(camera, view_pool)
-        renderer = shared_ray_caster(env.config.texture_seed, camera, grey=True)
+    camera = known.camera if view_pool is None else view_camera(known.camera, view_pool)
     states = NUM_ORIENTATIONS * height * width
     free = [np.argwhere(grid == FREE) for grid in occupancy]  # (F_u, 2) each
     per_world = max(len(cells) for cells in free) * NUM_ORIENTATIONS
@@ -170,25 +171,27 @@ def state_views(env, describe, points=CELL_CENTRE, view_pool: int | None = None,
         state[u, : len(cells)] = torch.from_numpy((orientations * height + cells[:, 0]) * width + cells[:, 1])
         row[u].scatter_(0, state[u], torch.arange(per_world))
         for v, point in enumerate(points):
-            if id(env.worlds[b]) in known:
-                described = [known[id(env.worlds[b])][v]]
+            if id(known.worlds[b]) in described:
+                parts = [described[id(known.worlds[b])][v]]
             else:
-                described = []
+                parts = []
                 for start in range(0, len(cells), RENDER_CHUNK):
                     stop = min(start + RENDER_CHUNK, len(cells))
-                    poses = env._render_poses(cells[start:stop] + np.asarray(point), orientations[start:stop])
-                    frames = torch.from_numpy(renderer.render(poses, env.scenes, world_index=np.full(stop - start, b)))
-                    described += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
+                    frames = torch.from_numpy(known.render_views(
+                        cells[start:stop] + np.asarray(point), orientations[start:stop], np.full(stop - start, b),
+                        camera=camera, grey=view_pool is not None))
+                    parts += [describe(chunk) for chunk in frames.split(POOL_CHUNK)]
             if views is None:
-                views = torch.empty(len(free), len(points), per_world + 1, described[0].shape[1])
+                views = torch.empty(len(free), len(points), per_world + 1, parts[0].shape[1])
             # One copy per point, after its launches: torch's threads between Taichi launches slow them.
-            torch.cat(described, out=views[u, v, : len(cells)])
+            torch.cat(parts, out=views[u, v, : len(cells)])
         views[u, :, len(cells):] = 0  # padding rows and the zero row (no state)
     return StateViews(views, state, row[:, :states].contiguous(), world)
 
 
 class RenderPerception(Perception):
     name = "render"
+    setting = Setting.KNOWN_WORLD  # renders the world's own textured views
     describe = staticmethod(thumbnails)  # (N, H, W, 3) uint8 -> (N, D) unit rows: a view's and a frame's
     cell_points = CELL_POINTS  # where in its cell each state is seen from, unless `points` is given
     view_pool: int | None = None  # the views' pixels per thumbnail pixel (state_views); None: the env's frames
@@ -199,39 +202,39 @@ class RenderPerception(Perception):
         self.views: StateViews | None = None
         self._worlds = []  # the distinct worlds the views were rendered for, in their order
 
-    def begin(self, env) -> None:
+    def begin(self, known: KnownWorld) -> None:
         # A training worker runs several episodes in one world, the evaluator a first episode alone and
         # then the batch that begins with it: the views of a world already described are not rendered again.
-        representatives, world = unique_worlds(env)
-        distinct = [env.worlds[b] for b in representatives]
+        representatives, world = unique_worlds(known)
+        distinct = [known.worlds[b] for b in representatives]
         if self.views is not None and _same_worlds(self._worlds, distinct):
             self.views = replace(self.views, world=world)
             return
         pool = THUMBNAIL_POOL if self.view_pool is None else self.view_pool
         with torch.no_grad():
-            self.views = state_views(env, partial(self.describe, pool=pool), self.points, self.view_pool,
-                                     known=self._described())
+            self.views = state_views(known, partial(self.describe, pool=pool), self.points, self.view_pool,
+                                     described=self._described())
         self._worlds = distinct
 
     def _described(self) -> dict:
-        """id(world) -> the (V, 4 F, D) views of each world of the last begin."""
+        """id(world key) -> the (V, 4 F, D) views of each world of the last begin."""
         if self.views is None:
             return {}
         rows = (self.views.state < self.views.row.shape[1]).sum(dim=1)  # (U,) the states of each world
         return {id(item): self.views.views[u, :, : int(rows[u])] for u, item in enumerate(self._worlds)}
 
-    def likelihood(self, frames, env) -> torch.Tensor:
-        return self._likelihood(frames, env, None)
+    def likelihood(self, frames, known: KnownWorld) -> torch.Tensor:
+        return self._likelihood(frames, known, None)
 
-    def _likelihood(self, frames, env, support: torch.Tensor | None) -> torch.Tensor:
-        self._require_begun(self.views is not None and self.views.world.shape == (env.batch_size,))
-        frames = check_frames(frames, env)
+    def _likelihood(self, frames, known: KnownWorld, support: torch.Tensor | None) -> torch.Tensor:
+        self._require_begun(self.views is not None and self.views.world.shape == (known.batch_size,))
+        frames = check_frames(frames, known)
         views = self.views
         states = views.row.shape[1]
         with torch.no_grad():
             seen = self.describe(frames)  # (B, D)
             points = views.views.shape[1]  # (U, V, R + 1, D)
-            flat = torch.zeros(env.batch_size, states + 1)  # (B, S + 1): the last column takes the padding rows
+            flat = torch.zeros(known.batch_size, states + 1)  # (B, S + 1): the last column takes the padding rows
             for world in range(views.views.shape[0]):
                 in_world = (views.world == world).nonzero().squeeze(1)
                 world_states = views.state[world]  # (R,) S on padding
@@ -247,7 +250,7 @@ class RenderPerception(Perception):
                     # A pose uniform over the cell's points; in place: b x V x R values a step.
                     likelihood = similarity_exp_(cosine, self.sharpness).view(len(envs), points, -1).mean(1)
                     flat[envs[:, None], rows_states] = likelihood[:, : len(rows_states)]
-            likelihood = flat[:, :states].view(env.batch_size, NUM_ORIENTATIONS, *env_occupancy(env).shape[1:])
+            likelihood = flat[:, :states].view(known.batch_size, NUM_ORIENTATIONS, *known.maps.shape[1:])
             return likelihood if support is None else likelihood.mul_(support)
 
     def _support_rows(self, support: torch.Tensor, world: int) -> torch.Tensor | None:
@@ -269,13 +272,13 @@ class ContrastRenderPerception(RenderPerception):
     cell_points = FINE_CELL_POINTS
     view_pool = VIEW_POOL
 
-    def likelihood_on(self, frames, env, support: torch.Tensor) -> torch.Tensor:
+    def likelihood_on(self, frames, known: KnownWorld, support: torch.Tensor) -> torch.Tensor:
         """The likelihood at the states of the (B, 4, H, W) bool `support`, 0 elsewhere: for each world and
         chunk of its environments, the products with the views of their supports' union only, where that
         union is under DENSE_SHARE of the world's states (gathering them costs about half of what it saves).
         `render` has no likelihood_on: through its thumbnails a confidently wrong belief is common (the
         office with its lights off), and the states it would leave out held the truth (module docstring)."""
-        return self._likelihood(frames, env, support)
+        return self._likelihood(frames, known, support)
 
 
 def similarity_exp_(cosine: torch.Tensor, sharpness: float) -> torch.Tensor:

@@ -3,7 +3,9 @@
 The prediction is the model's own description of the view rendered at the centre
 of every free cell in all 4 orientations (`anl_ti.perception.render.state_views`):
 a perfect world model, as the paper gives its AML baselines, seen through the
-perceptual model. `log_likelihood` is the model's map from the cosine similarity
+perceptual model. It renders the world's textured views, so it is of the known-world
+setting (anl_ti/perception/known_map.py) whatever the perception: a planner that uses it
+gives known-world results. `log_likelihood` is the model's map from the cosine similarity
 of two descriptions to a (log) likelihood, so a planner scores hypotheses as the
 filter would.
 """
@@ -12,7 +14,10 @@ from typing import Callable
 
 import torch
 
+from anl_ti.perception.known_map import KnownWorld, Setting
 from anl_ti.perception.render import state_views
+
+SETTING = Setting.KNOWN_WORLD  # what a planner on these features knows
 
 
 @dataclass(frozen=True)
@@ -30,9 +35,9 @@ class StateFeatures:
         return self.features[world, self.row[world, states]]
 
 
-def state_features(perception, env) -> StateFeatures:
-    """The StateFeatures of `env`'s current worlds under `perception` (anything with `describe(frames)
-    -> (N, D)` unit rows and `log_likelihood(cosine)`)."""
+def state_features(perception, known: KnownWorld) -> StateFeatures:
+    """The StateFeatures of the known world's current worlds under `perception` (anything with
+    `describe(frames) -> (N, D)` unit rows and `log_likelihood(cosine)`)."""
     with torch.no_grad():
-        views = state_views(env, perception.describe)
+        views = state_views(known, perception.describe)
     return StateFeatures(views.views[:, 0], views.row, views.world, perception.log_likelihood)  # the centre views

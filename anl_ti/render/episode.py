@@ -48,9 +48,11 @@ class StepDescriber:
         self.perception = spec.make_perception()
         self.filter = spec.make_filter()
         self.index = index
+        self.known = None  # the known map of the perception's setting, since the last begin
 
     def begin(self, env: Environment) -> None:
-        self.perception.begin(env)
+        self.known = env.known_map(self.perception.setting)
+        self.perception.begin(self.known)
 
     def describe(self, env: Environment, previous_belief: torch.Tensor | None, actions: torch.Tensor | None,
                  observation, belief: torch.Tensor) -> StepRecord:
@@ -59,7 +61,7 @@ class StepDescriber:
             before = self.filter.reset(env, blank)  # the prior
         else:
             before = self.filter.step(previous_belief, actions, blank, env)
-        likelihood = self.perception.likelihood(observation, env)
+        likelihood = self.perception.likelihood(observation, self.known)
         b = self.index
         return StepRecord(
             step=env.step_count,
@@ -140,9 +142,9 @@ def record_episode(request: EpisodeRequest) -> RecordedEpisode:
     env = spec.make_env(worlds.size, request.episode_length, 1)
     recorder = EpisodeRecorder(spec)
     episode = slice(request.episode, request.episode + 1)
-    metrics, _ = run_batch(spec, method, env, worlds[episode], np.array([request.episode]), request.seed, None,
-                           on_step=recorder)
-    return RecordedEpisode(request, recorder.records, {name: bool(flags[0]) for name, flags in metrics.items()})
+    batch = run_batch(spec, method, env, worlds[episode], np.array([request.episode]), request.seed, None,
+                      on_step=recorder)
+    return RecordedEpisode(request, recorder.records, {name: bool(flags[0]) for name, flags in batch.metrics.items()})
 
 
 def _even(frame: np.ndarray) -> np.ndarray:

@@ -7,7 +7,6 @@ import cv2
 import numpy as np
 
 from anl_ti.conventions import FREE, LIGHTS, ORIENTATION_STEP, Orientation
-from anl_ti.envs.maze3d import QUARTER_TURN, shared_ray_caster
 from anl_ti.errors import AnlError
 from anl_ti.render.sheet import (
     BACKGROUND_BGR, FRAME_SCALE, MAP_SCALE, POSE_BGR, WALL_BGR, check_png_path, label_above, side_by_side, write_png,
@@ -16,6 +15,7 @@ from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import stack_worlds
 from anl_ti.world.office import DECORATIONS, FURNITURE, PLAN_TOP, office_world
 from anl_ti.world.textures import make_texture_bank
+from anl_ti.world.views import render_poses, shared_ray_caster
 from kernels.raycast import CameraConfig
 
 # Poses in plan coordinates (row, col, orientation): one or two per kind of room.
@@ -70,8 +70,8 @@ def office_frames(lights: str, poses: np.ndarray) -> np.ndarray:
     """(P, H, W, 3) uint8 RGB frames of the office at grid poses (P, 3) row, col, orientation."""
     init_taichi()
     camera = CameraConfig()
-    render_poses = np.column_stack([poses[:, :2], poses[:, 2] * QUARTER_TURN])
-    return shared_ray_caster(0, camera).render(render_poses, stack_worlds([office_world()], lights),
+    return shared_ray_caster(0, camera).render(render_poses(poses[:, :2], poses[:, 2]),
+                                               stack_worlds([office_world()], lights),
                                                world_index=np.zeros(len(poses), dtype=np.int32))
 
 

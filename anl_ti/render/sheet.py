@@ -7,11 +7,12 @@ import cv2
 import numpy as np
 
 from anl_ti.conventions import FREE, NUM_ORIENTATIONS, ORIENTATION_STEP
-from anl_ti.envs.maze3d import QUARTER_TURN, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
 from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import landmark_grid_cells
+from anl_ti.world.views import render_poses
 
 MAP_SCALE = 6  # sheet pixels per grid cell
 FRAME_SCALE = 2  # sheet pixels per frame pixel
@@ -130,8 +131,8 @@ def render_sheet(config: SheetConfig) -> np.ndarray:
         poses.append((*position, _longest_view(env.worlds[0], *position)))
     poses += _landmark_poses(env, FRAME_COLUMNS)
     poses = np.array(poses, dtype=np.float64)  # (P, 3) row, col, orientation
-    render_poses = np.column_stack([poses[:, :2], poses[:, 2] * QUARTER_TURN])
-    frames = env.renderer.render(render_poses, env.scenes, world_index=np.zeros(len(poses), dtype=np.int32))
+    frames = env.renderer.render(render_poses(poses[:, :2], poses[:, 2]), env.scenes,
+                                 world_index=np.zeros(len(poses), dtype=np.int32))
     camera = env.config.camera
     tiles = []
     for number, (frame, pose) in enumerate(zip(frames, poses), start=1):

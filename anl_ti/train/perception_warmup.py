@@ -65,8 +65,9 @@ def likelihood_figures(likelihood: torch.Tensor, true_states: torch.Tensor) -> d
 
 def _likelihood_at(perception: LearnedPerception, env: Maze3D, episodes: EpisodeSet) -> tuple[torch.Tensor, torch.Tensor]:
     frames = env.reset(worlds=episodes)
-    perception.begin(env)
-    return perception.likelihood(frames, env), env.true_states()
+    known = env.known_map(perception.setting)
+    perception.begin(known)
+    return perception.likelihood(frames, known), env.true_states()
 
 
 def score(model: PerceptionCNN, episodes: EpisodeSet, landmarks: int) -> dict[str, float]:
