@@ -1,11 +1,12 @@
-# `make run` evaluates the shipped 7x7 checkpoint on the shipped test set; `make test` runs the tests.
-# Both create .venv on first use, installing pinned versions from constraints.txt.
+# `make run` evaluates the shipped 7x7 checkpoint on the shipped test set; `make test` runs every test,
+# `make test-fast` those not marked slow (tests over about 10 s on 2 cores).
+# Each creates .venv on first use, installing pinned versions from constraints.txt.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench
+.PHONY: run test test-fast bench
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +18,9 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/anl bench filter

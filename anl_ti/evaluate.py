@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from anl_ti.envs.registry import env_spec
+from anl_ti.envs.registry import FIRST_PERSON_ENVS, MAZE3D_DEFAULT_LANDMARKS, env_spec
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.methods.anl import PolicyAgent
@@ -193,10 +193,6 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
 DEFAULT_EVAL_ENV = "maze3d"
 MAZE2D_DEFAULTS = {"size": 7, "episode_length": 15}
 MAZE3D_EPISODE_LENGTH = 30
-MAZE3D_DEFAULT_LANDMARKS = 5
-
-
-FIRST_PERSON_ENVS = ("maze3d", "office")  # the env kinds seen through a perceptual model
 BASELINE_HINT = "--method markov|aml-fast|aml-slow with --perception hog|render"
 
 

@@ -196,7 +196,7 @@ def format_csv(layout: TableLayout, cells: list[Cell]) -> str:
     writer.writerow((*layout.key_fields, *layout.result_fields, *PAPER_FIELDS, NOTE_FIELD))
     for cell in cells:
         result = cell.result or {}
-        paper = cell.paper or ("", "")
+        paper = cell.compared or ("", "")
         writer.writerow([*layout.key_values(cell), *(result.get(name, "") for name in layout.result_fields), *paper,
                          cell.note])
     return out.getvalue()

@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from anl_ti.bench.eval3d import bench_episodes
@@ -18,6 +19,7 @@ def test_bench_episodes_are_the_first_of_each_world():
     np.testing.assert_array_equal(chosen.starts, test_set.starts[[0, 20, 40, 1, 21, 41]])
 
 
+@pytest.mark.slow
 def test_cli_bench_eval3d_reports_both_runs_side_by_side():
     result = CliRunner().invoke(main, ["bench", "eval3d", "--perception", "hog", "--worlds", "1",
                                        "--episodes-per-world", "2", "--json"])
@@ -39,6 +41,7 @@ def test_cli_bench_eval3d_bad_input_is_one_line():
         assert result.stdout == "" and result.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_cli_bench_support_reports_both_likelihoods_side_by_side():
     """`anl bench support`: the likelihood on the support and the whole one, on the same episodes of the
     shipped K = 10 policy: both timed, the same accuracy (the beliefs agree, so do the actions)."""

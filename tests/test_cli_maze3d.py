@@ -38,6 +38,7 @@ def test_same_seed_same_figures(markov_hog):
         assert again[key] == markov_hog[key]
 
 
+@pytest.mark.slow
 def test_aml_with_rendered_views_on_unseen_textures_and_a_maze_file(tmp_path):
     designs = tmp_path / "designs.npy"
     assert run("mazes", "maze2d", "-m", "19", "-n", "2", "--generator", "kruskal", "-o", str(designs)).exit_code == 0
@@ -75,6 +76,7 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     assert message in result.output
 
 
+@pytest.mark.slow
 def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
     output = tmp_path / "episode.png"
     result = run("render", "episode", "maze3d", "--method", "markov", "--perception", "hog", "-l", "2", "-o", str(output))
@@ -86,6 +88,7 @@ def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
     assert sheet is not None and sheet.shape[1] > 108  # the frame's panel is at least the frame's width
 
 
+@pytest.mark.slow
 def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
     """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped model through the
     perception it was trained with."""

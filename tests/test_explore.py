@@ -1,5 +1,6 @@
 """The scripted explore-then-turn strategy: its actions on hand-made beliefs, and as the 3D imitation teacher."""
 import numpy as np
+import pytest
 import torch
 from click.testing import CliRunner
 
@@ -66,6 +67,7 @@ def test_the_teacher_labels_its_one_action():
     assert labels.optimal[np.arange(2), labels.planned].all()
 
 
+@pytest.mark.slow
 def test_a_3d_imitation_round_rolls_out_keeps_no_frames_and_updates_the_policy():
     torch.manual_seed(0)
     length, envs = 8, 2

@@ -36,12 +36,14 @@ def test_check_env_passes_on_maze2d():
 
 @pytest.mark.skipif(importlib.util.find_spec(anl_gym.MAZE3D_SPEC_MODULE) is None,
                     reason="this checkout has no Maze3D spec (anl_ti/envs/maze3d_spec.py)")
+@pytest.mark.slow
 def test_check_env_passes_on_maze3d():
     env = gymnasium.make(anl_gym.MAZE3D_ID, episode_length=3, render_mode="rgb_array")
     check_env(env.unwrapped)
     assert env.observation_space["observation"].shape == anl_gym.FRAME_SHAPE
 
 
+@pytest.mark.slow
 def test_check_env_passes_on_the_office_with_the_lights_off():
     env = gymnasium.make(anl_gym.OFFICE_ID, lights="off", episode_length=3, render_mode="rgb_array")
     check_env(env.unwrapped)

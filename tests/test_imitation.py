@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
@@ -60,6 +61,7 @@ def _agreement(policy, mazes, length):
     return float(optimal[np.arange(len(mazes)), logits.argmax(dim=1).numpy()].mean())
 
 
+@pytest.mark.slow
 def test_imitation_learns_the_planner_s_first_action():
     torch.manual_seed(0)
     length = 6
@@ -79,6 +81,7 @@ def test_imitation_learns_the_planner_s_first_action():
     assert after > before + 0.25
 
 
+@pytest.mark.slow
 def test_train_with_the_teacher_logs_both_phases(tmp_path):
     path = tmp_path / "taught.pt"
     args = ["train", "maze2d", "-m", "7", "-l", "5", "-j", "1", "--envs", "8", "--validation", "20", "--eval-every", "1",

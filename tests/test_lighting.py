@@ -56,6 +56,7 @@ def test_lighting_random_reaches_the_training_env_of_maze3d_only():
             train_config(env, steps=10, output="x.pt", **options)
 
 
+@pytest.mark.slow
 def test_train_office_on_a_tiny_budget_and_evaluate_its_checkpoint(tmp_path):
     path = tmp_path / "office.pt"
     runner = CliRunner()
@@ -72,6 +73,7 @@ def test_train_office_on_a_tiny_budget_and_evaluate_its_checkpoint(tmp_path):
     assert bad.exit_code == 2 and len(bad.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_fine_tuning_starts_from_the_maze3d_checkpoint(tmp_path):
     from anl_ti.models.anl3d import ANL3D, architecture_for
     from anl_ti.models.checkpoint import save_checkpoint

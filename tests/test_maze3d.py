@@ -43,6 +43,7 @@ def test_turning_four_times_returns_the_same_frame(env):
         assert not torch.equal(frames[0], start)
 
 
+@pytest.mark.slow
 def test_collisions_never_put_the_agent_inside_a_wall():
     env = Maze3D(Maze3DConfig(episode_length=400), batch_size=8)
     env.reset(seed=2)
@@ -251,6 +252,7 @@ def test_cli_render_bad_input_is_one_line_and_exit_2(arguments):
     assert result.output.count("\n") == 1 and "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_cli_bench_render_reports_both_renderers():
     result = CliRunner().invoke(main, ["bench", "render", "--batch", "2", "--json"])
     assert result.exit_code == 0, result.output

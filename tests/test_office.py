@@ -115,6 +115,7 @@ def _invoke(*args):
     return CliRunner().invoke(main, list(args))
 
 
+@pytest.mark.slow
 def test_eval_office_runs_a_baseline_with_the_lights_on_and_off():
     lit = _invoke("eval", "office", "--method", "markov", "-n", "1")
     assert lit.exit_code == 0 and lit.stdout.startswith("office lights=on method=markov perception=hog setting=paper episodes=1 ")
@@ -163,6 +164,7 @@ def _tiny_checkpoint(path, env, perception):
 
 # "anl3d" holds its CNN; "anl3d-hog" sees through a fixed perception, the path "anl3d-render" takes too
 # (render's views of the office take seconds to draw, hog's memory images a fraction).
+@pytest.mark.slow
 @pytest.mark.parametrize("perception", ["learned", "hog"])
 def test_transfer_runs_a_maze3d_checkpoint_through_its_own_perception(tmp_path, perception):
     path = _tiny_checkpoint(tmp_path / "maze3d.pt", "maze3d", perception)
@@ -175,6 +177,7 @@ def test_transfer_runs_a_maze3d_checkpoint_through_its_own_perception(tmp_path, 
     assert figures["setting"] == "paper"  # learned and hog read the memory images alone
 
 
+@pytest.mark.slow
 def test_transfer_prints_one_result_line(tmp_path):
     path = _tiny_checkpoint(tmp_path / "maze3d.pt", "maze3d", "hog")
     line = _invoke("transfer", "maze3d-to-office", "--checkpoint", str(path), "-n", "1")
@@ -191,6 +194,7 @@ def test_transfer_refuses_a_checkpoint_of_another_env(tmp_path):
     assert maze2d.exit_code == 2 and len(maze2d.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_render_office_writes_the_plan_and_both_lightings_side_by_side(tmp_path):
     import cv2
 
@@ -209,6 +213,7 @@ def test_render_office_writes_the_plan_and_both_lightings_side_by_side(tmp_path)
     assert bad.exit_code == 2 and "PNG" in bad.stderr
 
 
+@pytest.mark.slow
 def test_furniture_is_lower_than_the_walls_but_blocks_the_agent_like_a_wall():
     world = office_world()
     desk = next(piece for piece in FURNITURE if piece.kind == "desk")

@@ -27,6 +27,7 @@ def test_loss_is_the_mean_negative_log_posterior_of_the_true_state():
     assert figures["top1"] == 0.5  # the second ties, and its first maximum is orientation 2, not its true 3
 
 
+@pytest.mark.slow
 def test_a_few_rounds_step_the_cnn_and_report_each():
     env = Maze3D(TINY, 1)
     env.reset(seed=0)

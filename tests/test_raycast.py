@@ -102,6 +102,7 @@ def test_frames_are_written_into_the_given_tensor_without_a_copy():
         caster.render(poses, scenes, world_index, out=np.zeros((6, CAMERA.width, CAMERA.height, 3), np.uint8).transpose(0, 2, 1, 3))
 
 
+@pytest.mark.slow
 def test_a_grey_caster_writes_the_grey_value_of_each_rgb_pixel_exactly():
     """A grey ray caster's int32 pixels are 1000 x the BT.601 grey of the RGB caster's bytes, to the
     integer, with and without point lights; a tensor of the wrong dtype is refused."""
@@ -197,6 +198,7 @@ def _column_classes(frame, column):
     return "".join("b" if p.min() > 60 else "cwf"[(BLUE, RED, GREEN).index(int(np.argmax(p)))] for p in pixels)
 
 
+@pytest.mark.slow
 def test_a_block_lower_than_the_eye_shows_its_top_and_the_wall_behind_it(block_caster):
     agent_col, block_col, wall_col = 40.0, 50, 60
     frame = block_caster.render([(50.5, agent_col, 0.0)], _room_with_a_block(1.5, block_col, wall_col))[0]

@@ -76,6 +76,7 @@ def test_learned_weights_come_from_an_anl3d_checkpoint_else_the_warm_start(tmp_p
     assert layout.skip_reason("markov:hog", ("seen", 5)) is None
 
 
+@pytest.mark.slow
 def test_cli_table_maze3d_writes_the_cells_asked_beside_the_paper(tmp_path, monkeypatch, no_shipped_checkpoints):
     work = tmp_path / "work"
     work.mkdir()

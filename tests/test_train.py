@@ -17,6 +17,8 @@ from anl_ti.errors import AnlError
 from anl_ti.train.a3c import TrainConfig, train
 from cli import main
 
+pytestmark = pytest.mark.slow  # every test here trains (over 10 s on 2 cores)
+
 TINY = ["-m", "7", "-l", "5", "-j", "1", "--envs", "8", "--validation", "20", "--eval-every", "1"]
 
 

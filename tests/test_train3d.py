@@ -13,6 +13,8 @@ from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.train.a3c import MAZE3D_DEFAULT_PERCEPTION
 from cli import main
 
+pytestmark = pytest.mark.slow  # every test here trains (over 10 s on 2 cores)
+
 TINY = ["-j", "1", "--envs", "2", "--validation", "2", "--eval-every", "600"]
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import OBSERVATION_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.registry import MAZE3D_DEFAULT_LANDMARKS
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
@@ -34,7 +35,7 @@ TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
 
 @dataclass(frozen=True)
 class Maze3DOptions:
-    landmarks: int = 5
+    landmarks: int = MAZE3D_DEFAULT_LANDMARKS
     textures: str = "seen"  # the split the test worlds are textured from
     perception: str = "hog"  # a name of anl_ti.perception.registry
     perception_checkpoint: str | None = None  # where a `learned` perception's weights come from

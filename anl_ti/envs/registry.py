@@ -11,6 +11,10 @@ from anl_ti.errors import AnlError
 SPEC_MODULES = {"maze2d": "anl_ti.envs.maze2d_spec", "maze3d": "anl_ti.envs.maze3d_spec",
                 "office": "anl_ti.envs.office_spec"}
 ENV_NAMES = tuple(SPEC_MODULES)
+# The kinds seen in first person through a perceptual model (their specs' `first_person`), and the
+# Maze3D landmark count a command takes when none is given.
+FIRST_PERSON_ENVS = ("maze3d", "office")
+MAZE3D_DEFAULT_LANDMARKS = 5
 
 
 def env_spec(name: str, **options):

@@ -30,7 +30,7 @@ import torch
 import torch.multiprocessing as mp
 import torch.nn.functional as F
 
-from anl_ti.envs.registry import env_spec
+from anl_ti.envs.registry import FIRST_PERSON_ENVS, MAZE3D_DEFAULT_LANDMARKS, env_spec
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate
@@ -601,11 +601,9 @@ TRAIN_DEFAULTS = {
                "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1,
                "teacher_envs": 32},
 }
-FIRST_PERSON_ENVS = ("maze3d", "office")
 # --lighting: the observations' lighting in training (the map is always known lit); random draws it per
 # episode (anl_ti/world/maze_world.py `random_lighting`), Maze3D only.
 TRAIN_LIGHTINGS = ("on", "random")
-MAZE3D_DEFAULT_LANDMARKS = 5
 # The perception a Maze3D or office policy is trained through unless told: the views at every state of
 # the known map, as contrast-normalised thumbnails (anl_ti/perception/render.py), that of every shipped
 # 3D checkpoint; `learned` trains the CNN end to end, after a warm start of MAZE3D_WARMUP_MINUTES.
