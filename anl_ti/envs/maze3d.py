@@ -28,7 +28,7 @@ rendered from `observed_scenes`: the same geometry and textures lit as the confi
 "random": a lighting drawn per episode, `random_lighting`, for training with dynamic
 lighting), so switching the lights off changes the test frames only.
 """
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -38,11 +38,12 @@ from anl_ti.datasets import MAZE3D_DESIGN_SIZE, load_maze3d_designs
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS, random_design
 from anl_ti.perception.known_map import KnownWorld, MemoryImages, PaperMap, Setting, world_keys
+from anl_ti.world.episodes import AGENT_RADIUS, EpisodeSet, disc_hits_wall, random_start
 from anl_ti.world.maze_world import (
     LANDMARK_COUNTS, World, WorldConfig, build_world, random_lighting, relit, stack_lighting, stack_worlds,
     world_lighting,
 )
-from anl_ti.world.textures import SPLITS, TextureBank, make_texture_bank
+from anl_ti.world.textures import SPLITS, TEXTURE_SEED, TextureBank, make_texture_bank
 from anl_ti.world.views import render_poses, shared_ray_caster
 from kernels.raycast import CameraConfig
 
@@ -62,11 +63,11 @@ class Maze3DConfig:
     landmarks: int = 10  # K landmark faces per maze
     textures: str = "seen"  # the split every texture of a training world is drawn from
     design_pool: str = "train"  # where training-mode episodes take their designs (DESIGN_POOLS)
-    texture_seed: int = 0  # the texture bank
+    texture_seed: int = TEXTURE_SEED  # the texture bank
     episode_length: int = 30
     step_length: float = 1.0  # cells per FORWARD
     step_noise: float = 0.05  # standard deviation of each displacement component, as a share of the step
-    agent_radius: float = 0.25  # cells (10 cm)
+    agent_radius: float = AGENT_RADIUS  # cells (10 cm)
     memory_stride: int = 4  # memory images at every 4th cell in row and column
     lights: str = "on"  # observations lit with the worlds' lights on, off, or at random (OBSERVATION_LIGHTS);
     # the map (memory images, rendered views) is always lit
@@ -88,54 +89,6 @@ class Maze3DConfig:
             raise AnlError(f"unknown lights '{self.lights}' (choose from {', '.join(OBSERVATION_LIGHTS)})")
         if self.episode_length < 1 or self.memory_stride < 1:
             raise AnlError("episode length and memory stride must be positive")
-
-
-@dataclass(frozen=True)
-class EpisodeSet:
-    """Episodes on fixed worlds as the evaluator takes them (`len`, slices, `size`): episode k
-    runs in `worlds[world_index[k]]` from `starts[k]`, and its motion noise comes from the
-    generator of (seed, episode_ids[k]), so no figure depends on how episodes are batched.
-    Environments whose episodes share a world share the World object (see
-    anl_ti.perception.base.unique_worlds)."""
-
-    worlds: tuple  # (N,) World
-    episode_ids: np.ndarray  # (E,) int64
-    world_index: np.ndarray  # (E,) int64
-    starts: np.ndarray  # (E, 3) float64 row, col, orientation
-    seed: int = 0
-
-    def __len__(self) -> int:
-        return len(self.episode_ids)
-
-    def __getitem__(self, part: slice) -> "EpisodeSet":
-        return replace(self, episode_ids=self.episode_ids[part], world_index=self.world_index[part],
-                       starts=self.starts[part])
-
-    @property
-    def size(self) -> int:
-        """The side of the worlds' grid."""
-        return self.worlds[0].occupancy.shape[0]
-
-    def episode_worlds(self) -> list:
-        return [self.worlds[index] for index in self.world_index]
-
-
-def disc_hits_wall(occupancy: np.ndarray, env: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
-    """(K,) bool: the disc at centre (K, 2) row, col overlaps a wall cell (or leaves the grid) of its env."""
-    rows, cols = occupancy.shape[1:]
-    base = np.floor(centre).astype(np.int64)  # (K, 2)
-    hits = np.zeros(len(centre), dtype=bool)
-    for d_row in (-1, 0, 1):  # radius < 0.5: only the 3x3 neighbourhood can touch
-        for d_col in (-1, 0, 1):
-            cell_row, cell_col = base[:, 0] + d_row, base[:, 1] + d_col
-            inside = (cell_row >= 0) & (cell_row < rows) & (cell_col >= 0) & (cell_col < cols)
-            wall = ~inside
-            wall[inside] = occupancy[env[inside], cell_row[inside], cell_col[inside]] != 0
-            # Distance from the centre to the nearest point of that cell.
-            gap_row = np.maximum(np.maximum(cell_row - centre[:, 0], centre[:, 0] - (cell_row + 1)), 0)
-            gap_col = np.maximum(np.maximum(cell_col - centre[:, 1], centre[:, 1] - (cell_col + 1)), 0)
-            hits |= wall & (gap_row**2 + gap_col**2 < radius**2)
-    return hits
 
 
 def sweep(occupancy: np.ndarray, start: np.ndarray, displacement: np.ndarray, radius: float) -> np.ndarray:
@@ -169,16 +122,6 @@ def slot_rngs(seed: int | None, episode_ids: np.ndarray) -> list[np.random.Gener
     """Episode k's generator: the k-th child of the seed's SeedSequence (as `spawn` numbers them)."""
     entropy = np.random.SeedSequence(seed).entropy
     return [np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(int(k),))) for k in episode_ids]
-
-
-def random_start(world: World, radius: float, rng: np.random.Generator) -> tuple[np.ndarray, int]:
-    """A uniformly random position where a disc of `radius` is free, and an orientation."""
-    free = world.free_cells()
-    occupancy = world.occupancy[None]
-    while True:
-        position = free[rng.integers(len(free))] + rng.random(2)
-        if not disc_hits_wall(occupancy, np.zeros(1, dtype=np.int64), position[None], radius)[0]:
-            return position, int(rng.integers(NUM_ORIENTATIONS))
 
 
 class Maze3D:

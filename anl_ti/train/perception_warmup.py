@@ -20,11 +20,12 @@ from typing import Callable
 
 import torch
 
-from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig
+from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
 from anl_ti.models.perception3d import PerceptionCNN
 from anl_ti.perception.learned import LearnedPerception
-from anl_ti.pipeline import flat_state_index
+from anl_ti.pipeline import Environment, flat_state_index
+from anl_ti.world.episodes import EpisodeSet
 
 # Keeps the log finite where an interpolated likelihood is exactly 0 (a state no memory point reaches).
 LOG_FLOOR = 1e-30
@@ -63,7 +64,18 @@ def likelihood_figures(likelihood: torch.Tensor, true_states: torch.Tensor) -> d
     }
 
 
-def _likelihood_at(perception: LearnedPerception, env: Maze3D, episodes: EpisodeSet) -> tuple[torch.Tensor, torch.Tensor]:
+# The warm start looks at each episode's first frame only: one action is the shortest episode there is.
+FIRST_FRAME_EPISODE = 1
+
+
+def maze3d_env(batch_size: int, size: int, landmarks: int | None = None) -> Environment:
+    """A Maze3D environment of B slots on the grid of side `size`, from its spec (the episodes bring their
+    worlds; `landmarks` only names the spec's)."""
+    options = {} if landmarks is None else {"landmarks": landmarks}
+    return env_spec("maze3d", **options).make_env(size, FIRST_FRAME_EPISODE, batch_size)
+
+
+def _likelihood_at(perception: LearnedPerception, env: Environment, episodes: EpisodeSet) -> tuple[torch.Tensor, torch.Tensor]:
     frames = env.reset(worlds=episodes)
     known = env.known_map(perception.setting)
     perception.begin(known)
@@ -72,7 +84,7 @@ def _likelihood_at(perception: LearnedPerception, env: Maze3D, episodes: Episode
 
 def score(model: PerceptionCNN, episodes: EpisodeSet, landmarks: int) -> dict[str, float]:
     """The likelihood figures of `model` on the first frame of every episode of `episodes`."""
-    env = Maze3D(Maze3DConfig(landmarks=landmarks), len(episodes))
+    env = maze3d_env(len(episodes), episodes.size, landmarks)
     with torch.no_grad():
         likelihood, true_states = _likelihood_at(LearnedPerception(model), env, episodes)
     return likelihood_figures(likelihood, true_states)
@@ -84,10 +96,13 @@ class WarmupRound:
 
     def __init__(self, model: PerceptionCNN, config: WarmupConfig, optimizer: torch.optim.Optimizer | None = None):
         self.optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=config.learning_rate)
-        self.env = Maze3D(Maze3DConfig(), config.queries)
+        self.queries = config.queries
+        self.env = None  # made on the first draw, on its worlds' grid
         self.perception = LearnedPerception(model)
 
     def __call__(self, episodes: EpisodeSet) -> dict:
+        if self.env is None:
+            self.env = maze3d_env(self.queries, episodes.size)
         likelihood, true_states = _likelihood_at(self.perception, self.env, episodes)
         loss = likelihood_loss(likelihood, true_states)
         self.optimizer.zero_grad()

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import EpisodeSet, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.maze import POSE_COLUMNS
+from anl_ti.world.episodes import AGENT_RADIUS, EpisodeSet, random_start
 from anl_ti.world.maze_world import LANDMARK_COUNTS, World, WorldConfig, build_world
-from anl_ti.world.textures import SPLITS, make_texture_bank
+from anl_ti.world.textures import SPLITS, TEXTURE_SEED, make_texture_bank
 
 TEST_WORLD_SEED = 13_000_013
 TEST_START_SEED = 13_000_050
@@ -49,21 +49,20 @@ def test_worlds(
     split: str,
     landmarks: int,
     designs: np.ndarray | None = None,
-    config: Maze3DConfig | None = None,
+    world_config: WorldConfig = WorldConfig(),
+    texture_seed: int = TEXTURE_SEED,
 ) -> list[World]:
     """The fixed worlds of (split, K) on the given (N, m, m) designs (default: the shipped test
-    designs), textured from the config's texture bank (default `Maze3DConfig()`'s)."""
-    config = config if config is not None else Maze3DConfig()
+    designs), drawn on `world_config`'s grid and textured from the bank of `texture_seed`."""
     if split not in SPLITS:
         raise AnlError(f"unknown texture split '{split}' (choose from {', '.join(SPLITS)})")
     if landmarks not in LANDMARK_COUNTS:
         raise AnlError(f"landmarks must be one of {LANDMARK_COUNTS}, got {landmarks}")
     designs = load_maze3d_designs("test").designs if designs is None else np.asarray(designs)
-    world_config: WorldConfig = config.world
     if designs.ndim != 3 or designs.shape[1:] != (world_config.design_size, world_config.design_size):
         raise AnlError(f"expected (N, {world_config.design_size}, {world_config.design_size}) designs, "
                        f"got shape {designs.shape}")
-    bank = make_texture_bank(config.texture_seed)
+    bank = make_texture_bank(texture_seed)
     return [
         build_world(design, world_config, bank, landmarks, split,
                     np.random.default_rng((TEST_WORLD_SEED, landmarks, index)))
@@ -72,7 +71,7 @@ def test_worlds(
 
 
 def test_episodes(worlds: list[World], count: int | None = None, seed: int = 0,
-                  agent_radius: float = Maze3DConfig.agent_radius) -> EpisodeStarts:
+                  agent_radius: float = AGENT_RADIUS) -> EpisodeStarts:
     """Episodes 0..count-1 (default 50 per world) on the worlds: world e % N, seeded start."""
     count = EPISODES_PER_WORLD * len(worlds) if count is None else count
     if not worlds or count < 1:
@@ -94,13 +93,11 @@ def test_episode_set(
     designs: np.ndarray | None = None,
     count: int | None = None,
     seed: int = 0,
-    config: Maze3DConfig | None = None,
 ) -> EpisodeSet:
     """The test episodes of (split, K) as the evaluator takes them: the fixed worlds, the seeded
     starts (the same for every `seed`), and `seed` for the motion noise of each episode."""
-    config = config if config is not None else Maze3DConfig()
-    worlds = test_worlds(split, landmarks, designs, config)
-    episodes = test_episodes(worlds, count, agent_radius=config.agent_radius)
+    worlds = test_worlds(split, landmarks, designs)
+    episodes = test_episodes(worlds, count)
     return EpisodeSet(tuple(worlds), episodes.episode_ids, episodes.world_index, episodes.starts, seed)
 
 

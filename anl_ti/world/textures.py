@@ -31,6 +31,7 @@ TEXTURE_SIZE = 64
 SURFACES = ("wall", "floor", "ceiling", "landmark")
 SPLITS = ("seen", "unseen")
 LANDMARK_TEXTURES = 240
+TEXTURE_SEED = 0  # the bank every shipped world and checkpoint was made with
 # Wall, floor and ceiling textures per family: half seen, half unseen.
 SURFACE_TEXTURES_PER_FAMILY = 6
 # Distinctness: mean absolute difference of the 8x8-block means, in grey levels.
@@ -395,7 +396,7 @@ def surface_texture_count(surface: str, landmark_textures: int = LANDMARK_TEXTUR
 
 
 @functools.lru_cache(maxsize=4)
-def make_texture_bank(seed: int = 0, landmark_textures: int = LANDMARK_TEXTURES) -> TextureBank:
+def make_texture_bank(seed: int = TEXTURE_SEED, landmark_textures: int = LANDMARK_TEXTURES) -> TextureBank:
     """The seeded bank: each surface's textures in turn, every one distinct from all before it."""
     families_needed = len(SURFACE_FAMILIES["landmark"]) * len(SPLITS)
     if landmark_textures < families_needed or landmark_textures % families_needed:
