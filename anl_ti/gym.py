@@ -20,7 +20,7 @@ Observation (a Dict, for an H x W grid and episodes of L actions):
                (60, 108, 3), uint8) the first-person frame (RGB)
   step         Discrete(L + 1)  actions taken so far
 Actions: Discrete(3), TURN_LEFT = 0, TURN_RIGHT = 1, FORWARD = 2.
-Reward (the paper's, as `anl_ti.train.objectives.step_reward` gives it to A3C):
+Reward (the paper's, as `anl_ti.metrics.step_reward` gives it to A3C):
   after every action the belief's largest mass, plus 1 after the last action if the
   episode is accurate by the kind's "acc" metric (anl_ti.metrics).
 An episode terminates after L actions (the step is part of the observation, so this
@@ -55,8 +55,8 @@ except ImportError as exc:  # the optional extra
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.envs.registry import env_spec
 from anl_ti.envs.specs import EnvSpec
+from anl_ti.metrics import step_reward
 from anl_ti.runtime import init_taichi
-from anl_ti.train.objectives import step_reward
 
 MAZE2D_ID = "anl/Maze2D-v0"
 MAZE3D_ID = "anl/Maze3D-v0"

@@ -1,4 +1,5 @@
-"""Per-episode metrics, one function per environment kind, from the true states and the belief.
+"""Per-episode metrics, one function per environment kind, from the true states and the belief, and the
+paper's reward built on them (`step_reward`, what A3C and the Gymnasium adapter both pay).
 
 Each takes (true_states (B, 3) int64 row, col, orientation; belief (B, 4, H, W);
 its peaks) and returns (B,) bool flags by name; "acc" is the one a method is
@@ -45,3 +46,11 @@ def belief_entropy(belief: torch.Tensor) -> torch.Tensor:
     """(B,) entropy in nats of (B, 4, H, W) beliefs."""
     flat = belief.flatten(1).double()
     return -(flat * flat.clamp_min(torch.finfo(torch.float64).tiny).log()).sum(dim=1)
+
+
+def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
+    """(B,) reward of a step, a new tensor: the belief's max `peak`, plus 1 where the episode is `accurate`
+    (the spec's "acc" flags, given at the episode's end only). A reward is a constant of the loss, also
+    where the belief carries a graph (a perception trained through it)."""
+    peak = peak.detach()
+    return peak.clone() if accurate is None else peak + accurate.to(peak.dtype)

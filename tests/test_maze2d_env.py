@@ -12,8 +12,8 @@ from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.filters.maze2d import FusedDepthFilter, uniform_prior
 from anl_ti.maze import MazeSet, generate_maze_set
 from anl_ti.methods.markov import MarkovLocalization
+from anl_ti.metrics import step_reward
 from anl_ti.pipeline import flat_state_index
-from anl_ti.train.objectives import step_reward
 
 MAZE2D = env_spec("maze2d")
 

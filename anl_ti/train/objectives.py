@@ -1,19 +1,13 @@
-"""What training optimises, shared by A3C and imitation: the step reward and the critic's loss, and the one
-step of a rollout that earns the reward."""
+"""What training optimises, shared by A3C and imitation: the critic's loss, and the one step of a rollout
+that earns the step reward (anl_ti/metrics.py)."""
 from typing import NamedTuple
 
 import torch
 
+from anl_ti.metrics import step_reward
+
 # The value loss is half the squared error, so that its gradient is the error itself.
 VALUE_LOSS_SCALE = 0.5
-
-
-def step_reward(peak: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
-    """(B,) reward of a step, a new tensor: the belief's max `peak`, plus 1 where the episode is `accurate`
-    (the spec's "acc" flags, given at the episode's end only). A reward is a constant of the loss, also
-    where the belief carries a graph (a perception trained through it)."""
-    peak = peak.detach()
-    return peak.clone() if accurate is None else peak + accurate.to(peak.dtype)
 
 
 def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
