@@ -28,7 +28,7 @@ WALL = 1
 LIGHTS = ("on", "off")
 
 # The perceptual models of a first-person world (anl_ti/perception/registry.py builds them).
-PERCEPTIONS = ("learned", "hog", "render", "render-lcn")
+PERCEPTIONS = ("scan", "learned", "hog", "render", "render-lcn")
 
 # A Maze2D depth of 1: the next cell ahead is a wall, so FORWARD leaves the state in place.
 BLOCKED_AHEAD_DEPTH = 1

@@ -9,6 +9,7 @@ from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, random_start
 from anl_ti.errors import AnlError
 from anl_ti.models.perception3d import FEATURE_SIZE, PerceptionCNN, similarity_likelihood
+from anl_ti.perception.base import Perception
 from anl_ti.perception.hog import hog_descriptors
 from anl_ti.perception.known_map import KnownWorld, Setting
 from anl_ti.perception.learned import LearnedPerception
@@ -281,7 +282,10 @@ def test_unknown_perception_and_likelihood_before_begin_are_one_line_errors(env,
         build_perception("render").likelihood(frames, env.known_map(Setting.KNOWN_WORLD))
 
 
-@pytest.mark.parametrize("name", sorted(PERCEPTIONS))
+DESCRIBING = sorted(name for name, kind in PERCEPTIONS.items() if kind.describe is not Perception.describe)
+
+
+@pytest.mark.parametrize("name", DESCRIBING)
 def test_state_features_describe_the_view_at_each_state(name, env):
     torch.manual_seed(0)
     perception = build_perception(name)

@@ -153,22 +153,24 @@ def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int,
 
 
 PERCEPTION_ARCHITECTURE = "perception3d"  # a file of the perceptual CNN alone (a warm start)
+SCAN_ARCHITECTURE = "depth-scan"  # a file of the depth-scan network alone (anl_ti/train/depth_scan.py)
 ANL3D_ENVS = ("maze3d", "office")  # the env kinds whose policies are ANL3D models
 
 
-def load_perception_model(path: str | Path):
-    """The perceptual CNN of a Maze3D ANL checkpoint (its model's `perception.` weights) or of a
-    perception-only checkpoint (architecture perception3d: a warm start)."""
-    from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_state
-    from anl_ti.models.perception3d import PerceptionCNN
+def load_perception_model(path: str | Path, perception: str = "learned"):
+    """The weights of a perception that has them (`learned`: the perceptual CNN; `scan`: the depth-scan
+    network) from an ANL checkpoint that sees through it (its model's `perception.` weights) or from a
+    file of that network alone (a warm start, a supervised run)."""
+    from anl_ti.models.anl3d import PERCEPTION_MODULES, architecture_for, perception_state
 
+    alone = {"learned": PERCEPTION_ARCHITECTURE, "scan": SCAN_ARCHITECTURE}[perception]
     content = read_checkpoint(path)
     architecture = content.get("architecture")
-    if architecture not in (ANL3D_ARCHITECTURE, PERCEPTION_ARCHITECTURE):
-        raise AnlError(f"{path}: a {content.get('env')} {architecture} checkpoint holds no perceptual model; "
-                       f"the learned perception needs a maze3d {ANL3D_ARCHITECTURE} (or {PERCEPTION_ARCHITECTURE}) one")
-    state = perception_state(content["model"]) if architecture == ANL3D_ARCHITECTURE else content["model"]
-    model = PerceptionCNN()
+    if architecture not in (architecture_for(perception), alone):
+        raise AnlError(f"{path}: a {content.get('env')} {architecture} checkpoint holds no {perception} perception; "
+                       f"it needs an {architecture_for(perception)} (or {alone}) one")
+    state = content["model"] if architecture == alone else perception_state(content["model"])
+    model = PERCEPTION_MODULES[perception]()
     try:
         model.load_state_dict(state)
     except (RuntimeError, KeyError) as exc:

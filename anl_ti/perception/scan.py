@@ -23,6 +23,12 @@ applies it to every frame of the world (the standard deviation scaled by b): on 
 worlds of unseen textures the mean absolute log-depth error goes from 0.46 to 0.26. What is
 left of the scale is taken as unknown within SCAN_OFFSET_STD (kernels/scan.py).
 
+Landmarks: the scan sees geometry only, and a maze has many places of one shape. The memory
+images see the landmarks' textures, so the likelihood is multiplied by that of `hog` (the
+frame's histograms of oriented gradients against the memory images', interpolated to every
+state: anl_ti/perception/hog.py), scaled to a peak of 1 and tempered by APPEARANCE_WEIGHT: on
+100 validation episodes at K = 10 (explore) 0.44 -> 0.52, at K = 0 0.69 -> 0.70.
+
 What it reads at test time: the frames, the occupancy, the memory images with their poses and
 the camera: the paper's setting; no textures, no scenes, no true pose. It is a SupportLikelihood
 (anl_ti/pipeline.py): after the first steps of an episode the kernel visits only the
@@ -35,6 +41,7 @@ from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.world.views import QUARTER_TURN
 from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
+from anl_ti.perception.hog import HogPerception
 from anl_ti.perception.known_map import PaperMap, Setting
 from kernels.scan import angle_views, cast_scans, scan_log_likelihood, scan_planes
 
@@ -46,6 +53,11 @@ CELL_POINTS = tuple((row, col) for row in (1 / 6, 1 / 2, 5 / 6) for col in (1 / 
 SCAN_SHARPNESS = 0.5
 SCAN_STD_FLOOR = 0.1
 SCAN_OFFSET_STD = 0.3  # the prior on the scan's offset in log depth (kernels/scan.py)
+APPEARANCE_WEIGHT = 0.3  # the power of the memory images' hog likelihood (module docstring)
+# Where the appearance likelihood is 0 (no memory point reaches a state) it counts as this share of its peak.
+APPEARANCE_FLOOR = 1e-12
+# No free state is ruled out by one frame: its likelihood is at least this share of the peak.
+LIKELIHOOD_FLOOR = 1e-30
 FRAME_CHUNK = 1024  # frames per network pass
 CALIBRATION_IMAGES = 128  # memory images per world that calibrate the network's depths
 CALIBRATION_SLOPES = (0.5, 2.0)  # a fitted slope outside these is clamped: too few or too alike images
@@ -83,9 +95,11 @@ class ScanPerception(Perception):
     name = "scan"
     setting = Setting.PAPER
 
-    def __init__(self, model: DepthScanCNN, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR,
-                 offset_std: float = SCAN_OFFSET_STD):
-        self.model = model
+    def __init__(self, model: DepthScanCNN | None = None, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR,
+                 offset_std: float = SCAN_OFFSET_STD, appearance_weight: float = APPEARANCE_WEIGHT):
+        self.model = model if model is not None else DepthScanCNN()
+        self.appearance_weight = appearance_weight
+        self.appearance = HogPerception() if appearance_weight > 0 else None
         self.sharpness = sharpness
         self.std_floor = std_floor
         self.offset_std = offset_std
@@ -104,6 +118,8 @@ class ScanPerception(Perception):
         free = torch.from_numpy(occupancy == 0)  # (U, H, W)
         self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
         self.calibration = self.calibrate(known, representatives, occupancy, planes)
+        if self.appearance is not None:
+            self.appearance.begin(known)
 
     def calibrate(self, known: PaperMap, representatives: list[int], occupancy: np.ndarray,
                   planes: np.ndarray) -> torch.Tensor:
@@ -138,13 +154,13 @@ class ScanPerception(Perception):
 
     def likelihood(self, frames, known: PaperMap) -> torch.Tensor:
         self._require_begun(self.map_scans is not None)
-        return self._likelihood(check_frames(frames, known), self.free[self.world])
+        return self._likelihood(check_frames(frames, known), self.free[self.world], known)
 
     def likelihood_on(self, frames, known: PaperMap, support: torch.Tensor) -> torch.Tensor:
         self._require_begun(self.map_scans is not None)
-        return self._likelihood(check_frames(frames, known), self.free[self.world] & support.flatten(1))
+        return self._likelihood(check_frames(frames, known), self.free[self.world] & support.flatten(1), known)
 
-    def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor) -> torch.Tensor:
+    def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor, known: PaperMap) -> torch.Tensor:
         """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
         log_depth, log_std = self.predict(frames)
         line = self.calibration[self.world]  # (B, 2)
@@ -157,5 +173,10 @@ class ScanPerception(Perception):
                             self.world.to(torch.int32), asked.to(torch.uint8).contiguous(), log_likelihood)
         peak = log_likelihood.amax(dim=1, keepdim=True)
         likelihood = torch.exp(log_likelihood - peak)  # (B, S); excluded states underflow to 0
+        if self.appearance is not None:
+            appearance = self.appearance.likelihood(frames, known).flatten(1)  # (B, S)
+            appearance = appearance / appearance.amax(dim=1, keepdim=True).clamp_min(torch.finfo(torch.float32).tiny)
+            likelihood *= appearance.clamp_min(APPEARANCE_FLOOR) ** self.appearance_weight
+        likelihood = likelihood.clamp_min_(LIKELIHOOD_FLOOR)
         likelihood[~asked] = 0.0  # also where nothing was asked (the peak is then the exclusion itself)
         return likelihood.view(len(frames), NUM_ORIENTATIONS, *self.grid)
