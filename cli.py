@@ -17,7 +17,7 @@ import click
 from anl_ti import limits
 from anl_ti.conventions import LIGHTS, PERCEPTIONS
 from anl_ti.datasets import TEST_SET_SIZE
-from anl_ti.envs.registry import ENV_NAMES
+from anl_ti.envs.registry import ENV_NAMES, env_spec
 from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
@@ -183,17 +183,19 @@ def _first_person_figures(result: dict) -> str:
             f"entropy={result['mean_entropy_final']:.2f} time={result['seconds']:.2f}s")
 
 
-def _format_eval_line(result: dict) -> str:
-    if result["env"] == "office":
-        return f"office lights={result['lights']} {_first_person_figures(result)}"
-    if result["env"] == "maze3d":
-        return f"maze3d landmarks={result['landmarks']} textures={result['textures']} {_first_person_figures(result)}"
+def _maze2d_figures(result: dict) -> str:
     ceiling = f" ceiling={_figure(result['ceiling'], '.4f')}" if "ceiling" in result else ""
-    return (
-        f"{result['env']} m={result['m']} l={result['l']} method={result['method']} "
-        f"episodes={result['episodes']} acc={result['acc']:.3f} acc_argmax={result['acc_argmax']:.3f} "
-        f"steps={_figure(result['mean_steps'], '.2f')} time={result['seconds']:.2f}s{ceiling}"
-    )
+    return (f"method={result['method']} episodes={result['episodes']} acc={result['acc']:.3f} "
+            f"acc_argmax={result['acc_argmax']:.3f} steps={_figure(result['mean_steps'], '.2f')} "
+            f"time={result['seconds']:.2f}s{ceiling}")
+
+
+def _format_eval_line(result: dict) -> str:
+    """The env, the fields its spec names (`line_fields`), then the figures of its kind."""
+    spec = env_spec(result["env"])
+    heading = " ".join([result["env"], *(f"{name}={result[name]}" for name in spec.line_fields)])
+    figures = _first_person_figures(result) if spec.first_person else _maze2d_figures(result)
+    return f"{heading} {figures}"
 
 
 @main.command(name="eval")

@@ -21,7 +21,7 @@ from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import load_maze_set
 from anl_ti.metrics import belief_entropy, maze3d_metrics
-from anl_ti.models.anl3d import ANL3D, LEARNED, architecture_for
+from anl_ti.models.anl3d import ANL3D, LEARNED, PERCEPTION_MODULES, SCAN, architecture_for
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.pipeline import PerceptionFilter, TrainedPerceptionFilter
 from anl_ti.perception.state_features import state_features
@@ -77,13 +77,17 @@ def file_episodes(options: Maze3DOptions, path: str, size: int) -> EpisodeSet:
 
 
 def make_perception(options: Maze3DOptions):
-    if options.perception == "learned":
-        from anl_ti.models.checkpoint import load_perception_model
+    """The options' perception; one with weights (`scan`, `learned`) reads them from the options' file, else
+    the shipped one of its kind (`scan`: checkpoints/maze3d-depth-scan.pt)."""
+    if options.perception in PERCEPTION_MODULES:
+        from anl_ti.models.checkpoint import load_perception_model, shipped_perception_path
 
-        if options.perception_checkpoint is None:
-            raise AnlError("the learned perception needs a checkpoint: pass --checkpoint FILE "
-                           "(or --perception hog|render)")
-        return build_perception("learned", model=load_perception_model(options.perception_checkpoint))
+        checkpoint = options.perception_checkpoint or shipped_perception_path(options.perception)
+        if checkpoint is None:
+            raise AnlError(f"the {options.perception} perception needs a checkpoint: pass --checkpoint FILE "
+                           "(or --perception scan|hog|render)")
+        return build_perception(options.perception,
+                                model=load_perception_model(checkpoint, options.perception))
     return build_perception(options.perception)
 
 
@@ -137,6 +141,8 @@ def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
     without a CNN sees through the options' fixed perception."""
     if model.perception is None:
         return PerceptionFilter(make_perception(options), Filter3D())
+    if isinstance(model.perception, PERCEPTION_MODULES[SCAN]):  # supervised before, not trained through
+        return PerceptionFilter(build_perception(SCAN, model=model.perception), Filter3D())
     return TrainedPerceptionFilter(build_perception(LEARNED, model=model.perception), Filter3D())
 
 
@@ -169,4 +175,5 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         teachers=("explore",),
         policy_reads_observation=False,
         first_person=True,
+        line_fields=("landmarks", "textures"),
     )

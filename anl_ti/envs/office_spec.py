@@ -131,4 +131,5 @@ def spec(options: OfficeOptions) -> EnvSpec:
         teachers=("explore",),
         policy_reads_observation=False,
         first_person=True,
+        line_fields=("lights",),
     )

@@ -58,6 +58,8 @@ class EnvSpec:
     # Seen in first person through a perceptual model of a declared information setting
     # (anl_ti/perception/known_map.py), which every result of the kind names.
     first_person: bool = False
+    # The result's fields the one-line output names after the env, before the method and figures.
+    line_fields: tuple[str, ...] = ("m", "l")
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
         """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""
