@@ -6,8 +6,8 @@ CSV's fields. The functions here run a layout's cells in row order, format them 
 Markdown (accuracy and seconds in bold, the paper's in brackets, a mean column) and as
 CSV, and write both files together. A layout whose results name their information setting
 (`names_setting`: the 3D tables) tags every row with it, and puts the paper's figures only
-beside rows of the paper's setting: a known-world row is a reference, not a comparison. `anl table maze2d` (anl_ti/table.py) and
-`anl table maze3d` (anl_ti/table3d.py) are two layouts.
+beside rows of the paper's setting: a known-world row is a reference, not a comparison.
+`anl table maze2d` (anl_ti/table.py) and `anl table maze3d` (anl_ti/table3d.py) are two layouts.
 """
 import csv
 import io

@@ -3,7 +3,7 @@
 The environment is Maze3D's (the same motion model, camera and 70 x 70 grid) on the one
 office world; `OfficeOptions.lights` says whether the observations are rendered with the
 lights on or off, while the perception's memory images and rendered views always see the
-office lit (the paper's setting: the map is known with the lights on). The policy, the
+office lit (as in the paper: the map is known with the lights on). The policy, the
 perceptual models and the filter are Maze3D's, so a Maze3D ANL checkpoint runs here unchanged
 (`policy_envs`): `anl transfer maze3d-to-office`.
 
