@@ -157,6 +157,12 @@ SCAN_ARCHITECTURE = "depth-scan"  # a file of the depth-scan network alone (anl_
 ANL3D_ENVS = ("maze3d", "office")  # the env kinds whose policies are ANL3D models
 
 
+def shipped_perception_path(perception: str) -> Path | None:
+    """The shipped weights of a perception that has them (`scan`: the depth-scan network every Maze3D
+    K and the office see through); None where none is shipped (`learned`)."""
+    return CHECKPOINT_DIR / "maze3d-depth-scan.pt" if perception == "scan" else None
+
+
 def load_perception_model(path: str | Path, perception: str = "learned"):
     """The weights of a perception that has them (`learned`: the perceptual CNN; `scan`: the depth-scan
     network) from an ANL checkpoint that sees through it (its model's `perception.` weights) or from a

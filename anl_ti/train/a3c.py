@@ -37,7 +37,7 @@ from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.fileio import write_together
 from anl_ti.limits import check_output_path
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.models.anl3d import FIXED_PERCEPTIONS, LEARNED
+from anl_ti.models.anl3d import FIXED_PERCEPTIONS, LEARNED, SCAN, perception_of
 from anl_ti.models.checkpoint import (
     check_setting, checkpoint_bytes, load_perception_model, load_policy, policy_from_state, read_checkpoint,
 )
@@ -306,7 +306,8 @@ class _Run:
     def _init_perception(self, path: str) -> None:
         if getattr(self.shared, "perception", None) is None:
             raise AnlError(f"--init-perception: a {self.spec.name} {self.spec.architecture} model has no perceptual CNN")
-        self.shared.perception.load_state_dict(load_perception_model(path).state_dict())
+        perception = perception_of(self.spec.architecture)
+        self.shared.perception.load_state_dict(load_perception_model(path, perception).state_dict())
 
     def _resume(self) -> None:
         path = self.config.output
@@ -621,6 +622,7 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     refuses to overwrite it without --resume."""
     from anl_ti.models.checkpoint import (
         CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path, office_checkpoint_path,
+        shipped_perception_path,
     )
 
     if env not in TRAIN_DEFAULTS:
@@ -648,8 +650,9 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
         perception = perception or MAZE3D_DEFAULT_PERCEPTION
-        if perception not in (LEARNED, *FIXED_PERCEPTIONS):
-            raise AnlError(f"unknown perception '{perception}' (choose from {LEARNED}, {', '.join(FIXED_PERCEPTIONS)})")
+        trainable = (SCAN, LEARNED, *FIXED_PERCEPTIONS)
+        if perception not in trainable:
+            raise AnlError(f"unknown perception '{perception}' (choose from {', '.join(trainable)})")
         if env == "office":
             options = (("lights", "on"), ("perception", perception))
         else:
@@ -659,7 +662,14 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         if perception == LEARNED and given.get("teacher") is not None:
             raise AnlError("--teacher trains the policy through a fixed perception; drop it or choose "
                            f"--perception {' or '.join(FIXED_PERCEPTIONS)}")
-        if perception != LEARNED:
+        if perception == SCAN:
+            # The policy sees through the supervised depth-scan network, the shipped one unless told.
+            if given.get("warmup_minutes"):
+                raise AnlError("--warmup-minutes warm-starts the learned CNN; the scan network is trained by "
+                               "anl train-perception")
+            if not given.get("resume"):
+                init_perception = init_perception or str(shipped_perception_path(SCAN))
+        elif perception != LEARNED:
             if init_perception is not None or given.get("warmup_minutes"):
                 raise AnlError(f"--init-perception and --warmup-minutes warm-start the learned CNN; "
                                f"--perception {perception} has none")
