@@ -1,9 +1,9 @@
-"""Every shipped checkpoint loads and, on 50 test episodes, reaches its recorded accuracy (Maze2D: the
-figure of 1000 episodes; Maze3D: the figure of the same 50 episodes, those of the first test world,
-recorded in the manifest as `sample_acc` beside the 1000-episode figures; the office: the first 50
-test episodes, lights on, likewise)."""
+"""Every shipped checkpoint loads and replays its seeded sample of 50 test episodes to exactly the
+accuracy recorded beside it in the manifest (`sample_acc`, measured once by the `sample_command`
+listed there and in checkpoints/README.md; evaluation is deterministic, so any change of a figure
+fails): Maze2D the first 50 test episodes, Maze3D the 50 episodes of the first test world (seen
+textures), the office the first 50 test episodes with the lights on."""
 import json
-import math
 
 import pytest
 
@@ -17,7 +17,6 @@ from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, load
 MANIFEST = CHECKPOINT_DIR / "manifest.json"
 EPISODES = 50
 MAZE3D_TEST_WORLDS = 20
-SIGMAS = 3.0
 
 
 def shipped():
@@ -38,40 +37,44 @@ def test_every_checkpoint_file_is_in_the_manifest_and_readme():
     assert all(name in readme for name in files)
 
 
-def _within_sampling_error(measured: float, recorded: float) -> bool:
-    tolerance = max(SIGMAS * math.sqrt(recorded * (1 - recorded) / EPISODES), 1.0 / EPISODES)
-    return abs(measured - recorded) <= tolerance
-
-
 def maze3d_entries():
     return [entry for entry in shipped() if entry.get("env") == "maze3d"]
 
 
+def test_every_checkpoint_names_the_command_that_recorded_its_sample():
+    readme = (CHECKPOINT_DIR / "README.md").read_text()
+    for entry in shipped():
+        assert entry["sample_command"].startswith("anl ") and entry["sample_command"] in readme, entry["file"]
+        assert "sample_acc" in entry, entry["file"]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("entry", maze3d_entries(), ids=lambda entry: entry["file"])
-def test_shipped_maze3d_checkpoint_reaches_its_recorded_accuracy(entry):
+def test_shipped_maze3d_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("maze3d", landmarks=entry["landmarks"], perception=checkpoint_perception(path))
     policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
     # Episode e runs in test world e % 20: every 20th is the first world's 50, one world's views to render.
     worlds = spec.test_worlds(GRID_SIZE)[::MAZE3D_TEST_WORLDS]
     result = evaluate(spec, PolicyAgent(policy), worlds, EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
-    assert _within_sampling_error(result.acc, entry["sample_acc"])
+    assert result.acc == entry["sample_acc"]
 
 
 @pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env", "maze2d") == "maze2d"],
                          ids=lambda entry: entry["file"])
-def test_shipped_checkpoint_reaches_its_recorded_accuracy(entry):
+def test_shipped_checkpoint_replays_its_recorded_accuracy(entry):
     spec = env_spec("maze2d")
     policy, content = load_policy(CHECKPOINT_DIR / entry["file"], spec, entry["m"], entry["l"])
     assert content["training"]["steps"] == entry["steps"]
     result = evaluate(spec, PolicyAgent(policy), load_test_set(entry["m"]), EvalConfig(entry["l"], EPISODES))
-    assert _within_sampling_error(result.acc, entry["acc"])
+    assert result.acc == entry["sample_acc"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env") == "office"], ids=lambda entry: entry["file"])
-def test_shipped_office_checkpoint_reaches_its_recorded_accuracy(entry):
+def test_shipped_office_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("office", lights="on", perception=checkpoint_perception(path))
     policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
     result = evaluate(spec, PolicyAgent(policy), spec.test_worlds(GRID_SIZE), EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
-    assert _within_sampling_error(result.acc, entry["sample_acc"])
+    assert result.acc == entry["sample_acc"]
