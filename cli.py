@@ -580,6 +580,32 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
     _print_result(figures, as_json, line)
 
 
+@main.command(name="train-perception")
+@click.argument("env", type=click.Choice(["maze3d"]))
+@click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (default 120 unless --steps)")
+@click.option("--steps", type=click.IntRange(1, limits.SCAN_STEPS_MAX), default=None, help="gradient steps")
+@click.option("-o", "output", type=click.Path(dir_okay=False), default="maze3d-depth-scan.pt", show_default=True,
+              help="the best network; its training state and CSV log go beside it")
+@click.option("--resume", is_flag=True, help="continue the run that wrote -o")
+@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+@_fails_cleanly
+def train_perception(env, minutes, steps, output, resume, seed, as_json):
+    """Train the scan perception's depth-scan network, supervised on the simulator's exact depths."""
+    from anl_ti.train.depth_scan import DEFAULT_MINUTES, ScanTrainingConfig, run_scan_training
+
+    config = ScanTrainingConfig(minutes=DEFAULT_MINUTES if minutes is None and steps is None else minutes,
+                                steps=steps, seed=seed)
+    command = " ".join(["anl", *sys.argv[1:]])
+    report = None if as_json else (lambda f: click.echo(
+        f"validation nll={f['nll']:.3f} log_depth_error={f['log_depth_error']:.3f} steps={f['steps']} "
+        f"elapsed={f['seconds'] / 60:.1f}min", err=True))
+    result = run_scan_training(config, output, resume, command, report)
+    line = (f"{env} perception=scan steps={result['steps']} nll={result['nll']:.3f} "
+            f"log_depth_error={result['log_depth_error']:.3f} time={result['seconds'] / 60:.1f}min -> {output}")
+    _print_result(result, as_json, line)
+
+
 def _distributed_reporter():
     """Rank 0's progress, a line each (a launcher's log is no terminal to rewrite a line on), and a line per
     validation as `anl train` prints it."""

@@ -35,6 +35,7 @@ VALIDATION_MAX = 10_000  # the validation set is generated in Python, twice this
 LEARNING_RATE_MAX = 1.0
 ENTROPY_WEIGHT_MAX = 10.0  # a bonus this large drowns the returns: the policy stays uniform
 MINUTES_MAX = 1e6
+SCAN_STEPS_MAX = 10**9  # gradient steps of anl train-perception: far past any budget of minutes
 EVAL_EVERY_MAX_SECONDS = 1e8
 # A distributed run's collectives wait this long for every rank (it must outlast rank 0's validation).
 RANK_TIMEOUT_DEFAULT_S = 120.0

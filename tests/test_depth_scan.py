@@ -100,3 +100,23 @@ def test_scan_figures_of_a_perfect_prediction():
     model = Perfect()
     model.target = batch.log_depth
     assert scan_figures(model, batch, chunk=len(batch.frames))["log_depth_error"] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_cli_trains_resumes_and_refuses_to_overwrite(tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    output = tmp_path / "scan.pt"
+    runner = CliRunner()
+    first = runner.invoke(main, ["train-perception", "maze3d", "--steps", "2", "-o", str(output), "--json"])
+    assert first.exit_code == 0, first.output
+    again = runner.invoke(main, ["train-perception", "maze3d", "--steps", "2", "-o", str(output)])
+    assert again.exit_code == 2 and "--resume" in again.output
+    resumed = runner.invoke(main, ["train-perception", "maze3d", "--steps", "3", "-o", str(output), "--resume", "--json"])
+    assert resumed.exit_code == 0, resumed.output
+    assert len(output.with_suffix(".csv").read_text().splitlines()) == 3  # the header and both runs' last rows
+    from anl_ti.models.checkpoint import load_perception_model
+
+    assert isinstance(load_perception_model(output, "scan"), DepthScanCNN)

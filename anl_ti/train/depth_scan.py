@@ -31,11 +31,13 @@ from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
 from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, save_checkpoint
 from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
+from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import LANDMARK_COUNTS
 from anl_ti.world.views import QUARTER_TURN, render_poses
 from kernels.scan import angle_views, cast_scans, scan_planes
 
 VALIDATION_SEED = 12345
+DEFAULT_MINUTES = 120.0  # anl train-perception's budget unless told
 
 
 @dataclass(frozen=True)
@@ -143,6 +145,42 @@ def save_scan_model(path: str | Path, model: DepthScanCNN, figures: dict, config
     """The network alone, in the checkpoint format (architecture depth-scan), with how it was trained."""
     save_checkpoint(path, {"env": "maze3d", "architecture": SCAN_ARCHITECTURE, "rays": model.rays,
                            "model": model.state_dict(), "training": {**figures, "command": command, **asdict(config)}})
+
+
+LOG_COLUMNS = ("steps", "seconds", "train_nll", "nll", "log_depth_error")
+
+
+def state_path_for(output: str | Path) -> Path:
+    """Where a run that writes `output` keeps its training state (model, optimizer, steps), for --resume."""
+    output = Path(output)
+    return output.with_name(output.stem + ".state.pt")
+
+
+def run_scan_training(config: ScanTrainingConfig, output: str | Path, resume: bool, command: str,
+                      report: Callable[[dict], None] | None = None) -> dict:
+    """`anl train-perception`: train (or with `resume` continue) for the budget; the best network by
+    validation NLL goes to `output` (checkpoint format), every validation to the CSV beside it."""
+    output = Path(output)
+    state = state_path_for(output)
+    if not output.parent.is_dir():
+        raise AnlError(f"-o {output}: directory {output.parent} does not exist")
+    if resume and not state.is_file():
+        raise AnlError(f"--resume: no training state {state} beside -o {output}")
+    if not resume and (state.exists() or output.exists()):
+        raise AnlError(f"-o {output}: a run's file exists; pass --resume to continue it or choose another -o")
+    init_taichi()
+    log = output.with_suffix(".csv")
+    rows = log.read_text().splitlines()[1:] if resume and log.is_file() else []
+
+    def on_validation(figures: dict) -> None:
+        rows.append(",".join(f"{figures[column]:.6g}" for column in LOG_COLUMNS))
+        atomic_write(log, lambda f: f.write(("\n".join([",".join(LOG_COLUMNS), *rows]) + "\n").encode()))
+        if report is not None:
+            report(figures)
+
+    figures = train_depth_scan(config, state, lambda model, best: save_scan_model(output, model, best, config, command),
+                               on_validation)
+    return {**figures, "output": str(output)}
 
 
 def _without_budget(config: dict) -> dict:
