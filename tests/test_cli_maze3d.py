@@ -23,6 +23,7 @@ def markov_hog():
     return json.loads(result.output)
 
 
+@pytest.mark.slow  # the module's hog evaluation: over 10 s
 def test_markov_with_hog_reports_the_3d_figures(markov_hog):
     assert KEYS <= set(markov_hog)
     assert markov_hog["env"] == "maze3d" and markov_hog["episodes"] == 2 and markov_hog["landmarks"] == 5
@@ -32,6 +33,7 @@ def test_markov_with_hog_reports_the_3d_figures(markov_hog):
     assert markov_hog["mean_entropy_final"] > 0
 
 
+@pytest.mark.slow  # the module's hog evaluation: over 10 s
 def test_same_seed_same_figures(markov_hog):
     again = json.loads(run("eval", "maze3d", "--method", "markov", "-n", "2", "--json").output)
     for key in ("acc", "acc_within1", "mean_entropy_final"):

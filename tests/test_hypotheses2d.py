@@ -3,6 +3,7 @@ the hypotheses and to rotating the whole map, and --arch through train, eval and
 import json
 
 import numpy as np
+import pytest
 import torch
 from click.testing import CliRunner
 
@@ -88,6 +89,7 @@ def test_rotating_the_map_and_the_belief_together_changes_nothing():
     assert torch.allclose(logits, turned_logits, atol=1e-5) and torch.allclose(value, turned_value, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_arch_trains_evaluates_and_resumes(tmp_path):
     path = tmp_path / "hyp.pt"
     runner = CliRunner()
