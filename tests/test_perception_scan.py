@@ -129,3 +129,13 @@ def test_bad_frames_and_an_unbegun_perception_get_one_line_errors():
         perception.likelihood(frames.float(), known)
     with pytest.raises(AnlError, match="uint8"):
         perception.likelihood(frames[:, :30], known)
+
+
+def test_a_planner_on_scan_is_refused_in_one_line():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    result = CliRunner().invoke(main, ["eval", "maze3d", "--method", "aml-fast", "--perception", "scan", "-n", "1"])
+    assert result.exit_code == 2
+    assert "no frame description" in result.output and "Traceback" not in result.output

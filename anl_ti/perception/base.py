@@ -59,7 +59,8 @@ class Perception(ABC):
 
     def describe(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, h, w, 3) uint8 frames -> (N, D) unit descriptions, compared by cosine similarity."""
-        raise NotImplementedError(f"perception '{self.name}' has no frame description")
+        raise AnlError(f"perception '{self.name}' has no frame description to plan on (AML needs one: "
+                       "--perception hog|learned|render|render-lcn)")
 
     def log_likelihood(self, cosine: torch.Tensor) -> torch.Tensor:
         """The log of the likelihood the model gives a state whose description has this cosine
