@@ -38,7 +38,8 @@ def test_every_checkpoint_file_is_in_the_manifest_and_readme():
 
 
 def maze3d_entries():
-    return [entry for entry in shipped() if entry.get("env") == "maze3d"]
+    """The Maze3D policies (a perception's own file is checked by its own test below)."""
+    return [entry for entry in shipped() if entry.get("env") == "maze3d" and entry.get("kind") != "perception"]
 
 
 def test_every_checkpoint_names_the_command_that_recorded_its_sample():
@@ -78,3 +79,21 @@ def test_shipped_office_checkpoint_replays_its_recorded_accuracy(entry):
     policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
     result = evaluate(spec, PolicyAgent(policy), spec.test_worlds(GRID_SIZE), EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
     assert result.acc == entry["sample_acc"]
+
+
+def perception_entries():
+    return [entry for entry in shipped() if entry.get("kind") == "perception"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("entry", perception_entries(), ids=lambda entry: entry["file"])
+def test_shipped_perception_replays_its_recorded_markov_accuracy(entry):
+    """The shipped depth-scan network, through `scan`, replays its sample command's Markov accuracy."""
+    from click.testing import CliRunner
+
+    from cli import main
+
+    arguments = entry["sample_command"].split()[1:] + ["--json"]
+    result = CliRunner().invoke(main, arguments)
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output.splitlines()[-1])["acc"] == entry["sample_acc"]
