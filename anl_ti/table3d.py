@@ -32,7 +32,7 @@ CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its percepti
 BASELINES = ("markov", "aml-fast", "aml-slow", "explore")
 ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
 DEFAULT_ROWS = (
-    "markov:hog", "markov:render", "markov:learned",
+    "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:learned",
     "aml-fast:hog", "aml-fast:render", "aml-slow:hog", "aml-slow:render",
     "explore:render", CHECKPOINT_METHOD,
 )
@@ -41,7 +41,7 @@ DEFAULT_ROWS = (
 WARM_START = CHECKPOINT_DIR / "training" / "maze3d-warmup-perception.pt"
 WARM_START_NOTE = "the supervised warm start: no shipped checkpoint of these K holds a CNN"
 SHIPPED_NOTE = "the shipped ANL model, policy and CNN"
-PERCEPTION_LABELS = {"hog": "hog", "render": "render", "render-lcn": "render, contrast-normalised", LEARNED: "learned CNN"}
+PERCEPTION_LABELS = {"scan": "depth scan", "hog": "hog", "render": "render", "render-lcn": "render, contrast-normalised", LEARNED: "learned CNN"}
 WITHIN_ONE = ("acc_within1", "within 1")
 SETTINGS_NOTE = (
     "Settings. `paper`: the method knew what the paper's agent knows, the map design and the memory images "

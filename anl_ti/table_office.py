@@ -27,7 +27,7 @@ from anl_ti.world.test_worlds import TEST_EPISODES
 ENV = "office"
 TRANSFER_ROW = "transfer"  # the Maze3D model on the office, no fine-tuning
 DEFAULT_ROWS = (
-    "markov:hog", "markov:render", "markov:render-lcn",
+    "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:render-lcn",
     "explore:render", "explore:render-lcn", CHECKPOINT_METHOD, TRANSFER_ROW,
 )
 COLUMNS = tuple((lights,) for lights in LIGHTS)

@@ -50,7 +50,7 @@ def test_the_paper_figures_stand_beside_the_paper_settings_rows_only(monkeypatch
 
 def test_rows_and_columns_are_chosen_and_checked():
     config = table3d.table_config(("markov", "anl"), episodes=3, textures=("unseen",), landmarks=(0, 10))
-    assert config.rows == ("markov:hog", "markov:render", "markov:learned", "anl")
+    assert config.rows == ("markov:scan", "markov:hog", "markov:render", "markov:learned", "anl")
     assert config.settings == (("unseen", 10), ("unseen", 0))
     assert table3d.table_config().rows == table3d.DEFAULT_ROWS and table3d.table_config().settings == MAZE3D_SETTINGS
     for names, message in ((("markov:resnet",), "unknown row"), (("anl:hog",), "give 'anl'"),
