@@ -45,7 +45,8 @@ def test_a_few_rounds_step_the_cnn_and_report_each():
     import anl_ti.train.perception_warmup as warmup
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(warmup, "Maze3DConfig", lambda: TINY)
+        # The tiny grid's env in place of the spec's 70 x 70 one.
+        patch.setattr(warmup, "maze3d_env", lambda batch_size, size, landmarks=None: Maze3D(TINY, batch_size))
         result = warm_up(model, WarmupConfig(rounds=2, queries=4), draw, reports.append)
     assert result["rounds"] == 2 and [r["round"] for r in reports] == [1, 2]
     assert all(math.isfinite(r["loss"]) for r in reports)
