@@ -34,14 +34,20 @@ agrees with a single env reset with {"episode_id": b}. `options={"worlds": W}`
 runs on fixed worlds (e.g. a slice of the spec's test worlds, one per environment).
 The vector env autoresets in the next step (Gymnasium's NEXT_STEP mode): every
 episode of a batch has the same length, so all end, and restart, together.
+
+Bad input (a size, an episode length, num_envs past the memory, a seed or an episode id out of the
+CLI's ranges, options of the wrong type or key) raises `GymInputError`, before anything is allocated.
 """
 import importlib.util
+from collections.abc import Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from anl_ti import limits
 from anl_ti.errors import AnlError
 
 try:
@@ -55,8 +61,41 @@ except ImportError as exc:  # the optional extra
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.envs.registry import env_spec
 from anl_ti.envs.specs import EnvSpec
+from anl_ti.maze import MazeSet
 from anl_ti.metrics import step_reward
 from anl_ti.runtime import init_taichi
+
+
+class GymInputError(AnlError, gymnasium.error.Error, ValueError):
+    """Bad input to the adapter: a Gymnasium error and a ValueError, as the project's AnlError."""
+
+
+@contextmanager
+def _as_input_error():
+    """Re-raise the project's AnlError (a spec's options, a memory estimate, a reset's worlds) as GymInputError."""
+    try:
+        yield
+    except GymInputError:
+        raise
+    except AnlError as exc:
+        raise GymInputError(str(exc)) from None
+
+
+def _checked_integer(name: str, value, low: int, high: int | None = None) -> int:
+    """`value` as an int in low..high (an int or NumPy integer, not a bool), else a GymInputError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low or (
+            high is not None and value > high):
+        bounds = f"in {low}..{high}" if high is not None else f"of at least {low}"
+        raise GymInputError(f"{name} must be an integer {bounds}, got {value!r}")
+    return int(value)
+
+
+def _checked_seed(seed) -> int | None:
+    return None if seed is None else _checked_integer("seed", seed, 0, limits.SEED_MAX)
+
+
+def _checked_episode_length(episode_length) -> int:
+    return _checked_integer("episode_length", episode_length, 1, limits.EPISODE_LENGTH_MAX)
 
 MAZE2D_ID = "anl/Maze2D-v0"
 MAZE3D_ID = "anl/Maze3D-v0"
@@ -109,6 +148,11 @@ class BatchedEpisodes:
     """
 
     def __init__(self, spec: EnvSpec, size: int, episode_length: int, batch_size: int, copy: bool = True):
+        episode_length = _checked_episode_length(episode_length)
+        batch_size = _checked_integer("num_envs", batch_size, 1)  # its upper bound is the memory estimate
+        with _as_input_error():
+            limits.check_memory(limits.gym_batch_bytes(size, batch_size, spec.first_person),
+                                f"a batch of {batch_size} {spec.name} environments")
         init_taichi()
         self.copy = copy
         self.spec = spec
@@ -178,20 +222,69 @@ class BatchedEpisodes:
 
 
 def checked_actions(actions, batch_size: int) -> torch.Tensor:
-    """(B,) int32 tensor of a step's actions, or an AnlError naming what is wrong."""
+    """(B,) int32 tensor of a step's actions, or a GymInputError naming what is wrong."""
     actions = np.asarray(actions)
     if actions.shape != (batch_size,) or actions.dtype.kind not in "iu" or not (
             0 <= actions.min() and actions.max() < NUM_ACTIONS):
-        raise AnlError(f"expected {batch_size} integer actions in 0..{NUM_ACTIONS - 1}")
+        raise GymInputError(f"expected {batch_size} integer actions in 0..{NUM_ACTIONS - 1}")
     return torch.from_numpy(actions.astype(np.int32, copy=False))
 
 
-def _reset_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
-    options = dict(options or {})
+def _reset_options(options, allowed: tuple[str, ...]) -> dict:
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise GymInputError(f"options must be a dict with keys among {', '.join(allowed)}, "
+                            f"got {type(options).__name__}")
     unknown = set(options) - set(allowed)
     if unknown:
-        raise AnlError(f"unknown reset options {sorted(unknown)} (known: {', '.join(allowed)})")
-    return options
+        raise GymInputError(f"unknown reset options {sorted(map(str, unknown))} (known: {', '.join(allowed)})")
+    return dict(options)
+
+
+def _is_maze_set(worlds) -> bool:
+    return isinstance(worlds, MazeSet)
+
+
+def _is_world_list(worlds) -> bool:
+    from anl_ti.world.episodes import EpisodeSet
+    from anl_ti.world.maze_world import World
+
+    return isinstance(worlds, EpisodeSet) or (
+        isinstance(worlds, Sequence) and not isinstance(worlds, str) and all(isinstance(world, World) for world in worlds))
+
+
+# What options["worlds"] may be in each environment kind: a test, and its description for the message.
+WORLDS_TYPES = {
+    "maze2d": (_is_maze_set, "a MazeSet (anl_ti.maze)"),
+    "maze3d": (_is_world_list, "a list of Worlds or an EpisodeSet (anl_ti.world)"),
+    "office": (_is_world_list, "a list of Worlds or an EpisodeSet (anl_ti.world)"),
+}
+
+
+def _checked_worlds(spec: EnvSpec, worlds, batch_size: int):
+    """options["worlds"] of the kind's type, one per environment (None: the kind's random worlds)."""
+    if worlds is None:
+        return None
+    is_kind, description = WORLDS_TYPES[spec.name]
+    if not is_kind(worlds):
+        raise GymInputError(f"options['worlds'] must be {description}, got {type(worlds).__name__}")
+    if len(worlds) != batch_size:
+        raise GymInputError(f"options['worlds'] must hold {batch_size} episodes, one per environment, got {len(worlds)}")
+    return worlds
+
+
+def _checked_episode_ids(name: str, ids, seed: int | None, worlds, count: int) -> np.ndarray:
+    """(count,) int64 episode ids of the seed, each in 0..EPISODE_ID_MAX; refused without a seed or beside worlds."""
+    ids = np.asarray(ids)
+    if ids.shape != (count,) or ids.dtype.kind not in "iu" or not (
+            0 <= ids.min() and ids.max() <= limits.EPISODE_ID_MAX):
+        raise GymInputError(f"{name} must be {count} integer(s) in 0..{limits.EPISODE_ID_MAX}, got {ids.tolist()!r}")
+    if seed is None:
+        raise GymInputError(f"{name} numbers episodes of a seed: pass seed= too")
+    if worlds is not None:
+        raise GymInputError(f"{name} numbers episodes of a seed's random worlds; options['worlds'] brings its own")
+    return ids.astype(np.int64)
 
 
 class AnlEnv(gymnasium.Env):
@@ -201,7 +294,7 @@ class AnlEnv(gymnasium.Env):
 
     def __init__(self, spec: EnvSpec, size: int, episode_length: int, render_mode: str | None = None):
         if render_mode is not None and render_mode not in RENDER_MODES:
-            raise AnlError(f"unknown render mode '{render_mode}' (choose from {', '.join(RENDER_MODES)})")
+            raise GymInputError(f"unknown render mode '{render_mode}' (choose from {', '.join(RENDER_MODES)})")
         self.render_mode = render_mode
         self.episodes = BatchedEpisodes(spec, size, episode_length, 1)
         self.episodes.keep_previous = render_mode is not None
@@ -210,17 +303,25 @@ class AnlEnv(gymnasium.Env):
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        seed = _checked_seed(seed)
         options = _reset_options(options, ("episode_id", "worlds"))
-        episode_ids = np.array([options.get("episode_id", 0)], dtype=np.int64)
-        self.episodes.reset(seed, episode_ids if seed is not None else None, options.get("worlds"))
+        worlds = _checked_worlds(self.episodes.spec, options.get("worlds"), 1)
+        episode_ids = None
+        if "episode_id" in options:
+            episode_id = _checked_integer("options['episode_id']", options["episode_id"], 0, limits.EPISODE_ID_MAX)
+            episode_ids = _checked_episode_ids("options['episode_id']", [episode_id], seed, worlds, 1)
+        elif seed is not None:
+            episode_ids = np.zeros(1, dtype=np.int64)
+        super().reset(seed=seed)
+        with _as_input_error():
+            self.episodes.reset(seed, episode_ids, worlds)
         if self._renderer is not None:
             self._renderer.restart()
         return self._observation(), _single(self.episodes.start_info())
 
     def step(self, action):
         if not self.action_space.contains(action):
-            raise AnlError(f"action must be one of 0..{NUM_ACTIONS - 1}, got {action!r}")
+            raise GymInputError(f"action must be one of 0..{NUM_ACTIONS - 1}, got {action!r}")
         outcome = self.episodes.step(checked_actions([action], 1))
         return self._observation(), float(outcome.rewards[0]), bool(outcome.terminated[0]), False, _single(outcome.info)
 
@@ -262,11 +363,17 @@ class AnlVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None and not isinstance(seed, (int, np.integer)):
-            raise AnlError("the vector env takes one seed: sub-environment b plays episode b of it")
-        super().reset(seed=seed)
+            raise GymInputError("the vector env takes one seed: sub-environment b plays episode b of it")
+        seed = _checked_seed(seed)
         options = _reset_options(options, ("episode_ids", "worlds"))
-        episode_ids = options.get("episode_ids")
-        self.episodes.reset(seed, None if episode_ids is None else np.asarray(episode_ids), options.get("worlds"))
+        worlds = _checked_worlds(self.episodes.spec, options.get("worlds"), self.num_envs)
+        episode_ids = None
+        if "episode_ids" in options:
+            episode_ids = _checked_episode_ids("options['episode_ids']", options["episode_ids"], seed, worlds,
+                                               self.num_envs)
+        super().reset(seed=seed)
+        with _as_input_error():
+            self.episodes.reset(seed, episode_ids, worlds)
         self._needs_reset = False
         return self.episodes.observations(), self.episodes.start_info()
 
@@ -281,7 +388,9 @@ class AnlVectorEnv(VectorEnv):
         return self.episodes.observations(), outcome.rewards, outcome.terminated, truncated, outcome.info
 
 
-def _maze2d_spec() -> EnvSpec:
+def _maze2d_spec(size) -> EnvSpec:
+    if _checked_integer("size", size, limits.MAZE_SIZE_MIN, limits.MAZE_SIZE_MAX) % 2 == 0:
+        raise GymInputError(f"size must be odd (a maze's walls and cells alternate), got {size}")
     return env_spec("maze2d")
 
 
@@ -290,17 +399,18 @@ def _maze3d_spec(landmarks: int, textures: str, perception: str, perception_chec
     if importlib.util.find_spec(MAZE3D_SPEC_MODULE) is None:
         raise AnlError(f"this checkout has no Maze3D spec ({MAZE3D_SPEC_MODULE})")
     module = importlib.import_module(MAZE3D_SPEC_MODULE)
-    options = module.Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
-                                   perception_checkpoint=perception_checkpoint)
+    with _as_input_error():
+        options = module.Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
+                                       perception_checkpoint=perception_checkpoint)
     return module.spec(options), module.GRID_SIZE
 
 
 def make_maze2d(size: int = 7, episode_length: int = 15, render_mode: str | None = None) -> AnlEnv:
-    return AnlEnv(_maze2d_spec(), size, episode_length, render_mode)
+    return AnlEnv(_maze2d_spec(size), size, episode_length, render_mode)
 
 
 def make_maze2d_vector(num_envs: int = 1, size: int = 7, episode_length: int = 15, copy: bool = True) -> AnlVectorEnv:
-    return AnlVectorEnv(_maze2d_spec(), size, episode_length, num_envs, copy)
+    return AnlVectorEnv(_maze2d_spec(size), size, episode_length, num_envs, copy)
 
 
 def make_maze3d(landmarks: int = 5, textures: str = "seen", perception: str = "hog",
@@ -318,7 +428,8 @@ def make_maze3d_vector(num_envs: int = 1, landmarks: int = 5, textures: str = "s
 
 
 def _office_spec(lights: str, perception: str, perception_checkpoint: str | None) -> tuple[EnvSpec, int]:
-    spec = env_spec("office", lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)
+    with _as_input_error():
+        spec = env_spec("office", lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)
     from anl_ti.world.office import GRID_SIZE
 
     return spec, GRID_SIZE

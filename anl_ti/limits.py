@@ -27,6 +27,7 @@ MAZE_SIZE_MAX = 51
 # designs (112 pairs) and the validation set holds nearly all of them.
 TRAIN_SIZE_MIN = 7
 EPISODE_LENGTH_MAX = 1000
+EPISODE_ID_MAX = 2**63 - 1  # an episode's number keys its generator (SeedSequence spawn key), held in int64
 # AML: the planner expands all 3^n_l action sequences of each candidate.
 LOOKAHEAD_MAX = 10
 MAX_STATES_MAX = 4 * MAZE_SIZE_MAX * MAZE_SIZE_MAX  # every state of the largest map
@@ -124,6 +125,13 @@ def training_bytes(size: int, episode_length: int, workers: int, envs_per_worker
     )
     per_worker = _WORKER_BASE_BYTES + 3 * parameters + envs_per_worker * activations_per_env * _ROLLOUT_STEPS
     return 3 * parameters + workers * per_worker
+
+
+def gym_batch_bytes(size: int, num_envs: int, frames: bool) -> int:
+    """The Gymnasium vector env, at least: per environment the updater's belief buffers over its states and,
+    first-person, the frame and its copy in the observation."""
+    per_env = _EVAL_CELL_FLOATS * 4 * size * size * _FLOAT_BYTES + (2 * _FRAME_BYTES if frames else 0)
+    return num_envs * per_env
 
 
 def frames_bytes(batch: int) -> int:
