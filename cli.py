@@ -269,8 +269,8 @@ def _format_transfer_line(result: dict) -> str:
               help="also train the model on the office (lights on) for these minutes and report both figures")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
               help="--fine-tune: the fine-tuned office checkpoint (default: office-from-maze3d.pt here; refused if it exists)")
-@click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=2, show_default=True,
-              help="--fine-tune: worker processes")
+@click.option("-j", "workers", type=click.IntRange(1, limits.WORKERS_MAX), default=None,
+              help="--fine-tune: worker processes (default 2)")
 @click.option("--envs", "envs_per_worker", type=POSITIVE, default=None, help="--fine-tune: environments per worker (default 32)")
 @click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
               help="--fine-tune: validation episodes (default 100)")
@@ -286,8 +286,8 @@ def transfer(transfer, checkpoint, lights, episodes, fine_tune_minutes, output, 
     memory = limits.eval_bytes(request.size, request.episode_length, episodes)
     heading = {"transfer": transfer, "checkpoint": request.checkpoint}
     if fine_tune_minutes is None:
-        if any(value is not None for value in (output, envs_per_worker, validation_episodes)):
-            raise AnlError("-o, --envs and --validation are for --fine-tune")
+        if any(value is not None for value in (output, workers, envs_per_worker, validation_episodes)):
+            raise AnlError("-o, -j, --envs and --validation are for --fine-tune")
         _run_and_print(request, memory, as_json, _format_transfer_line, heading)
         return
     from anl_ti.train.fine_tune import fine_tune_transfer
@@ -553,7 +553,7 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
           envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, arch,
           bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
-    from anl_ti.train.a3c import train as run_training, train_config
+    from anl_ti.train.a3c import check_training_memory, train as run_training, train_config
 
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
@@ -564,10 +564,7 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
     )
     size, episode_length = config.size, config.episode_length
-    limits.check_memory(limits.training_bytes(size, episode_length, workers, config.envs_per_worker),
-                        f"training m={size} with {workers} workers of {config.envs_per_worker} environments")
-    limits.check_memory(limits.eval_bytes(size, episode_length, config.validation_episodes),
-                        f"{config.validation_episodes} validation episodes")
+    check_training_memory(config)
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
     measured = "" if result.best_validation_episodes is None else f" (on {result.best_validation_episodes} validation episodes)"

@@ -543,3 +543,21 @@ def test_an_interrupt_before_any_step_reports_no_rate_and_no_best(tmp_path, monk
     assert result.steps == 0 and result.steps_per_second is None and result.best_validation_acc is None
     record = _strict_json(limits.to_json(result.__dict__))
     assert record["best_validation_acc"] is None and record["steps_per_second"] is None
+
+
+# ------------------------------------------------------------- second pass (issue 29)
+
+TRANSFER = ["transfer", "maze3d-to-office"]
+FINE_TUNE = [*TRANSFER, "--fine-tune", "0.1"]
+
+
+@pytest.mark.parametrize("args, named", [
+    ([*FINE_TUNE, "--envs", "1000000000"], "needs about"),  # ran ~100 s and wrote a 26 MB file
+    ([*TRANSFER, "-j", "1"], "-j"),  # was ignored without --fine-tune
+    ([*FINE_TUNE, "-o", f"{UNWRITABLE}.pt"], "cannot write"),  # each refused only after 35-50 s of evaluation
+    ([*FINE_TUNE, "-o", "no/such/x.pt"], "does not exist"),
+    ([*FINE_TUNE, "-o", "same.csv"], ".csv"),
+], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
+def test_transfer_refuses_before_any_work(args, named, tmp_path, no_work):
+    line = _refused(args, tmp_path)
+    assert named in line, line

@@ -35,7 +35,7 @@ from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.fileio import write_together
-from anl_ti.limits import check_output_path
+from anl_ti.limits import check_memory, check_output_path, eval_bytes, training_bytes
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.models.anl3d import FIXED_PERCEPTIONS, LEARNED, SCAN, perception_of
 from anl_ti.models.checkpoint import (
@@ -542,6 +542,14 @@ def check_config(config: TrainConfig) -> None:
         raise AnlError(f"{output} exists: pass --resume to continue it, or choose another -o")
     check_output_path(output, "checkpoint")
     check_output_path(output.with_suffix(".csv"), "training log")
+
+
+def check_training_memory(config: TrainConfig) -> None:
+    """Refuse a run whose workers or validation would need more than the available memory, the estimate said."""
+    check_memory(training_bytes(config.size, config.episode_length, config.workers, config.envs_per_worker),
+                 f"training m={config.size} with {config.workers} workers of {config.envs_per_worker} environments")
+    check_memory(eval_bytes(config.size, config.episode_length, config.validation_episodes),
+                 f"{config.validation_episodes} validation episodes")
 
 
 def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None) -> TrainResult:

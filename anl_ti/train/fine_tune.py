@@ -11,15 +11,16 @@ from typing import Callable
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalRequest, eval_request, run_eval
 from anl_ti.models.checkpoint import checkpoint_perception
-from anl_ti.train.a3c import train, train_config
+from anl_ti.train.a3c import check_config, check_training_memory, train, train_config
 
 DEFAULT_OUTPUT = "office-from-maze3d.pt"  # in the current directory, as maze2d's training default
 
 
-def fine_tune_transfer(request: EvalRequest, minutes: float, output: str | None = None, workers: int = 2,
+def fine_tune_transfer(request: EvalRequest, minutes: float, output: str | None = None, workers: int | None = None,
                        envs_per_worker: int | None = None, validation_episodes: int | None = None,
                        report: Callable[[str, dict], None] | None = None) -> dict:
-    """The transfer's figures without fine-tuning, then with: {"before": ..., "after": ..., "training": ...}."""
+    """The transfer's figures without fine-tuning, then with: {"before": ..., "after": ..., "training": ...}.
+    The training's config, output and memory are checked before the first evaluation."""
     output = output or DEFAULT_OUTPUT
     if Path(output).exists():
         raise AnlError(f"{output} exists: choose another -o for the fine-tuned checkpoint")
@@ -27,6 +28,8 @@ def fine_tune_transfer(request: EvalRequest, minutes: float, output: str | None 
                           output=output, workers=workers, envs_per_worker=envs_per_worker,
                           validation_episodes=validation_episodes, warmup_minutes=0.0, seed=request.seed,
                           init_policy=request.checkpoint)
+    check_config(config)
+    check_training_memory(config)
     before = run_eval(request)
     trained = train(config, report)
     lights = dict(request.env_options)["lights"]
