@@ -1,5 +1,6 @@
 """The scan perception (paper setting): the map design's scans at every state, the calibration on the memory
 images, the likelihood on a support, and what it refuses."""
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -131,11 +132,26 @@ def test_bad_frames_and_an_unbegun_perception_get_one_line_errors():
         perception.likelihood(frames[:, :30], known)
 
 
-def test_a_planner_on_scan_is_refused_in_one_line():
+def test_state_features_are_the_map_scans_and_a_planner_on_them_keeps_the_paper_setting():
     from click.testing import CliRunner
 
     from cli import main
 
-    result = CliRunner().invoke(main, ["eval", "maze3d", "--method", "aml-fast", "--perception", "scan", "-n", "1"])
-    assert result.exit_code == 2
-    assert "no frame description" in result.output and "Traceback" not in result.output
+    env, _ = reset_env(count=2)
+    known = env.known_map(Setting.PAPER)
+    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0)
+    features = perception.state_features(known)
+    free = np.argwhere(env.maps[1].numpy() == 0)
+    row, col = free[len(free) // 3]
+    state = torch.tensor([[2 * 70 * 70 + row * 70 + col, 2 * 70 * 70 + row * 70 + col + 1]])
+    seen = features.of_states(torch.tensor([1]), state)  # (1, 2, K)
+    expected = np.log(true_scans(env, np.array([[row + 0.5, col + 0.5]]), np.array([2]), np.array([1]), SCAN_RAYS))
+    assert np.allclose(seen[0, 0].numpy(), expected[0], atol=1e-5)
+    pairs = features.pairs(seen)  # (1, 2, 2)
+    assert torch.allclose(pairs.diagonal(dim1=1, dim2=2), torch.zeros(1, 2), atol=1e-6)
+    assert torch.allclose(pairs, pairs.transpose(1, 2)) and torch.all(pairs <= 0)
+
+    result = CliRunner().invoke(main, ["eval", "maze3d", "--method", "aml-fast", "--perception", "scan", "-n", "2",
+                                       "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output.splitlines()[-1])["setting"] == "paper"

@@ -24,7 +24,7 @@ from anl_ti.metrics import belief_entropy, maze3d_metrics
 from anl_ti.models.anl3d import ANL3D, LEARNED, PERCEPTION_MODULES, SCAN, architecture_for
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.pipeline import PerceptionFilter, TrainedPerceptionFilter
-from anl_ti.perception.state_features import state_features
+from anl_ti.perception.state_features import state_feature_source
 from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
 from anl_ti.world.test_worlds import test_episode_set
 from anl_ti.world.textures import SPLITS, make_texture_bank
@@ -147,9 +147,8 @@ def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
 
 
 def make_state_features(options: Maze3DOptions):
-    """env -> StateFeatures: the perception's description of the view at every state (AML's world model)."""
-    perception = make_perception(options)
-    return functools.partial(state_features, perception)
+    """AML's world model: what the options' perception predicts every state looks like (StateFeatureSource)."""
+    return state_feature_source(make_perception(options))
 
 
 Options = Maze3DOptions  # the registry's name for a kind's options

@@ -86,8 +86,7 @@ def expected_entropies(
                             dim=2)  # (P, N, A, K)
         current = child.reshape(rows, nodes * NUM_ACTIONS, count)  # (P, N*A, K)
         seen = features.of_states(env_rows, current.reshape(rows, -1)).reshape(rows, nodes * NUM_ACTIONS, count, -1)
-        cosine = seen @ seen.transpose(2, 3)  # (P, N*A, K, K)
-        log_likelihood = log_likelihood.repeat_interleave(NUM_ACTIONS, dim=1) + features.log_likelihood(cosine).double()
+        log_likelihood = log_likelihood.repeat_interleave(NUM_ACTIONS, dim=1) + features.pairs(seen).double()
     log_weights = torch.log(weights.clamp(min=torch.finfo(torch.float64).tiny))  # (P, K)
     posterior = torch.softmax(log_likelihood + log_weights[:, None, None, :], dim=3)  # (P, N, K, K) p(j | i)
     same_state = current.unsqueeze(3) == current.unsqueeze(2)  # (P, N, K, K) j and j' end on one state
@@ -125,18 +124,18 @@ class ActiveMarkovLocalization3D:
     perception its filter sees through.
     """
 
-    setting = STATE_FEATURES_SETTING
-
-    def __init__(self, config: AMLConfig, state_features: Callable[[object], StateFeatures], name: str = "aml"):
+    def __init__(self, config: AMLConfig, state_features: Callable[[object], StateFeatures], name: str = "aml",
+                 setting: Setting = STATE_FEATURES_SETTING):
         self.config = config
         self.state_features = state_features
         self.name = name
+        self.setting = setting  # the known map the features come from
 
     def begin(self, env, episode_ids: np.ndarray, seed: int) -> None:
         length = env.config.episode_length
         self._uniforms = torch.from_numpy(episode_uniforms(seed, episode_ids, length, _TIE_STREAM))  # (B, L)
         self._successors = grid_successors(torch.as_tensor(env.maps))  # (B, S, A)
-        self._features = self.state_features(env.known_map(Setting.KNOWN_WORLD))
+        self._features = self.state_features(env.known_map(self.setting))
         self._plans = torch.zeros(env.batch_size, self.config.lookahead, dtype=torch.int64)  # (B, n_l)
         self._next = torch.zeros(env.batch_size, dtype=torch.int64)  # (B,) position in the plan
         self._left = torch.zeros(env.batch_size, dtype=torch.int64)  # (B,) plan actions still to take

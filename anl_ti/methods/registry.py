@@ -67,7 +67,8 @@ def _aml(spec: MethodSpec):
     config = replace(presets[FREE_AML], **spec.aml_parameters()) if spec.name == FREE_AML else presets[spec.name]
     if env.make_state_features is None:
         return ActiveMarkovLocalization(config, spec.name)
-    return ActiveMarkovLocalization3D(config, env.make_state_features(), spec.name)
+    source = env.make_state_features()
+    return ActiveMarkovLocalization3D(config, source.build, spec.name, source.setting)
 
 
 def _explore(spec: MethodSpec):

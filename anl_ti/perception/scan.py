@@ -29,6 +29,11 @@ frame's histograms of oriented gradients against the memory images', interpolate
 state: anl_ti/perception/hog.py), scaled to a peak of 1 and tempered by APPEARANCE_WEIGHT: on
 100 validation episodes at K = 10 (explore) 0.44 -> 0.52, at K = 0 0.69 -> 0.70.
 
+Planning (AML in the paper's setting): `state_features(known)` predicts each state's scan from
+the map design alone (the scan from its cell's centre), and two states' scans are as likely to
+be confused as the likelihood would make them (the same Gaussian in log depth and floor; no
+per-ray cap, no offset), so that a planner on them knows no more than the paper's agent.
+
 What it reads at test time: the frames, the occupancy, the memory images with their poses and
 the camera: the paper's setting; no textures, no scenes, no true pose. It is a SupportLikelihood
 (anl_ti/pipeline.py): after the first steps of an episode the kernel visits only the
@@ -43,8 +48,10 @@ from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
 from anl_ti.perception.hog import HogPerception
 from anl_ti.perception.known_map import PaperMap, Setting
+from anl_ti.perception.state_features import StateFeatures
 from kernels.scan import angle_views, cast_scans, scan_log_likelihood, scan_planes
 
+CELL_CENTRE = ((0.5, 0.5),)  # where a planner predicts a state is seen from
 # Where in its cell a state is seen from: a 3 x 3 grid of (row, col) offsets, each point the
 # centre of a ninth of the cell.
 CELL_POINTS = tuple((row, col) for row in (1 / 6, 1 / 2, 5 / 6) for col in (1 / 6, 1 / 2, 5 / 6))
@@ -145,6 +152,22 @@ class ScanPerception(Perception):
             slope = min(max(slope, CALIBRATION_SLOPES[0]), CALIBRATION_SLOPES[1])
             calibration[w] = torch.tensor([float(y.mean()) - slope * float(x.mean()), slope])
         return calibration
+
+    def state_features(self, known: PaperMap) -> StateFeatures:
+        """The map design's scan of every state from its cell's centre, (U, S, K) log depths by flat state."""
+        representatives, world = unique_worlds(known)
+        occupancy = env_occupancy(known)[representatives]
+        planes = scan_planes(self.model.rays, known.camera.tan_half_fov)
+        scans = torch.from_numpy(map_log_scans(occupancy, planes, CELL_CENTRE)[:, :, 0])  # (U, S, K)
+        states = scans.shape[1]
+        rows = torch.arange(states).expand(len(representatives), states)
+        precision = self.sharpness / self.std_floor**2
+
+        def pair_log_likelihood(seen: torch.Tensor) -> torch.Tensor:
+            # Squared distances without the per-ray cap: a (..., K, K, D) difference would not fit a plan's chunk.
+            return -0.5 * precision * torch.cdist(seen, seen).square()
+
+        return StateFeatures(scans, rows, world, self.log_likelihood, pair_log_likelihood)
 
     def predict(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, 60, 108, 3) uint8 -> log depth (N, K) and log std (N, K), without autograd."""
