@@ -185,6 +185,26 @@ def load_perception_model(path: str | Path, perception: str = "learned"):
     return model
 
 
+def shipped_weights(source: str | Path, output: str | Path, perception_file: str | Path | None = None) -> dict:
+    """Write `source`'s best model alone to `output` (weights only: no optimizer, no training state), its
+    perception's weights set to those of `perception_file` if given (a policy trained through an earlier
+    network of the same perception, shipped beside the newer one). Returns the written training figures."""
+    from anl_ti.models.anl3d import PERCEPTION_PREFIX, perception_of
+
+    content = read_checkpoint(source)
+    model = dict(content["model"])
+    if perception_file is not None:
+        perception = perception_of(content.get("architecture", ""))
+        if perception is None or not any(key.startswith(PERCEPTION_PREFIX) for key in model):
+            raise AnlError(f"{source}: a {content.get('architecture')} checkpoint holds no perception to replace")
+        weights = load_perception_model(perception_file, perception).state_dict()
+        model.update({PERCEPTION_PREFIX + key: value for key, value in weights.items()})
+    training = {**content.get("training", {}), **({"perception_from": str(perception_file)} if perception_file else {})}
+    kept = {key: value for key, value in content.items() if key not in ("latest", "format", "version")}
+    save_checkpoint(output, {**kept, "model": model, "training": training})
+    return training
+
+
 def checkpoint_perception(path: str | Path) -> str:
     """The perception a Maze3D (or office) ANL checkpoint's policy was trained through (learned, render, hog)."""
     from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_of
