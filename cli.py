@@ -513,7 +513,8 @@ def _training_reporter():
               help="maze3d: the training frames lit normally (on, default) or by a lighting drawn per episode "
                    "(random: ambient level, point lights on or off, intensity); memory images stay lit")
 @click.option("--init-perception", type=str, default=None,
-              help="maze3d: start the perceptual CNN from this file (a warm start, or another Maze3D checkpoint)")
+              help="maze3d, office, --perception learned or scan: start the perception's network from this file (a "
+                   "warm start, or another Maze3D checkpoint); not with --resume")
 @click.option("--warmup-minutes", type=_FiniteFloat(0, limits.MINUTES_MAX), default=None,
               help="maze3d, --perception learned: minutes of the supervised warm start of the CNN before A3C, "
                    "counted in the budget (default 40 of the 180, 0 with --init-perception)")
@@ -523,7 +524,8 @@ def _training_reporter():
               help="environments per worker in A3C (default 32; maze3d: sharing one world per episode; "
                    "imitation rolls out --teacher-envs)")
 @click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (maze3d: default 180)")
-@click.option("--steps", type=POSITIVE, default=None, help="environment-step budget")
+@click.option("--steps", type=click.IntRange(1, limits.TRAIN_STEPS_MAX), default=None,
+              help="environment-step budget (at least every worker's first update: a smaller one is rounded up to it)")
 @click.option("--lr", "learning_rate", type=_FiniteFloat(0, limits.LEARNING_RATE_MAX, min_open=True), default=None,
               help="Adam learning rate (default 0.001; maze3d 0.0003)")
 @click.option("--entropy", "entropy_weight", type=_FiniteFloat(0, limits.ENTROPY_WEIGHT_MAX), default=None,
@@ -531,9 +533,9 @@ def _training_reporter():
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
                    "explore-then-turn strategy (maze3d, office)")
-@click.option("--teacher-minutes", type=MINUTES, default=10.0, show_default=True, help="minutes of imitation before A3C")
+@click.option("--teacher-minutes", type=MINUTES, default=None, help="--teacher: minutes of imitation before A3C (default 10)")
 @click.option("--teacher-envs", type=POSITIVE, default=None,
-              help="environments per imitation rollout (default 128; maze3d and the office 32, one world each)")
+              help="--teacher: environments per imitation rollout (default 128; maze3d and the office 32, one world each)")
 @click.option("--arch", type=str, metavar="NAME", default=None,
               help="maze2d: the policy's architecture, policy2d (the original layout, default) or hypotheses2d "
                    "(reads the hypotheses of most mass in their own frames)")
@@ -567,9 +569,13 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
     check_training_memory(config)
     result = run_training(config, None if as_json else _training_reporter())
     figures = {"env": env, "m": size, "l": episode_length, **result.__dict__}
+    rounded = ""
+    if steps is not None and config.steps != steps:
+        figures["steps_budget"] = config.steps
+        rounded = f" (--steps {steps} rounded up to {config.steps}, every worker's first update)"
     measured = "" if result.best_validation_episodes is None else f" (on {result.best_validation_episodes} validation episodes)"
     line = (
-        f"{env} m={size} l={episode_length} steps={result.steps} steps/s={_figure(result.steps_per_second, '.0f')} "
+        f"{env} m={size} l={episode_length} steps={result.steps}{rounded} steps/s={_figure(result.steps_per_second, '.0f')} "
         f"steps/cpu-s/worker={_figure(result.steps_per_cpu_second, '.0f')} "
         f"best_val_acc={_figure(result.best_validation_acc, '.3f')}{measured} "
         f"time={result.seconds / 60:.1f}min -> {result.output}"

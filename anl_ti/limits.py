@@ -37,6 +37,7 @@ LEARNING_RATE_MAX = 1.0
 ENTROPY_WEIGHT_MAX = 10.0  # a bonus this large drowns the returns: the policy stays uniform
 MINUTES_MAX = 1e6
 SCAN_STEPS_MAX = 10**9  # gradient steps of anl train-perception: far past any budget of minutes
+TRAIN_STEPS_MAX = 10**12  # environment steps of anl train: years at the fastest rates, and int64 in every counter
 EVAL_EVERY_MAX_SECONDS = 1e8
 # A distributed run's collectives wait this long for every rank (it must outlast rank 0's validation).
 RANK_TIMEOUT_DEFAULT_S = 120.0

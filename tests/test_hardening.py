@@ -561,3 +561,42 @@ FINE_TUNE = [*TRANSFER, "--fine-tune", "0.1"]
 def test_transfer_refuses_before_any_work(args, named, tmp_path, no_work):
     line = _refused(args, tmp_path)
     assert named in line, line
+
+
+def _maze3d_run(path: Path) -> None:
+    """A file that says it is a Maze3D run, with a training state to resume (its weights are never loaded)."""
+    save_checkpoint(path, {"env": "maze3d", "architecture": "anl3d-render-lcn", "size": 70, "episode_length": 30,
+                           "model": _policy_state(), "latest": {"model": _policy_state(), "steps": 1, "seconds": 1.0}})
+
+
+@pytest.mark.parametrize("args, named", [
+    (["train", "maze3d", "--steps", SEED_TOO_BIG], "--steps"),  # was accepted
+    ([*TRAIN, "--steps", "100", "--teacher-minutes", "1"], "--teacher-minutes"),  # were ignored without --teacher
+    ([*TRAIN, "--steps", "100", "--teacher-envs", "4"], "--teacher-envs"),
+    (["train", "office", "--steps", "100", "-o", "run3d.pt", "--resume"], "a maze3d run"),  # continued as office
+    (["train", "maze2d", "--steps", "100", "-o", "run3d.pt", "--resume"], "not anl train maze2d"),
+    (["train", "maze3d", "--perception", "learned", "--init-perception", "run3d.pt", "--steps", "100", "-o", "run3d.pt",
+      "--resume"], "--init-perception"),  # was ignored on a resume
+], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
+def test_train_refuses_options_that_do_not_apply_and_another_envs_run(args, named, tmp_path, no_work):
+    _maze3d_run(tmp_path / "run3d.pt")
+    line = _refused(args, tmp_path)
+    assert named in line, line
+
+
+def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def trained(config, report):
+        return a3c.TrainResult(steps=config.steps, seconds=1.0, steps_per_second=None, steps_per_cpu_second=None,
+                               best_validation_acc=None, best_validation_episodes=None, output=config.output)
+
+    monkeypatch.setattr(a3c, "train", trained)
+    update = 1 * 4 * 5  # -j 1, --envs 4, -l 5 (shorter than a rollout)
+    args = [*TRAIN, "--steps", "10", "-o", str(tmp_path / "x.pt")]
+    result = CliRunner().invoke(main, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["steps_budget"] == update
+    line = CliRunner().invoke(main, args).stdout
+    assert f"steps={update} (--steps 10 rounded up to {update}, every worker's first update)" in line, line
+    assert a3c.train_config("maze2d", steps=10_000).steps == 10_000  # a budget of whole updates is kept

@@ -639,6 +639,12 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     settings = {**TRAIN_DEFAULTS[env], **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
+    if given.get("teacher") is None:
+        imitation = [flag for flag, key in (("--teacher-minutes", "teacher_minutes"), ("--teacher-envs", "teacher_envs"))
+                     if given.get(key) is not None]
+        if imitation:
+            raise AnlError(f"{' and '.join(imitation)}: for the imitation of --teacher only; give --teacher NAME "
+                           "or drop them")
     if lighting is not None and env != "maze3d":
         raise AnlError(f"--lighting is for maze3d (the office trains with its lights on), not {env}")
     if lighting not in (None, *TRAIN_LIGHTINGS):
@@ -655,6 +661,9 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         else:
             landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
             output = output or maze3d_checkpoint_path(landmarks).name
+        _check_resumed_env(env, output, given.get("resume"))
+        if init_perception is not None and given.get("resume"):
+            raise AnlError("--init-perception starts a new run's perception; a resumed run keeps the one it saved")
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
         perception = perception or MAZE3D_DEFAULT_PERCEPTION
@@ -689,6 +698,7 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
             raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d "
                            f"and the office, not {env}")
         output = output or f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
+        _check_resumed_env(env, output, given.get("resume"))
         if arch is None and given.get("resume") and Path(output).is_file():
             arch = read_checkpoint(output).get("architecture")  # a resumed run keeps its architecture
         options = () if arch in (None, env_spec(env).architecture) else (("arch", arch),)
@@ -697,4 +707,23 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
                        "name the file with -o to write there")
     if settings.get("steps") is None and settings.get("minutes") is None:
         raise AnlError("give a budget: --minutes T or --steps N")
+    if settings.get("steps") is not None:
+        settings["steps"] = max(settings["steps"], first_update_steps(settings))
     return TrainConfig(env=env, env_options=options, init_perception=init_perception, output=output, **settings)
+
+
+def first_update_steps(settings: dict) -> int:
+    """The steps of every worker's first update: the fewest a run takes, since a worker counts its steps an
+    update at a time (a smaller --steps is rounded up to it)."""
+    rollout = min(settings.get("rollout_steps", TrainConfig.rollout_steps), settings["episode_length"])
+    return settings.get("workers", TrainConfig.workers) * settings["envs_per_worker"] * rollout
+
+
+def _check_resumed_env(env: str, output: str, resume: bool) -> None:
+    """A resume continues a run of the same env kind (an office run may start from a Maze3D one, never continue it)."""
+    if not resume or not Path(output).is_file():
+        return
+    saved = read_checkpoint(output).get("env")
+    if saved != env:
+        raise AnlError(f"{output}: a {saved} run, and --resume continues it as it was trained: "
+                       f"anl train {saved} --resume, not anl train {env}")
