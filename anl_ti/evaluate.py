@@ -15,7 +15,7 @@ from anl_ti.envs.registry import FIRST_PERSON_ENVS, MAZE3D_DEFAULT_LANDMARKS, en
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.methods.anl import PolicyAgent
-from anl_ti.methods.registry import MethodSpec, build_method
+from anl_ti.methods.registry import MethodSpec, build_method, check_method
 from anl_ti.perception.known_map import Setting, result_setting
 from anl_ti.pipeline import Environment, Method
 from anl_ti.runtime import init_taichi
@@ -177,6 +177,9 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
     shown = {name: value for name, value in request.env_options if not name.endswith("checkpoint")}
     # What the method knew of the map at test time (anl_ti/perception/known_map.py), for the kinds with a choice.
     information = {"setting": str(result.setting)} if spec.first_person else {}
+    figures = result.as_dict()
+    if spec.settled is None:  # a kind whose beliefs never settle (3D: never certain) has no mean_steps to give
+        del figures["mean_steps"]
     return {
         "env": request.env,
         **shown,
@@ -184,7 +187,7 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
         "m": request.size,
         "l": request.episode_length,
         "method": request.method,
-        **result.as_dict(),
+        **figures,
         **extra,
     }
 
@@ -216,6 +219,9 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
             raise AnlError(f"--method anl sees through the perception its checkpoint was trained with "
                            f"({trained_through}): drop --perception {perception}, or pick a baseline")
         perception = trained_through
+    if method != "anl" and checkpoint is not None and perception is None:
+        raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception learned: --method "
+                       f"{method} takes none (its default --perception hog has none)")
     perception = perception or "hog"
     if method != "anl" and checkpoint is not None and perception != "learned":
         raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
@@ -231,6 +237,7 @@ def eval_request(
     lights: str | None = None, **rest,
 ) -> EvalRequest:
     """The request `anl eval` makes: each env kind's defaults filled in, options it does not take refused."""
+    check_method(method, env)
     if env not in FIRST_PERSON_ENVS:
         _refuse_options(env, {"landmarks": landmarks, "unseen_textures": unseen_textures}, "maze3d")
         _refuse_options(env, {"perception": perception}, "maze3d and office")
@@ -238,7 +245,7 @@ def eval_request(
         return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
                            method, checkpoint=checkpoint, **rest)
     from anl_ti.envs.maze3d_spec import GRID_SIZE
-    from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
+    from anl_ti.models.checkpoint import check_setting, maze3d_checkpoint_path, office_checkpoint_path, read_checkpoint
 
     if size not in (None, GRID_SIZE):
         raise AnlError(f"{env} worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
@@ -260,8 +267,12 @@ def eval_request(
         if checkpoint is None and not Path(policy_checkpoint).is_file():
             raise AnlError(missing)
     options = setting + _perception_options(method, perception, checkpoint, policy_checkpoint)
-    return EvalRequest(env, GRID_SIZE, episode_length or MAZE3D_EPISODE_LENGTH, method, checkpoint=policy_checkpoint,
-                       env_options=options, **rest)
+    episode_length = episode_length or MAZE3D_EPISODE_LENGTH
+    if policy_checkpoint is not None:  # its env, architecture and setting, before the test worlds are built
+        check_setting(read_checkpoint(policy_checkpoint), env_spec(env, **dict(options)), GRID_SIZE, episode_length,
+                      policy_checkpoint, exact=False)
+    return EvalRequest(env, GRID_SIZE, episode_length, method, checkpoint=policy_checkpoint, env_options=options,
+                       **rest)
 
 
 TRANSFER_LANDMARKS = 10  # `anl transfer maze3d-to-office` defaults to the shipped K = 10 Maze3D checkpoint

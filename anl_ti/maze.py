@@ -291,5 +291,6 @@ def load_maze_set(path: str | Path, expected_size: int | None = None) -> MazeSet
         raise AnlError(f"{source}: expected a real (integer or float) array, got {array.dtype}")
     mazes = maze_set_from_array(np.asarray(array, dtype=np.float64), source)
     if expected_size is not None and mazes.size != expected_size:
-        raise AnlError(f"{source}: mazes are {mazes.size}x{mazes.size}, but -m {expected_size} was given")
+        raise AnlError(f"{source}: mazes are {mazes.size}x{mazes.size}, but {expected_size}x{expected_size} ones are "
+                       "needed here (maze2d: -m; maze3d: the test designs' size)")
     return mazes

@@ -93,10 +93,14 @@ def parse_row(row: str) -> tuple[str, str | None]:
         raise AnlError(f"row '{row}': anl sees through the perception its checkpoint was trained with; "
                        f"give '{CHECKPOINT_METHOD}'")
     if not separator or method not in BASELINES or perception not in PERCEPTIONS:
-        raise AnlError(f"unknown row '{row}' (choose METHOD{ROW_SEPARATOR}PERCEPTION with METHOD one of "
-                       f"{', '.join(BASELINES)} and PERCEPTION one of {', '.join(PERCEPTIONS)}, a bare METHOD "
-                       f"for its rows, or {CHECKPOINT_METHOD})")
+        raise unknown_row(row, PERCEPTIONS, f"a bare METHOD for its rows, or {CHECKPOINT_METHOD}")
     return method, perception
+
+
+def unknown_row(row: str, perceptions, others: str) -> AnlError:
+    """The refusal of a row a table does not have, naming the rows it has: METHOD:PERCEPTION and `others`."""
+    return AnlError(f"unknown row '{row}' (choose METHOD{ROW_SEPARATOR}PERCEPTION with METHOD one of "
+                    f"{', '.join(BASELINES)} and PERCEPTION one of {', '.join(perceptions)}; {others})")
 
 
 def expand_rows(names: tuple[str, ...]) -> tuple[str, ...]:

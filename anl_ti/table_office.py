@@ -19,8 +19,10 @@ from anl_ti.evaluate import TRANSFER_LANDMARKS, eval_request, run_eval, transfer
 from anl_ti.models.anl3d import LEARNED
 from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
+from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.table3d import (
-    CHECKPOINT_METHOD, PERCEPTION_LABELS, SETTINGS_NOTE, WITHIN_ONE, check_episodes, check_rows, parse_row,
+    BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE, WITHIN_ONE, check_episodes,
+    check_rows, parse_row, unknown_row,
 )
 from anl_ti.world.test_worlds import TEST_EPISODES
 
@@ -32,6 +34,7 @@ DEFAULT_ROWS = (
 )
 COLUMNS = tuple((lights,) for lights in LIGHTS)
 PAPER_SETTING = dict(zip(LIGHTS, OFFICE_SETTINGS))  # our lights on / off: the paper's "lights" / "no lights"
+OFFICE_PERCEPTIONS = tuple(perception for perception in PERCEPTIONS if perception != LEARNED)  # no CNN for the office
 
 
 @dataclass(frozen=True)
@@ -46,10 +49,13 @@ def parse_office_row(row: str) -> tuple[str, str | None]:
     """(method, perception) of a row; `anl` and `transfer` see through their checkpoints' (None here)."""
     if row == TRANSFER_ROW:
         return row, None
-    method, perception = parse_row(row)
+    method, separator, perception = row.partition(ROW_SEPARATOR)
     if perception == LEARNED:
         raise AnlError(f"row '{row}': no CNN is trained for the office; a learned row is Maze3D's (anl table maze3d)")
-    return method, perception
+    if row != CHECKPOINT_METHOD and method != CHECKPOINT_METHOD and (
+            not separator or method not in BASELINES or perception not in OFFICE_PERCEPTIONS):
+        raise unknown_row(row, OFFICE_PERCEPTIONS, f"or {CHECKPOINT_METHOD}, or {TRANSFER_ROW}")
+    return parse_row(row)
 
 
 def office_table_config(names: tuple[str, ...] | None = None, episodes: int = TEST_EPISODES,

@@ -600,3 +600,62 @@ def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeyp
     line = CliRunner().invoke(main, args).stdout
     assert f"steps={update} (--steps 10 rounded up to {update}, every worker's first update)" in line, line
     assert a3c.train_config("maze2d", steps=10_000).steps == 10_000  # a budget of whole updates is kept
+
+
+@pytest.mark.parametrize("args, named", [
+    (["eval", "maze3d", "--method", "optimal"], "--method optimal is for maze2d only"),  # failed after 12-25 s
+    (["eval", "office", "--method", "optimal"], "--method optimal is for maze2d only"),
+    (["render", "episode", "maze3d", "--method", "optimal", "-o", "x.png"], "--method optimal is for maze2d only"),
+    (["eval", "maze2d", "--method", "explore"], "--method explore is for maze3d and office only"),  # ran
+], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
+def test_a_method_is_refused_at_once_where_it_does_not_run(args, named, tmp_path, no_work):
+    line = _refused(args, tmp_path)
+    assert named in line, line
+
+
+def _anl3d_file(path: Path, env: str) -> None:
+    save_checkpoint(path, {"env": env, "architecture": "anl3d-render-lcn", "size": 70, "episode_length": 30,
+                           "model": _policy_state()})
+
+
+def test_messages_name_what_is_wrong(tmp_path, no_work):
+    _anl3d_file(tmp_path / "office-run.pt", "office")
+    save_checkpoint(tmp_path / "maze2d-run.pt", {"env": "maze2d", "architecture": "policy2d", "size": 7,
+                                                 "episode_length": 5, "model": _policy_state()})
+    save_maze_set(load_test_set(7).subset(2), tmp_path / "small.npy")
+    (tmp_path / "logs").mkdir()
+    os.mkfifo(tmp_path / "fifo.csv")
+    expected = [
+        # said "a office anl3d-render-lcn checkpoint, but maze3d runs anl3d-render-lcn"
+        (["eval", "maze3d", "--checkpoint", "office-run.pt"], "trained on office, but maze3d runs checkpoints trained "
+                                                              "on maze3d only"),
+        (["eval", "maze3d", "--checkpoint", "maze2d-run.pt"], "trained on maze2d"),
+        # blamed "--perception hog", which was not given
+        (["eval", "maze3d", "--method", "explore", "--checkpoint", "office-run.pt"], "default --perception hog"),
+        (["eval", "maze3d", "--method", "markov", "--mazes", "small.npy"], "7x7, but 19x19 ones are needed"),
+        (["plot", "logs", "-o", "x.png"], "is a directory"),  # said "no such training log"
+        (["plot", "fifo.csv", "-o", "x.png"], "FIFO"),
+        (["plot", "/dev/zero", "-o", "x.png"], "not a regular file"),
+        (["table", "office", "--method", "bogus"], "render-lcn; or anl, or transfer"),  # listed maze3d rows
+    ]
+    for args, named in expected:
+        line = _refused(args, tmp_path)
+        assert named in line and "was given" not in line, (args, line)
+    line = _refused(["table", "office", "--method", "bogus"], tmp_path)
+    assert "learned" not in line and "bare METHOD" not in line, line
+
+
+def test_first_person_results_have_no_mean_steps(monkeypatch):
+    """Maze3D beliefs never settle (never certain): its --json has no mean_steps beside acc, Maze2D's has."""
+    import anl_ti.evaluate as evaluate
+
+    def evaluated(spec, method, worlds, config, progress=None):
+        metrics = {name: 0.5 for name in (*spec.reported_metrics, *dict(spec.figures))}
+        return evaluate.EvalResult(episodes=config.episodes, metrics=metrics, mean_steps=float("nan"), seconds=1.0,
+                                   steps_per_second=1.0)
+
+    monkeypatch.setattr(evaluate, "evaluate", evaluated)
+    for env, has_mean_steps in (("maze3d", False), ("maze2d", True)):
+        result = CliRunner().invoke(main, ["eval", env, "--method", "markov", "-n", "2", "-l", "1", "--json"])
+        assert result.exit_code == 0, result.output
+        assert ("mean_steps" in _strict_json(result.stdout)) == has_mean_steps, (env, result.stdout)

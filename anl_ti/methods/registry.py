@@ -1,7 +1,7 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
 from dataclasses import dataclass, replace
 
-from anl_ti.envs.registry import env_spec
+from anl_ti.envs.registry import FIRST_PERSON_ENVS, env_spec
 from anl_ti.errors import AnlError
 from anl_ti.methods.aml import AML_FAST, AML_SLOW, AMLConfig, ActiveMarkovLocalization
 from anl_ti.methods.aml3d import ActiveMarkovLocalization3D
@@ -82,11 +82,22 @@ def _optimal(spec: MethodSpec):
 BUILDERS = {"anl": _anl, "markov": _markov, "aml-fast": _aml, "aml-slow": _aml, "aml": _aml, "optimal": _optimal,
             "explore": _explore}
 CHECKPOINT_METHOD = "anl"  # the one method that reads a checkpoint
+# The env kinds of the methods that do not run in every one: optimal searches Maze2D's exact hypotheses (its
+# tables hold designs up to 63 cells a side), explore scripts its moves for a first-person belief.
+METHOD_ENVS = {"optimal": ("maze2d",), "explore": FIRST_PERSON_ENVS}
+
+
+def check_method(name: str, env: str) -> None:
+    """Refuse, before any work, a method that does not exist or does not run in `env`."""
+    if name not in BUILDERS:
+        raise AnlError(f"unknown method '{name}' (choose from {', '.join(BUILDERS)})")
+    envs = METHOD_ENVS.get(name, (env,))
+    if env not in envs:
+        raise AnlError(f"--method {name} is for {' and '.join(envs)} only, not {env}")
 
 
 def build_method(spec: MethodSpec):
-    if spec.name not in BUILDERS:
-        raise AnlError(f"unknown method '{spec.name}' (choose from {', '.join(BUILDERS)})")
+    check_method(spec.name, spec.env)
     if spec.aml_parameters() and spec.name != FREE_AML:
         raise AnlError(f"--lookahead, --greedy, --max-states and --ties are for --method {FREE_AML}, not '{spec.name}'")
     if spec.checkpoint is not None and spec.name != CHECKPOINT_METHOD:

@@ -117,7 +117,11 @@ def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, 
     """Fail unless `content` was trained for this env (or one whose policies it runs), architecture and setting;
     `exact=False` accepts any architecture the spec can build (`EnvSpec.policy_builders`)."""
     architectures = (spec.architecture,) if exact else (spec.architecture, *dict(spec.policy_builders))
-    if content.get("env") not in (spec.name, *spec.policy_envs) or content.get("architecture") not in architectures:
+    envs = (spec.name, *spec.policy_envs)
+    if content.get("env") not in envs:
+        raise AnlError(f"{source}: trained on {content.get('env')}, but {spec.name} runs checkpoints trained on "
+                       f"{' or '.join(envs)} only")
+    if content.get("architecture") not in architectures:
         raise AnlError(
             f"{source}: a {content.get('env')} {content.get('architecture')} checkpoint, "
             f"but {spec.name} runs {spec.architecture}"
@@ -212,6 +216,6 @@ def checkpoint_perception(path: str | Path) -> str:
     content = read_checkpoint(path)
     perception = perception_of(content.get("architecture", ""))
     if content.get("env") not in ANL3D_ENVS or perception is None:
-        raise AnlError(f"{path}: a {content.get('env')} {content.get('architecture')} checkpoint, "
-                       f"not a maze3d {ANL3D_ARCHITECTURE} one")
+        raise AnlError(f"{path}: trained on {content.get('env')} ({content.get('architecture')}), but an "
+                       f"{ANL3D_ARCHITECTURE} checkpoint trained on {' or '.join(ANL3D_ENVS)} is needed here")
     return perception

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from anl_ti.errors import AnlError
-from anl_ti.fileio import atomic_write
+from anl_ti.fileio import atomic_write, check_input_file
 
 REQUIRED_COLUMNS = ("phase", "seconds", "steps", "steps_per_second", "validation_acc")
 PHASE_STYLES = {"imitation": "--", "a3c": "-"}
@@ -34,8 +34,7 @@ class TrainingLog:
 
 def read_training_log(path: str | Path) -> TrainingLog:
     path = Path(path)
-    if not path.is_file():
-        raise AnlError(f"{path}: no such training log")
+    check_input_file(path, "training log")  # a folder, a FIFO or a device named as such
     try:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(f))
