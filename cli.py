@@ -9,6 +9,7 @@ import errno
 import functools
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
 CLOSED_PIPE = 1  # what click returns for a closed stdout; nothing is printed
+SIGNAL_EXIT_BASE = 128  # a run stopped by a signal exits 128 + its number, as a shell reports it (SIGINT 130, SIGTERM 143)
 
 
 class _FiniteFloat(click.FloatRange):
@@ -580,7 +582,11 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
         f"best_val_acc={_figure(result.best_validation_acc, '.3f')}{measured} "
         f"time={result.seconds / 60:.1f}min -> {result.output}"
     )
-    _print_result(figures, as_json, line)
+    if result.stopped_by is None:
+        _print_result(figures, as_json, line)
+        return
+    _print_result(figures, as_json, f"stopped by {result.stopped_by}, saved: {line}")
+    sys.exit(SIGNAL_EXIT_BASE + signal.Signals[result.stopped_by])
 
 
 @main.command(name="train-perception")

@@ -1,11 +1,13 @@
 """Every command's inputs and outputs (issue 12): each bad input is one `anl: error:` line on stderr with
 exit code 2 and leaves no file; JSON is valid; paired outputs are whole or absent; the inputs that used to
 hang are refused before any work. No test here trains or evaluates at size: refusals come first."""
+import csv
 import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -659,3 +661,83 @@ def test_first_person_results_have_no_mean_steps(monkeypatch):
         result = CliRunner().invoke(main, ["eval", env, "--method", "markov", "-n", "2", "-l", "1", "--json"])
         assert result.exit_code == 0, result.output
         assert ("mean_steps" in _strict_json(result.stdout)) == has_mean_steps, (env, result.stdout)
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_a_stop_signal_saves_the_run_and_names_itself(stop, tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def stopped(run, validate, report, phase):  # as the watch loop: the handler sets the flag, the poll stops
+        run.steps = 100
+        signal.raise_signal(stop)
+        assert run.stop_requested
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(a3c, "_workers_phase", stopped)
+    handlers = {signum: signal.getsignal(signum) for signum in a3c.STOP_SIGNALS}
+    result = a3c.train(_config(tmp_path / "stopped.pt"))
+    assert result.stopped_by == stop.name and result.steps == 100
+    assert torch.load(tmp_path / "stopped.pt", weights_only=True)["latest"]["steps"] == 100
+    assert {signum: signal.getsignal(signum) for signum in a3c.STOP_SIGNALS} == handlers
+
+
+def test_a_stop_during_a_validation_ends_it_and_keeps_the_rows_logged(tmp_path):
+    import anl_ti.train.a3c as a3c
+
+    run = a3c._Run(_config(tmp_path / "run.pt"))
+    validate = a3c._Validator(run, None)
+    validate("a3c", 0.0, 0.0)
+    logged = run.log_text
+    run.stop_requested = True
+    with pytest.raises(KeyboardInterrupt):
+        validate("a3c", 0.0, 0.0)
+    assert run.log_text == logged and len(logged.splitlines()) == 2  # the header and the first validation's row
+    assert len((tmp_path / "run.csv").read_text().splitlines()) == 2
+
+
+@pytest.mark.parametrize("stop, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_stopped_run_exits_with_the_signals_code_and_one_line(stop, code, tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    def stopped(config, report):
+        return a3c.TrainResult(steps=config.steps, seconds=1.0, steps_per_second=None, steps_per_cpu_second=None,
+                               best_validation_acc=None, best_validation_episodes=None, output=config.output,
+                               stopped_by=stop)
+
+    monkeypatch.setattr(a3c, "train", stopped)
+    result = CliRunner().invoke(main, [*TRAIN, "--steps", "100", "-o", str(tmp_path / "x.pt")])
+    assert result.exit_code == code
+    assert len(result.stdout.splitlines()) == 1 and result.stdout.startswith(f"stopped by {stop}, saved: ")
+
+
+STOP_SAVE_S = 10  # the issue's bound: a stop saves and exits within it
+
+
+START_S = 60  # a spawned worker's start, on 2 shared cores
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_real_run_within_ten_seconds_and_keeps_its_validation_rows(tmp_path):
+    command = [sys.executable, "-c", "from cli import main; main()", *TRAIN, "--minutes", "5", "--eval-every", "1",
+               "-o", "run.pt", "--json"]
+    process = subprocess.Popen(command, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)},
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "run.csv"
+
+    def rows() -> list:
+        return list(csv.DictReader(log.open())) if log.is_file() else []
+
+    try:
+        deadline = time.monotonic() + START_S
+        while not any(int(row["steps"]) > 0 for row in rows()) and time.monotonic() < deadline:
+            time.sleep(0.2)  # until a validation after the workers' first steps is saved
+        validated = len(rows())
+        process.send_signal(signal.SIGTERM)
+        started = time.monotonic()
+        stdout, _ = process.communicate(timeout=STOP_SAVE_S + 5)
+        assert time.monotonic() - started < STOP_SAVE_S
+    finally:
+        process.kill()
+    assert process.returncode == 143 and _strict_json(stdout)["stopped_by"] == "SIGTERM", stdout
+    assert torch.load(tmp_path / "run.pt", weights_only=True)["latest"]["steps"] > 0
+    assert len(rows()) >= validated >= 1

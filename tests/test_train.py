@@ -125,7 +125,7 @@ def test_sigterm_saves_and_stops_the_workers(tmp_path):
     process, workers = _training_process(path)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 0, stderr.decode()
+    assert process.returncode == 143, stderr.decode()  # 128 + SIGTERM, as a shell reports it
     assert torch.load(path, weights_only=True)["latest"]["steps"] > 0
     assert _gone(workers, 15)
 

@@ -56,7 +56,8 @@ STATS_TIMED_STEPS, STATS_CPU_SECONDS = 3, 4
 STATS_SKIPPED = 5  # updates dropped for a non-finite gradient
 STATS_FIELDS = 6
 WATCH_INTERVAL_S = 0.5
-JOIN_TIMEOUT_S = 10.0
+JOIN_TIMEOUT_S = 5.0  # all workers together, after a stop: a 3D episode outlasts it, so a stop saves within 10 s
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # each saves and stops the run between polls
 
 
 def csv_fields(spec: EnvSpec) -> tuple[str, ...]:
@@ -117,6 +118,7 @@ class TrainResult:
     best_validation_episodes: int | None  # the size of the validation set that measured it
     output: str
     skipped_updates: int = 0  # A3C updates dropped for a non-finite gradient
+    stopped_by: str | None = None  # the signal that stopped the run before its budget (SIGINT, SIGTERM)
 
 
 # --------------------------------------------------------------------- workers
@@ -294,7 +296,8 @@ class _Run:
         self.imitated = False
         self.warmed_up = False
         self.skipped_updates = 0  # A3C updates dropped for a non-finite gradient, this invocation
-        self.stop_requested = False  # set by SIGTERM
+        self.stop_requested = False  # set by SIGINT or SIGTERM
+        self.stopped_by = None  # that signal's name
         self.rate = None  # steps/s of the phase running (or last run), once its workers have stepped
         self.validation_episodes = None  # the set that measured best_acc
         self.log_path = Path(config.output).with_suffix(".csv")
@@ -377,7 +380,12 @@ class _Validator:
         snapshot.eval()
         config = self.run.config
         validation = EvalConfig(config.episode_length, len(self.validation), config.seed)
-        return evaluate(self.run.spec, PolicyAgent(snapshot), self.validation, validation)
+        return evaluate(self.run.spec, PolicyAgent(snapshot), self.validation, validation, self._stop_if_asked)
+
+    def _stop_if_asked(self, steps: int) -> None:
+        """A stop asked during a validation (minutes in 3D) ends it at once; the rows logged before are kept."""
+        if self.run.stop_requested:
+            raise KeyboardInterrupt
 
     def rescore_best(self) -> None:
         """On resume, measure the kept best on this run's validation set (its size may differ)."""
@@ -463,7 +471,7 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
             run.seconds = seconds_before + time.perf_counter() - start
             if first_step_time is None and run.steps > steps_before:
                 first_step_time, first_steps = time.perf_counter(), run.steps
-            if first_step_time is not None and time.perf_counter() > first_step_time:
+            if first_step_time is not None and run.steps > first_steps:  # a rate needs two counts
                 rate = (run.steps - first_steps) / (time.perf_counter() - first_step_time)
                 run.rate = rate
             episodes = totals[STATS_EPISODES] - last_counts[STATS_EPISODES]
@@ -488,8 +496,9 @@ def _workers_phase(run: _Run, validate: _Validator, report, phase: str) -> tuple
                 return rate, float(totals[STATS_TIMED_STEPS]) / cpu_seconds if cpu_seconds > 0 else None
     finally:
         stop.set()
+        deadline = time.perf_counter() + JOIN_TIMEOUT_S
         for process in processes:
-            process.join(JOIN_TIMEOUT_S)
+            process.join(max(0.0, deadline - time.perf_counter()))
             if process.is_alive():
                 process.terminate()
 
@@ -570,10 +579,11 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     validate = _Validator(run, report)
     validate.rescore_best()
 
-    def request_stop(signum, frame) -> None:  # `kill` saves and stops the workers as Ctrl-C does
+    def request_stop(signum, frame) -> None:  # Ctrl-C and `kill` save and stop the workers, between polls
         run.stop_requested = True
+        run.stopped_by = signal.Signals(signum).name
 
-    previous_handler = signal.signal(signal.SIGTERM, request_stop)
+    previous_handlers = {signum: signal.signal(signum, request_stop) for signum in STOP_SIGNALS}
     try:
         # A warm start opens a run; a run resumed after A3C steps keeps the perception it has.
         if config.warmup_minutes > 0 and not run.warmed_up and run.steps == 0:
@@ -585,12 +595,14 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     except KeyboardInterrupt:
         run.save()
     finally:
-        signal.signal(signal.SIGTERM, previous_handler)
+        for signum, handler in previous_handlers.items():
+            signal.signal(signum, handler)
     measured = run.validation_episodes is not None
     return TrainResult(
         steps=run.steps, seconds=run.seconds, steps_per_second=run.rate, steps_per_cpu_second=cpu_rate,
         best_validation_acc=run.best_acc if measured else None,
         best_validation_episodes=run.validation_episodes, output=str(output), skipped_updates=run.skipped_updates,
+        stopped_by=run.stopped_by,
     )
 
 
