@@ -604,6 +604,16 @@ def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeyp
     assert a3c.train_config("maze2d", steps=10_000).steps == 10_000  # a budget of whole updates is kept
 
 
+def test_the_default_validation_is_no_longer_than_a_short_run():
+    from anl_ti.train.a3c import TRAIN_DEFAULTS, train_config
+
+    length, default = TRAIN_DEFAULTS["maze2d"]["episode_length"], TRAIN_DEFAULTS["maze2d"]["validation_episodes"]
+    assert train_config("maze2d", steps=1000).validation_episodes == 1000 // length  # was 500 episodes: 7500 steps
+    assert train_config("maze2d", steps=10**6).validation_episodes == default
+    assert train_config("maze2d", steps=1000, validation_episodes=300).validation_episodes == 300  # as given
+    assert train_config("maze2d", minutes=1.0).validation_episodes == default
+
+
 @pytest.mark.parametrize("args, named", [
     (["eval", "maze3d", "--method", "optimal"], "--method optimal is for maze2d only"),  # failed after 12-25 s
     (["eval", "office", "--method", "optimal"], "--method optimal is for maze2d only"),

@@ -721,6 +721,10 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         raise AnlError("give a budget: --minutes T or --steps N")
     if settings.get("steps") is not None:
         settings["steps"] = max(settings["steps"], first_update_steps(settings))
+        if given.get("validation_episodes") is None:
+            # A validation steps its episodes through the whole length: the default one is no longer than the run.
+            longest = max(1, settings["steps"] // settings["episode_length"])
+            settings["validation_episodes"] = min(settings["validation_episodes"], longest)
     return TrainConfig(env=env, env_options=options, init_perception=init_perception, output=output, **settings)
 
 
