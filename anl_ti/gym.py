@@ -39,6 +39,7 @@ Bad input (a size, an episode length, num_envs past the memory, a seed or an epi
 CLI's ranges, options of the wrong type or key) raises `GymInputError`, before anything is allocated.
 """
 import importlib.util
+import reprlib
 from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -96,6 +97,7 @@ def _checked_seed(seed) -> int | None:
 
 def _checked_episode_length(episode_length) -> int:
     return _checked_integer("episode_length", episode_length, 1, limits.EPISODE_LENGTH_MAX)
+
 
 MAZE2D_ID = "anl/Maze2D-v0"
 MAZE3D_ID = "anl/Maze3D-v0"
@@ -279,7 +281,8 @@ def _checked_episode_ids(name: str, ids, seed: int | None, worlds, count: int) -
     ids = np.asarray(ids)
     if ids.shape != (count,) or ids.dtype.kind not in "iu" or not (
             0 <= ids.min() and ids.max() <= limits.EPISODE_ID_MAX):
-        raise GymInputError(f"{name} must be {count} integer(s) in 0..{limits.EPISODE_ID_MAX}, got {ids.tolist()!r}")
+        raise GymInputError(f"{name} must be {count} integer(s) in 0..{limits.EPISODE_ID_MAX}, "
+                            f"got {reprlib.repr(ids.tolist())}")  # a long list abridged: one line
     if seed is None:
         raise GymInputError(f"{name} numbers episodes of a seed: pass seed= too")
     if worlds is not None:
