@@ -126,6 +126,12 @@ def test_maze2d_knows_its_map_designs_only():
 def test_a_result_is_known_world_where_anything_it_saw_through_knew_the_world():
     assert result_setting(Setting.PAPER, Setting.PAPER) == Setting.PAPER
     assert result_setting(Setting.PAPER, Setting.KNOWN_WORLD) == Setting.KNOWN_WORLD
-    # AML in 3D plans on views rendered at every hypothesis: known-world whatever its filter's perception.
-    assert ActiveMarkovLocalization3D.setting == Setting.KNOWN_WORLD
+    # AML in 3D plans on views rendered at every hypothesis (known world), unless its perception predicts
+    # the states from the map design alone (scan: paper).
+    from anl_ti.methods.registry import MethodSpec, build_method
+
+    for perception, setting in (("render-lcn", Setting.KNOWN_WORLD), ("hog", Setting.KNOWN_WORLD),
+                                ("scan", Setting.PAPER)):
+        method = build_method(MethodSpec("aml-fast", 70, 30, env="maze3d", env_options=(("perception", perception),)))
+        assert isinstance(method, ActiveMarkovLocalization3D) and method.setting == setting, perception
     assert str(Setting.KNOWN_WORLD) == "known-world" and f"{Setting.PAPER}" == "paper"

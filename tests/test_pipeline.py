@@ -227,7 +227,7 @@ def test_checkpoints_name_their_env_and_architecture(tmp_path):
     load_policy(legacy, MAZE2D, 7, 3)
     foreign = tmp_path / "foreign.pt"
     save_checkpoint(foreign, {"env": "maze3d", "architecture": "policy3d", "size": 7, "episode_length": 3, "model": model})
-    with pytest.raises(AnlError, match="maze3d policy3d"):
+    with pytest.raises(AnlError, match="trained on maze3d, but maze2d"):
         load_policy(foreign, MAZE2D, 7, 3)
 
 

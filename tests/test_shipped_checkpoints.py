@@ -17,6 +17,7 @@ from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, load
 MANIFEST = CHECKPOINT_DIR / "manifest.json"
 EPISODES = 50
 MAZE3D_TEST_WORLDS = 20
+FIRST_EPISODES = "the first 50 test episodes (seen textures)"  # a Maze3D sample of `anl eval ... -n 50`
 
 
 def shipped():
@@ -55,8 +56,10 @@ def test_shipped_maze3d_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("maze3d", landmarks=entry["landmarks"], perception=checkpoint_perception(path))
     policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
-    # Episode e runs in test world e % 20: every 20th is the first world's 50, one world's views to render.
-    worlds = spec.test_worlds(GRID_SIZE)[::MAZE3D_TEST_WORLDS]
+    # Episode e runs in test world e % 20: every 20th is the first world's 50, one world's views to render;
+    # a file whose sample is `anl eval ... -n 50` replays the first 50 episodes instead.
+    episodes = spec.test_worlds(GRID_SIZE)
+    worlds = episodes[:EPISODES] if entry["sample"] == FIRST_EPISODES else episodes[::MAZE3D_TEST_WORLDS]
     result = evaluate(spec, PolicyAgent(policy), worlds, EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
     assert result.acc == entry["sample_acc"]
 
