@@ -70,14 +70,14 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path):
     sampler = ScanSampler("train", TINY, SCAN_RAYS, seed=2)
     batch = sampler.chunk()
     model = DepthScanCNN()
-    before = float(scan_nll(*model(batch.frames), batch.log_depth))
+    before = float(scan_nll(*model(batch.frames), batch.log_depth).detach())
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     for _ in range(30):
         loss = scan_nll(*model(batch.frames), batch.log_depth)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    assert float(scan_nll(*model(batch.frames), batch.log_depth)) < before - 0.1
+    assert float(scan_nll(*model(batch.frames), batch.log_depth).detach()) < before - 0.1
 
     saved = []
     state = tmp_path / "state.pt"
