@@ -145,6 +145,27 @@ def pack_textures(textures: np.ndarray) -> np.ndarray:
     return np.concatenate(flat, axis=1)
 
 
+@ti.func
+def dda_start(pos_row, pos_col, ray_row, ray_col):
+    """The grid walk (DDA) of a ray from (pos_row, pos_col) along (ray_row, ray_col), before its first
+    crossing: its cell, the cell step along each axis, the ray distance between crossings of each
+    axis's grid lines, and the distance to its first crossing of each (depth along the view direction
+    where the ray is dir + plane * right)."""
+    cell_row = ti.cast(ti.floor(pos_row), ti.i32)
+    cell_col = ti.cast(ti.floor(pos_col), ti.i32)
+    delta_row = NO_CROSSING
+    delta_col = NO_CROSSING
+    if ray_row != 0.0:
+        delta_row = ti.abs(1.0 / ray_row)
+    if ray_col != 0.0:
+        delta_col = ti.abs(1.0 / ray_col)
+    step_row = 1 if ray_row > 0 else -1
+    step_col = 1 if ray_col > 0 else -1
+    side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
+    side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
+    return cell_row, cell_col, step_row, step_col, delta_row, delta_col, side_row, side_col
+
+
 @ti.data_oriented
 class RayCaster:
     """Owns the texture bank on the Taichi side and the per-row and per-column tables."""
@@ -319,18 +340,8 @@ class RayCaster:
 
             # DDA over the grid, front to back. The rows not yet drawn are one run [top, bottom):
             # ceiling rows finish from the top, floor, block-top and face rows from the bottom.
-            cell_row = ti.cast(ti.floor(pos_row), ti.i32)
-            cell_col = ti.cast(ti.floor(pos_col), ti.i32)
-            delta_row = NO_CROSSING
-            delta_col = NO_CROSSING
-            if ray_row != 0.0:
-                delta_row = ti.abs(1.0 / ray_row)
-            if ray_col != 0.0:
-                delta_col = ti.abs(1.0 / ray_col)
-            step_row = 1 if ray_row > 0 else -1
-            step_col = 1 if ray_col > 0 else -1
-            side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
-            side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
+            cell_row, cell_col, step_row, step_col, delta_row, delta_col, side_row, side_col = dda_start(
+                pos_row, pos_col, ray_row, ray_col)
             top = 0
             bottom = self.camera.height
             surface = 0.0  # height of the current cell's floor or block top

@@ -8,7 +8,8 @@ column at the centre of the k-th of `rays` equal strips of the frame (`scan_plan
 scan is what the frame's columns show at eye height, sampled.
 
   cast_scans(views, world_index, occupancy, planes, out)
-      views (N, 4) row, col, dir_row, dir_col; out (N, K) depth in cells.
+      views (N, 4) row, col, dir_row, dir_col (kernels/raycast.py `pose_views`); out (N, K) depth in
+      cells; the grid walk is the ray caster's (`dda_start`).
   scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, support, out)
       the log-likelihood of B predicted log-depth scans at every state of their world's map
       scans (U, S, P, K): S states, each seen from P points of its cell; robust per ray
@@ -24,14 +25,13 @@ residuals about it plus the prior's o^2 term.
 import numpy as np
 
 from anl_ti.runtime import ti
+from kernels.raycast import dda_start
 
 # A ray whose squared standardised error exceeds this counts as an outlier (an occluder, a bad
 # prediction): it costs the cap, never more, so one ray cannot rule a state out alone.
 RAY_COST_CAP = 9.0
 # The log-likelihood of a state left out (off the support, or a wall): exp of it is 0 in float32.
 EXCLUDED = -1e30
-# The ray distance between grid-line crossings of a ray component that is zero: it never crosses one.
-NO_CROSSING = 1e30
 
 
 def scan_planes(rays: int, tan_half_fov: float) -> np.ndarray:
@@ -39,12 +39,6 @@ def scan_planes(rays: int, tan_half_fov: float) -> np.ndarray:
     image plane, from the left edge (-tan(fov/2)) to the right (+tan(fov/2))."""
     centres = (np.arange(rays, dtype=np.float64) + 0.5) / rays * 2.0 - 1.0
     return (centres * tan_half_fov).astype(np.float32)
-
-
-def angle_views(positions: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """(N, 2) row, col and (N,) angles (radians, 0 east, pi/2 north) -> (N, 4) float32 views."""
-    angles = np.asarray(angles, dtype=np.float64)
-    return np.column_stack([positions, -np.sin(angles), np.cos(angles)]).astype(np.float32)
 
 
 @ti.kernel
@@ -65,18 +59,8 @@ def cast_scans(
         # right = dir turned clockwise on screen (kernels/raycast.py): east -> south, north -> east.
         ray_row = views[n, 2] + views[n, 3] * planes[k]
         ray_col = views[n, 3] - views[n, 2] * planes[k]
-        cell_row = ti.cast(ti.floor(pos_row), ti.i32)
-        cell_col = ti.cast(ti.floor(pos_col), ti.i32)
-        delta_row = NO_CROSSING
-        delta_col = NO_CROSSING
-        if ray_row != 0.0:
-            delta_row = ti.abs(1.0 / ray_row)
-        if ray_col != 0.0:
-            delta_col = ti.abs(1.0 / ray_col)
-        step_row = 1 if ray_row > 0 else -1
-        step_col = 1 if ray_col > 0 else -1
-        side_row = (cell_row + 1.0 - pos_row) * delta_row if ray_row > 0 else (pos_row - cell_row) * delta_row
-        side_col = (cell_col + 1.0 - pos_col) * delta_col if ray_col > 0 else (pos_col - cell_col) * delta_col
+        cell_row, cell_col, step_row, step_col, delta_row, delta_col, side_row, side_col = dda_start(
+            pos_row, pos_col, ray_row, ray_col)
         depth = 0.0
         for _ in range(max_steps):
             crossed_col_line = side_col < side_row

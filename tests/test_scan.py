@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from anl_ti.runtime import init_taichi
-from kernels.scan import RAY_COST_CAP, angle_views, cast_scans, scan_log_likelihood, scan_planes
+from kernels.raycast import pose_views
+from kernels.scan import RAY_COST_CAP, cast_scans, scan_log_likelihood, scan_planes
 
 MARCH_STEP = 1e-3  # the reference walks each ray in steps this small (in units of the view direction)
 
@@ -46,7 +47,7 @@ def test_cast_scans_matches_marching():
         positions[n] = free[rng.integers(len(free))] + rng.uniform(0.05, 0.95, 2)
     angles = rng.uniform(0, 2 * np.pi, count)
     angles[:8] = np.arange(8) * np.pi / 2 % (2 * np.pi)  # the axis-aligned rays of the turns, exactly
-    views = angle_views(positions, angles)
+    views = pose_views(np.column_stack([positions, angles]))
     out = np.empty((count, len(planes)), dtype=np.float32)
     cast_scans(views, world, occupancy, planes, out)
     for n in range(count):

@@ -43,18 +43,19 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS
-from anl_ti.world.views import QUARTER_TURN
+from anl_ti.world.views import render_poses
 from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
 from anl_ti.perception.hog import HogPerception
 from anl_ti.perception.known_map import PaperMap, Setting
+from anl_ti.perception.render import CELL_CENTRE, cell_grid
 from anl_ti.perception.state_features import StateFeatures
-from kernels.scan import angle_views, cast_scans, scan_log_likelihood, scan_planes
+from kernels.raycast import pose_views
+from kernels.scan import cast_scans, scan_log_likelihood, scan_planes
 
-CELL_CENTRE = ((0.5, 0.5),)  # where a planner predicts a state is seen from
 # Where in its cell a state is seen from: a 3 x 3 grid of (row, col) offsets, each point the
-# centre of a ninth of the cell.
-CELL_POINTS = tuple((row, col) for row in (1 / 6, 1 / 2, 5 / 6) for col in (1 / 6, 1 / 2, 5 / 6))
+# centre of a ninth of the cell (a planner predicts it from CELL_CENTRE).
+CELL_POINTS = cell_grid(3)
 # Defaults measured on validation episodes (docs/results.md): the tempering of the rays' product
 # and the standard deviation of log depth added to the network's own.
 SCAN_SHARPNESS = 0.5
@@ -79,8 +80,7 @@ def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS)
     orientation, row, col = np.meshgrid(np.arange(NUM_ORIENTATIONS), np.arange(rows), np.arange(cols), indexing="ij")
     cells = np.column_stack([row.ravel(), col.ravel()])  # (S, 2) in flat-state order
     positions = (cells[:, None, :] + offsets[None]).reshape(-1, 2)  # (S P, 2)
-    angles = np.repeat(orientation.ravel() * QUARTER_TURN, len(offsets))
-    views = angle_views(positions, angles)
+    views = pose_views(render_poses(positions, np.repeat(orientation.ravel(), len(offsets))))
     states = len(cells)
     out = np.empty((worlds, states, len(offsets), len(planes)), dtype=np.float32)
     occupancy = np.ascontiguousarray(occupancy, dtype=np.uint8)
@@ -139,14 +139,15 @@ class ScanPerception(Perception):
         calibration = torch.tensor([IDENTITY] * len(representatives), dtype=torch.float32)  # (U, 2)
         if not len(chosen):
             return calibration
+        chosen_world = world[chosen]  # (C,)
         poses = memory.poses[chosen].numpy().astype(np.float64)
-        views = angle_views(poses[:, :2], poses[:, 2] * QUARTER_TURN)
+        views = pose_views(render_poses(poses[:, :2], poses[:, 2]))
         depth = np.empty((len(chosen), len(planes)), dtype=np.float32)
-        cast_scans(views, world[chosen].numpy().astype(np.int32), np.ascontiguousarray(occupancy), planes, depth)
+        cast_scans(views, chosen_world.numpy().astype(np.int32), np.ascontiguousarray(occupancy), planes, depth)
         truth = torch.from_numpy(np.log(depth))  # (C, K)
         predicted, _ = self.predict(memory.images[chosen])  # (C, K)
-        for w in world[chosen].unique().tolist():
-            rows = world[chosen] == w
+        for w in chosen_world.unique().tolist():
+            rows = chosen_world == w
             x, y = predicted[rows].flatten().double(), truth[rows].flatten().double()
             slope = float(((x - x.mean()) * (y - y.mean())).sum() / ((x - x.mean()) ** 2).sum().clamp_min(1e-12))
             slope = min(max(slope, CALIBRATION_SLOPES[0]), CALIBRATION_SLOPES[1])

@@ -33,8 +33,9 @@ from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, save_checkpoint
 from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
 from anl_ti.runtime import init_taichi
 from anl_ti.world.maze_world import LANDMARK_COUNTS
-from anl_ti.world.views import QUARTER_TURN, render_poses
-from kernels.scan import angle_views, cast_scans, scan_planes
+from anl_ti.world.views import render_poses
+from kernels.raycast import pose_views
+from kernels.scan import cast_scans, scan_planes
 
 VALIDATION_SEED = 12345
 DEFAULT_MINUTES = 120.0  # anl train-perception's budget unless told
@@ -73,7 +74,7 @@ def true_scans(env: Maze3D, positions: np.ndarray, orientations: np.ndarray, wor
     """(N, K) float32 depths of the first occupied cell along each ray from each pose, in cells."""
     planes = scan_planes(rays, env.config.camera.tan_half_fov)
     out = np.empty((len(positions), rays), dtype=np.float32)
-    views = angle_views(positions, orientations * QUARTER_TURN)
+    views = pose_views(render_poses(positions, orientations))
     cast_scans(views, world_index.astype(np.int32), np.ascontiguousarray(env.scenes.occupancy), planes, out)
     return out
 
