@@ -225,7 +225,7 @@ def train_depth_scan(
         return not ((config.steps is not None and steps >= config.steps) or
                     (config.minutes is not None and elapsed() >= config.minutes * 60.0))
 
-    train_loss = 0.0
+    train_loss, since_validation = 0.0, 0  # the summed loss of the steps since the last validation
     while budget_left():
         chunk = sampler.chunk()
         order = torch.randperm(len(chunk.frames))
@@ -237,12 +237,12 @@ def train_depth_scan(
             loss.backward()
             optimizer.step()
             train_loss += float(loss.detach())
+            since_validation += 1
             steps += 1
             if steps % config.validate_every == 0 or not budget_left():
-                figures = {"steps": steps, "seconds": round(elapsed(), 1),
-                           "train_nll": train_loss / max(1, steps % config.validate_every or config.validate_every),
+                figures = {"steps": steps, "seconds": round(elapsed(), 1), "train_nll": train_loss / since_validation,
                            **scan_figures(model, validation)}
-                train_loss = 0.0
+                train_loss, since_validation = 0.0, 0
                 if figures["nll"] < best:
                     best = figures["nll"]
                     save_best(model, figures)
