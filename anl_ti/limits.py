@@ -36,6 +36,7 @@ VALIDATION_MAX = 10_000  # the validation set is generated in Python, twice this
 LEARNING_RATE_MAX = 1.0
 ENTROPY_WEIGHT_MAX = 10.0  # a bonus this large drowns the returns: the policy stays uniform
 MINUTES_MAX = 1e6
+SCAN_BATCH_MAX = 4096  # frames of one step of anl train-perception: 80 MB of frames
 SCAN_STEPS_MAX = 10**9  # gradient steps of anl train-perception: far past any budget of minutes
 TRAIN_STEPS_MAX = 10**12  # environment steps of anl train: years at the fastest rates, and int64 in every counter
 EVAL_EVERY_MAX_SECONDS = 1e8

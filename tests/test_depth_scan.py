@@ -120,3 +120,14 @@ def test_cli_trains_resumes_and_refuses_to_overwrite(tmp_path):
     from anl_ti.models.checkpoint import load_perception_model
 
     assert isinstance(load_perception_model(output, "scan"), DepthScanCNN)
+    both = runner.invoke(main, ["train-perception", "maze3d", "--steps", "3", "-o", str(output), "--resume",
+                                "--init", str(output)])
+    assert both.exit_code == 2 and "--init" in both.output
+    started = tmp_path / "from-init.pt"
+    warm = runner.invoke(main, ["train-perception", "maze3d", "--steps", "1", "--validate-every", "1", "--batch", "8",
+                                "--lr", "1e-9", "--no-augment", "--init", str(output), "-o", str(started), "--json"])
+    assert warm.exit_code == 0, warm.output
+    # A step at a vanishing learning rate leaves the network where --init started it.
+    before, after = load_perception_model(output, "scan"), load_perception_model(started, "scan")
+    for (name, weight), other in zip(before.state_dict().items(), after.state_dict().values()):
+        assert torch.allclose(weight, other, atol=1e-6), name

@@ -6,8 +6,13 @@ training design, textures and landmarks drawn from the seen split, lit at random
 paper's own suggestion for robustness to the light), `frames_per_world` frames each at
 uniformly random poses where the agent fits, and the true scan of each frame, ray-cast on
 the world's occupancy from the same pose (kernels/scan.py). A world serves
-`chunks_per_world` chunks before new ones are drawn. Validation is a fixed set of frames on
-the held-out validation designs.
+`chunks_per_world` chunks before new ones are drawn. With `augment`, each world is rendered
+with one variant of its seen textures (anl_ti/train/texture_variants.py: half scale,
+recoloured) and half of every chunk's frames are mirrored, their scans reversed (a mirrored
+frame is a frame of the mirrored world). Validation is a fixed set of frames on the held-out
+validation designs, seen textures, not augmented (the figures that choose the best network);
+the log-depth error on the validation designs with the unseen textures is reported beside it,
+never used to choose.
 
 The loss is the Gaussian negative log likelihood of the true log depths (`scan_nll`);
 reported beside it, the mean absolute error of log depth (0.1 is a 10 % depth error).
@@ -29,15 +34,18 @@ from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, RANDOM_LIGHTS, random_start
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
-from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, save_checkpoint
+from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, load_perception_model, save_checkpoint
 from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
 from anl_ti.runtime import init_taichi
+from anl_ti.train.texture_variants import VARIANTS, texture_variants, with_variants
 from anl_ti.world.maze_world import LANDMARK_COUNTS
 from anl_ti.world.views import render_poses
-from kernels.raycast import pose_views
+from kernels.raycast import RayCaster, pose_views
 from kernels.scan import cast_scans, scan_planes
 
 VALIDATION_SEED = 12345
+TEXTURE_VARIANT_SEED = 0  # the recolouring of the texture variants, the same in every run
+MIRRORED_SHARE = 0.5  # of an augmented chunk's frames
 DEFAULT_MINUTES = 120.0  # anl train-perception's budget unless told
 
 
@@ -52,6 +60,7 @@ class ScanTrainingConfig:
     learning_rate: float = 1e-3
     validation_frames: int = 1024
     validate_every: int = 500  # gradient steps
+    augment: bool = True
     seed: int = 0
 
     def __post_init__(self):
@@ -80,22 +89,34 @@ def true_scans(env: Maze3D, positions: np.ndarray, orientations: np.ndarray, wor
 
 
 class ScanSampler:
-    """Chunks of (frame, true scan) pairs from training (or validation) worlds, lit at random."""
+    """Chunks of (frame, true scan) pairs from training (or validation) worlds, lit at random; with
+    `augment`, in texture variants and half of them mirrored."""
 
-    def __init__(self, designs: str, config: ScanTrainingConfig, rays: int, seed: int):
+    def __init__(self, designs: str, config: ScanTrainingConfig, rays: int, seed: int, textures: str = "seen",
+                 augment: bool = False):
         self.rng = np.random.default_rng(seed)
         self.designs = load_maze3d_designs(designs).designs
         self.config = config
         self.rays = rays
-        self.envs = {landmarks: Maze3D(Maze3DConfig(landmarks=landmarks, lights=RANDOM_LIGHTS, textures="seen"),
+        self.envs = {landmarks: Maze3D(Maze3DConfig(landmarks=landmarks, lights=RANDOM_LIGHTS, textures=textures),
                                        config.worlds) for landmarks in LANDMARK_COUNTS}
+        self.augment = augment
+        any_env = next(iter(self.envs.values()))
+        self.texture_count = len(any_env.bank.images)
+        self.renderer = (RayCaster(texture_variants(any_env.bank.images, TEXTURE_VARIANT_SEED), any_env.config.camera)
+                         if augment else any_env.renderer)
         self.env = None
+        self.scenes = None  # the worlds' scenes as rendered (their texture variants)
         self.chunks_left = 0
 
     def _new_worlds(self) -> None:
         self.env = self.envs[LANDMARK_COUNTS[self.rng.integers(len(LANDMARK_COUNTS))]]
         designs = self.designs[self.rng.integers(len(self.designs), size=self.config.worlds)]
         self.env.reset(seed=int(self.rng.integers(2**62)), designs=designs)
+        self.scenes = self.env.observed_scenes
+        if self.augment:
+            variant = self.rng.integers(len(VARIANTS), size=self.config.worlds)
+            self.scenes = with_variants(self.scenes, variant, self.texture_count)
         self.chunks_left = self.config.chunks_per_world
 
     def chunk(self) -> ScanBatch:
@@ -112,14 +133,18 @@ class ScanSampler:
         camera = env.config.camera
         frames = torch.empty(len(world_index), camera.height, camera.width, 3, dtype=torch.uint8)
         poses = render_poses(positions, orientations)
-        env.renderer.render(poses, env.observed_scenes, world_index=world_index.astype(np.int32), out=frames)
-        depth = true_scans(env, positions, orientations, world_index, self.rays)
-        return ScanBatch(frames, torch.from_numpy(np.log(depth)))
+        self.renderer.render(poses, self.scenes, world_index=world_index.astype(np.int32), out=frames)
+        log_depth = torch.from_numpy(np.log(true_scans(env, positions, orientations, world_index, self.rays)))
+        if self.augment:
+            mirrored = torch.from_numpy(self.rng.random(len(frames)) < MIRRORED_SHARE)
+            frames[mirrored] = frames[mirrored].flip(2)
+            log_depth[mirrored] = log_depth[mirrored].flip(1)
+        return ScanBatch(frames, log_depth)
 
 
-def validation_batch(config: ScanTrainingConfig, rays: int) -> ScanBatch:
+def validation_batch(config: ScanTrainingConfig, rays: int, textures: str = "seen") -> ScanBatch:
     """A fixed set of frames on the validation designs (the same for every run of the config)."""
-    sampler = ScanSampler("validation", config, rays, VALIDATION_SEED)
+    sampler = ScanSampler("validation", config, rays, VALIDATION_SEED, textures)
     parts, count = [], 0
     while count < config.validation_frames:
         parts.append(sampler.chunk())
@@ -148,7 +173,7 @@ def save_scan_model(path: str | Path, model: DepthScanCNN, figures: dict, config
                            "model": model.state_dict(), "training": {**figures, "command": command, **asdict(config)}})
 
 
-LOG_COLUMNS = ("steps", "seconds", "train_nll", "nll", "log_depth_error")
+LOG_COLUMNS = ("steps", "seconds", "train_nll", "nll", "log_depth_error", "unseen_log_depth_error")
 
 
 def state_path_for(output: str | Path) -> Path:
@@ -158,17 +183,23 @@ def state_path_for(output: str | Path) -> Path:
 
 
 def run_scan_training(config: ScanTrainingConfig, output: str | Path, resume: bool, command: str,
-                      report: Callable[[dict], None] | None = None) -> dict:
+                      report: Callable[[dict], None] | None = None, init: str | Path | None = None) -> dict:
     """`anl train-perception`: train (or with `resume` continue) for the budget; the best network by
-    validation NLL goes to `output` (checkpoint format), every validation to the CSV beside it."""
+    validation NLL goes to `output` (checkpoint format), every validation to the CSV beside it. `init`:
+    a depth-scan network (or a policy seeing through one) to start from instead of random weights."""
     output = Path(output)
     state = state_path_for(output)
     if not output.parent.is_dir():
         raise AnlError(f"-o {output}: directory {output.parent} does not exist")
     if resume and not state.is_file():
         raise AnlError(f"--resume: no training state {state} beside -o {output}")
+    if resume and init is not None:
+        raise AnlError("--init starts a new run; --resume continues one from its own state: give one of them")
     if not resume and (state.exists() or output.exists()):
         raise AnlError(f"-o {output}: a run's file exists; pass --resume to continue it or choose another -o")
+    model = None
+    if init is not None:
+        model = load_perception_model(init, "scan").train()
     init_taichi()
     log = output.with_suffix(".csv")
     rows = log.read_text().splitlines()[1:] if resume and log.is_file() else []
@@ -180,7 +211,7 @@ def run_scan_training(config: ScanTrainingConfig, output: str | Path, resume: bo
             report(figures)
 
     figures = train_depth_scan(config, state, lambda model, best: save_scan_model(output, model, best, config, command),
-                               on_validation)
+                               on_validation, model)
     return {**figures, "output": str(output)}
 
 
@@ -213,8 +244,10 @@ def train_depth_scan(
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         steps, seconds_before, best = state["steps"], state["seconds"], state["best_nll"]
-    sampler = ScanSampler("train", config, model.rays, config.seed + steps)  # a resumed run draws new data
+    # A resumed run draws new data.
+    sampler = ScanSampler("train", config, model.rays, config.seed + steps, augment=config.augment)
     validation = validation_batch(config, model.rays)
+    unseen_validation = validation_batch(config, model.rays, "unseen")
     start = time.perf_counter()
     figures: dict = {}
 
@@ -241,7 +274,8 @@ def train_depth_scan(
             steps += 1
             if steps % config.validate_every == 0 or not budget_left():
                 figures = {"steps": steps, "seconds": round(elapsed(), 1), "train_nll": train_loss / since_validation,
-                           **scan_figures(model, validation)}
+                           **scan_figures(model, validation),
+                           "unseen_log_depth_error": scan_figures(model, unseen_validation)["log_depth_error"]}
                 train_loss, since_validation = 0.0, 0
                 if figures["nll"] < best:
                     best = figures["nll"]
