@@ -17,13 +17,12 @@ import torch
 from click.testing import CliRunner
 
 from anl_ti import limits
-from anl_ti.datasets import load_test_set
+from anl_ti.datasets import HeldOut, TrainingMazes, load_test_set
 from anl_ti.errors import AnlError
 from anl_ti.maze import MazeSet, reachable_cells, save_maze_set
 from anl_ti.models.checkpoint import save_checkpoint
 from anl_ti.models.policy2d import Policy2D
 from anl_ti.train.a3c import adam_state_to_save, new_adam_state
-from anl_ti.train.mazes import HeldOut, TrainingMazes
 from cli import main
 
 REPO = Path(__file__).resolve().parents[1]

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
 
+from anl_ti.datasets import HeldOut, TrainingMazes
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.envs.registry import env_spec
 from anl_ti.filters.maze2d import FusedDepthFilter
@@ -16,7 +17,6 @@ from anl_ti.methods.optimal_batch import BatchOptimalPlanner, teacher_labels
 from anl_ti.models.policy2d import Policy2D
 from anl_ti.pipeline import PolicyInputs, start_history
 from anl_ti.train.imitation import ImitationConfig, ImitationDataset, Imitator, set_cross_entropy
-from anl_ti.train.mazes import HeldOut, TrainingMazes
 from cli import main
 
 ROUNDS = 12

@@ -6,7 +6,7 @@ MAZE2D_ARCHITECTURES; a checkpoint names its own.
 """
 from dataclasses import dataclass
 
-from anl_ti.datasets import load_test_set
+from anl_ti.datasets import TrainingMazes, held_out_sets, load_test_set, validation_set
 from anl_ti.envs.maze2d import Maze2D, Maze2DConfig
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.filters.maze2d import FusedDepthFilter, Maze2DFilter
@@ -16,7 +16,6 @@ from anl_ti.metrics import certain_beliefs, maze2d_metrics
 from anl_ti.models.hypotheses2d import ARCHITECTURE as HYPOTHESES_ARCHITECTURE, HypothesisPolicy2D
 from anl_ti.models.policy2d import ARCHITECTURE as ORIGINAL_ARCHITECTURE, Policy2D
 from anl_ti.perception.depth import DepthPerception
-from anl_ti.train.mazes import TrainingMazes, held_out_sets, validation_set
 
 
 def make_maze2d(size: int, episode_length: int, batch_size: int) -> Maze2D:
