@@ -131,3 +131,14 @@ def test_cli_trains_resumes_and_refuses_to_overwrite(tmp_path):
     before, after = load_perception_model(output, "scan"), load_perception_model(started, "scan")
     for (name, weight), other in zip(before.state_dict().items(), after.state_dict().values()):
         assert torch.allclose(weight, other, atol=1e-6), name
+
+
+def test_learning_rate_falls_along_a_half_cosine_to_its_final_share():
+    config = ScanTrainingConfig(steps=10, learning_rate=1e-3, final_lr_share=0.1)
+    rates = [config.learning_rate_at(p) for p in np.linspace(0, 1, 11)]
+    assert rates[0] == pytest.approx(1e-3) and rates[-1] == pytest.approx(1e-4)
+    assert rates[5] == pytest.approx(0.5 * (1e-3 + 1e-4))
+    assert all(a > b for a, b in zip(rates, rates[1:]))
+    assert config.learning_rate_at(2.0) == pytest.approx(1e-4)  # past the budget (a resumed run) it stays low
+    with pytest.raises(AnlError, match="share"):
+        ScanTrainingConfig(steps=1, final_lr_share=0.0)

@@ -58,6 +58,9 @@ class ScanTrainingConfig:
     frames_per_world: int = 128
     chunks_per_world: int = 4
     learning_rate: float = 1e-3
+    # The learning rate falls along a half cosine from `learning_rate` to this share of it over the
+    # budget (steps or minutes, whichever ends it first): late steps refine instead of jumping about.
+    final_lr_share: float = 0.05
     validation_frames: int = 1024
     validate_every: int = 500  # gradient steps
     augment: bool = True
@@ -70,6 +73,13 @@ class ScanTrainingConfig:
                      "validate_every"):
             if getattr(self, name) < 1:
                 raise AnlError(f"{name.replace('_', ' ')} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.final_lr_share <= 1.0:
+            raise AnlError(f"the final learning-rate share must be in (0, 1], got {self.final_lr_share}")
+
+    def learning_rate_at(self, progress: float) -> float:
+        """The learning rate after `progress` (0 to 1) of the budget."""
+        fall = 0.5 * (1.0 + math.cos(math.pi * min(max(progress, 0.0), 1.0)))
+        return self.learning_rate * (self.final_lr_share + (1.0 - self.final_lr_share) * fall)
 
 
 @dataclass(frozen=True)
@@ -254,9 +264,13 @@ def train_depth_scan(
     def elapsed() -> float:
         return seconds_before + time.perf_counter() - start
 
+    def progress() -> float:
+        """The share of the budget spent: of its steps or its minutes, whichever is further."""
+        return max(steps / config.steps if config.steps is not None else 0.0,
+                   elapsed() / (config.minutes * 60.0) if config.minutes is not None else 0.0)
+
     def budget_left() -> bool:
-        return not ((config.steps is not None and steps >= config.steps) or
-                    (config.minutes is not None and elapsed() >= config.minutes * 60.0))
+        return progress() < 1.0
 
     train_loss, since_validation = 0.0, 0  # the summed loss of the steps since the last validation
     while budget_left():
@@ -264,6 +278,8 @@ def train_depth_scan(
         order = torch.randperm(len(chunk.frames))
         for batch_start in range(0, len(order), config.batch_size):
             index = order[batch_start:batch_start + config.batch_size]
+            for group in optimizer.param_groups:
+                group["lr"] = config.learning_rate_at(progress())
             log_depth, log_std = model(chunk.frames[index])
             loss = scan_nll(log_depth, log_std, chunk.log_depth[index])
             optimizer.zero_grad()
