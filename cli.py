@@ -18,7 +18,7 @@ import click
 from anl_ti import limits
 from anl_ti.conventions import LIGHTS, PERCEPTIONS
 from anl_ti.datasets import TEST_SET_SIZE
-from anl_ti.envs.registry import ENV_NAMES, env_spec
+from anl_ti.envs.registry import DEFAULT_EVAL_ENV, ENV_NAMES, TRANSFERS, env_spec
 from anl_ti.errors import AnlError
 
 USAGE_ERROR = 2
@@ -201,7 +201,7 @@ def _format_eval_line(result: dict) -> str:
 
 
 @main.command(name="eval")
-@click.argument("env", type=click.Choice(ENV_NAMES), required=False, default="maze3d")
+@click.argument("env", type=click.Choice(ENV_NAMES), required=False, default=DEFAULT_EVAL_ENV)
 @click.option("-m", "size", type=MAZE_SIZE, default=None, help="map size (odd; maze2d, default 7)")
 @click.option("-l", "episode_length", type=EPISODE_LENGTH, default=None,
               help="episode length (actions; default 15 in maze2d, 30 in maze3d)")
@@ -261,7 +261,7 @@ def _format_transfer_line(result: dict) -> str:
 
 
 @main.command()
-@click.argument("transfer", type=click.Choice(["maze3d-to-office"]))
+@click.argument("transfer", type=click.Choice(tuple(TRANSFERS)))
 @click.option("--checkpoint", type=str, default=None,
               help="a Maze3D ANL checkpoint (default: the shipped checkpoints/maze3d-k10.pt)")
 @click.option("--lights", type=click.Choice(LIGHTS), default="on", show_default=True,
@@ -305,25 +305,8 @@ def transfer(transfer, checkpoint, lights, episodes, fine_tune_minutes, output, 
                   as_json, line)
 
 
-TABLE_OUTPUTS = {"maze2d": "maze2d-table.md", "maze3d": "maze3d-table.md", "office": "office-table.md"}
-
-
-def _table_line(cell, env: str) -> str:
-    """One cell's progress line on stderr."""
-    if cell.result is None:
-        done = f"skipped: {cell.note}"
-    else:
-        within = f" acc_within1={cell.result['acc_within1']:.3f}" if env != "maze2d" else ""
-        done = f"acc={cell.result['acc']:.3f}{within} time={cell.result['seconds']:.2f}s"
-    if env == "maze3d":
-        return f"{cell.row} textures={cell.textures} landmarks={cell.landmarks} {done}"
-    if env == "office":
-        return f"{cell.row} lights={cell.column[0]} {done}"
-    return f"{cell.method} m={cell.size} l={cell.episode_length} {done}"
-
-
 @main.command()
-@click.argument("env", type=click.Choice(["maze2d", "maze3d", "office"]))
+@click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True,
               help="episodes per cell (maze3d: AML on 1000 episodes takes hours on 2 cores; "
                    "a few dozen, or fewer rows, for a quick look)")
@@ -344,33 +327,16 @@ def _table_line(cell, env: str) -> str:
 def table(env, episodes, methods, method_names, landmarks, textures, seed, output):
     """Every method on every setting, beside the paper's Table 1 (maze2d) or Table 2 (maze3d, office); printed,
     and written as Markdown and CSV."""
-    from anl_ti.results_table import check_output
+    from anl_ti.results_table import check_output, table_request
 
     names = None
     if methods is not None or method_names:
         names = tuple(name.strip() for name in (methods or "").split(",") if name.strip()) + tuple(method_names)
-    output = output or TABLE_OUTPUTS[env]
-    if env != "maze3d" and (landmarks or textures):
-        flags = ", ".join(flag for flag, given in (("--landmarks", landmarks), ("--textures", textures)) if given)
-        raise AnlError(f"{flags}: for maze3d only, not {env}")
-    if env == "maze3d":
-        from anl_ti.table3d import run_table, table_config, write_table
-
-        config = table_config(names, episodes, seed, textures=tuple(textures),
-                              landmarks=tuple(int(count) for count in landmarks))
-    elif env == "office":
-        from anl_ti.table_office import office_table_config, run_table, write_table
-
-        config = office_table_config(names, episodes, seed)
-    else:
-        from anl_ti.table import TableConfig, check_methods, default_methods, run_table, write_table
-
-        rows = default_methods() if names is None else names
-        check_methods(rows)
-        config = TableConfig(methods=rows, episodes=episodes, seed=seed)
+    kind, config = table_request(env, names, episodes, seed, {"landmarks": landmarks, "textures": textures})
+    output = output or kind.DEFAULT_OUTPUT
     check_output(output)
-    cells = run_table(config, lambda cell: click.echo(_table_line(cell, env), err=True))
-    csv_path = write_table(cells, config, output)
+    cells = kind.run_table(config, lambda cell: click.echo(kind.cell_line(cell), err=True))
+    csv_path = kind.write_table(cells, config, output)
     # What was written, not a second formatting: the intro's load average changes between the two.
     click.echo(Path(output).read_text(), nl=False)
     click.echo(f"-> {output}, {csv_path}", err=True)

@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from anl_ti.envs.registry import FIRST_PERSON_ENVS, MAZE3D_DEFAULT_LANDMARKS, env_spec
+from anl_ti.envs.registry import TRANSFERS, env_spec, refuse_flags
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.methods.anl import PolicyAgent
@@ -192,25 +192,13 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
     }
 
 
-# What `anl eval` means with no env argument: the mission's headline, `anl eval --unseen-textures`.
-DEFAULT_EVAL_ENV = "maze3d"
-MAZE2D_DEFAULTS = {"size": 7, "episode_length": 15}
-MAZE3D_EPISODE_LENGTH = 30
 BASELINE_HINT = "--method markov|aml-fast|aml-slow with --perception hog|render"
 
 
-def _refuse_options(env: str, given: dict, allowed_for: str) -> None:
-    """One line naming every option given that `env` does not take."""
-    named = [name for name, value in given.items() if value]
-    if named:
-        flags = ", ".join("--" + name.replace("_", "-") for name in named)
-        raise AnlError(f"{flags}: for {allowed_for} only, not {env}")
-
-
 def _perception_options(method: str, perception: str | None, checkpoint: str | None,
-                        policy_checkpoint: str | None) -> tuple:
+                        policy_checkpoint: str | None, default: str) -> tuple:
     """(perception, name) pairs of a first-person env: --method anl sees through its checkpoint's perception,
-    a baseline through --perception (default hog), a learned one with the CNN of its checkpoint."""
+    a baseline through --perception (default `default`), a learned one with the CNN of its checkpoint."""
     from anl_ti.models.checkpoint import checkpoint_perception
 
     if policy_checkpoint is not None:
@@ -221,8 +209,8 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
         perception = trained_through
     if method != "anl" and checkpoint is not None and perception is None:
         raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception learned: --method "
-                       f"{method} takes none (its default --perception hog has none)")
-    perception = perception or "hog"
+                       f"{method} takes none (its default --perception {default} has none)")
+    perception = perception or default
     if method != "anl" and checkpoint is not None and perception != "learned":
         raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
     options = (("perception", perception),)
@@ -236,59 +224,52 @@ def eval_request(
     unseen_textures: bool = False, perception: str | None = None, checkpoint: str | None = None,
     lights: str | None = None, **rest,
 ) -> EvalRequest:
-    """The request `anl eval` makes: each env kind's defaults filled in, options it does not take refused."""
+    """The request `anl eval` makes: the env kind's defaults filled in (its spec's), flags it does not take refused."""
     check_method(method, env)
-    if env not in FIRST_PERSON_ENVS:
-        _refuse_options(env, {"landmarks": landmarks, "unseen_textures": unseen_textures}, "maze3d")
-        _refuse_options(env, {"perception": perception}, "maze3d and office")
-        _refuse_options(env, {"lights": lights}, "office")
-        return EvalRequest(env, size or MAZE2D_DEFAULTS["size"], episode_length or MAZE2D_DEFAULTS["episode_length"],
-                           method, checkpoint=checkpoint, **rest)
-    from anl_ti.envs.maze3d_spec import GRID_SIZE
-    from anl_ti.models.checkpoint import check_setting, maze3d_checkpoint_path, office_checkpoint_path, read_checkpoint
+    kind = env_spec(env)
+    if kind.fixed_size and size not in (None, kind.default_size):
+        raise AnlError(f"{env} worlds are {kind.default_size}x{kind.default_size}: drop -m")
+    flags = {"landmarks": landmarks, "unseen_textures": unseen_textures, "perception": perception, "lights": lights}
+    refuse_flags(env, flags, "eval_flags")
+    size, episode_length = size or kind.default_size, episode_length or kind.default_episode_length
+    if not kind.first_person:
+        return EvalRequest(env, size, episode_length, method, checkpoint=checkpoint, **rest)
+    from anl_ti.models.checkpoint import check_setting, read_checkpoint
 
-    if size not in (None, GRID_SIZE):
-        raise AnlError(f"{env} worlds are {GRID_SIZE}x{GRID_SIZE}: drop -m")
-    if env == "office":
-        _refuse_options(env, {"landmarks": landmarks, "unseen_textures": unseen_textures}, "maze3d")
-        default_checkpoint = office_checkpoint_path()
-        missing = (f"no office checkpoint at {default_checkpoint} yet; pass --checkpoint FILE (a Maze3D one "
-                   f"transfers: anl transfer maze3d-to-office), or {BASELINE_HINT}")
-        setting = (("lights", lights or "on"),)
-    else:
-        _refuse_options(env, {"lights": lights}, "office")
-        landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
-        default_checkpoint = maze3d_checkpoint_path(landmarks)
-        missing = f"no shipped Maze3D checkpoint for {landmarks} landmarks yet; pass --checkpoint FILE, or {BASELINE_HINT}"
-        setting = (("landmarks", landmarks), ("textures", "unseen" if unseen_textures else "seen"))
+    setting = kind.eval_options(flags)
     policy_checkpoint = None
     if method == "anl":
-        policy_checkpoint = checkpoint or str(default_checkpoint)
+        shipped = env_spec(env, **dict(setting))
+        policy_checkpoint = checkpoint or str(shipped.shipped_policy(size, episode_length))
         if checkpoint is None and not Path(policy_checkpoint).is_file():
-            raise AnlError(missing)
-    options = setting + _perception_options(method, perception, checkpoint, policy_checkpoint)
-    episode_length = episode_length or MAZE3D_EPISODE_LENGTH
+            raise AnlError(f"{shipped.missing_policy(size, episode_length)}; pass --checkpoint FILE, or {BASELINE_HINT}")
+    options = setting + _perception_options(method, perception, checkpoint, policy_checkpoint,
+                                            kind.baseline_perception)
     if policy_checkpoint is not None:  # its env, architecture and setting, before the test worlds are built
-        check_setting(read_checkpoint(policy_checkpoint), env_spec(env, **dict(options)), GRID_SIZE, episode_length,
+        check_setting(read_checkpoint(policy_checkpoint), env_spec(env, **dict(options)), size, episode_length,
                       policy_checkpoint, exact=False)
-    return EvalRequest(env, GRID_SIZE, episode_length, method, checkpoint=policy_checkpoint, env_options=options,
+    return EvalRequest(env, size, episode_length, method, checkpoint=policy_checkpoint, env_options=options,
                        **rest)
 
 
-TRANSFER_LANDMARKS = 10  # `anl transfer maze3d-to-office` defaults to the shipped K = 10 Maze3D checkpoint
-TRANSFERS = ("maze3d-to-office",)
-
-
 def transfer_request(transfer: str, checkpoint: str | None, lights: str | None = None, **rest) -> EvalRequest:
-    """`anl transfer maze3d-to-office`: a Maze3D ANL checkpoint evaluated on the office, no fine-tuning."""
-    from anl_ti.models.checkpoint import maze3d_checkpoint_path, read_checkpoint
+    """`anl transfer maze3d-to-office`: a policy of the source kind (by default its shipped one) evaluated on the
+    target, no fine-tuning."""
+    from anl_ti.models.checkpoint import read_checkpoint
 
     if transfer not in TRANSFERS:
         raise AnlError(f"unknown transfer '{transfer}' (choose from {', '.join(TRANSFERS)})")
-    path = checkpoint or str(maze3d_checkpoint_path(TRANSFER_LANDMARKS))
+    source, target = TRANSFERS[transfer].source, TRANSFERS[transfer].target
+    path = checkpoint or str(transfer_policy(transfer))
     if checkpoint is None and not Path(path).is_file():
-        raise AnlError(f"no Maze3D checkpoint at {path}; pass --checkpoint FILE (a maze3d ANL checkpoint)")
+        raise AnlError(f"no {source} checkpoint at {path}; pass --checkpoint FILE (a {source} ANL checkpoint)")
     trained_on = read_checkpoint(path).get("env")
-    if trained_on != "maze3d":
-        raise AnlError(f"{path}: a {trained_on} checkpoint; maze3d-to-office transfers a maze3d one")
-    return eval_request("office", None, None, "anl", checkpoint=path, lights=lights, **rest)
+    if trained_on != source:
+        raise AnlError(f"{path}: a {trained_on} checkpoint; {transfer} transfers a {source} one")
+    return eval_request(target, None, None, "anl", checkpoint=path, lights=lights, **rest)
+
+
+def transfer_policy(transfer: str) -> Path:
+    """The shipped policy `anl transfer NAME` runs unless told: the source kind's of the transfer's options."""
+    spec = env_spec(TRANSFERS[transfer].source, **dict(TRANSFERS[transfer].source_options))
+    return spec.shipped_policy(spec.default_size, spec.default_episode_length)

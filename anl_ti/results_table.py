@@ -7,9 +7,12 @@ Markdown (accuracy and seconds in bold, the paper's in brackets, a mean column) 
 CSV, and write both files together. A layout whose results name their information setting
 (`names_setting`: the 3D tables) tags every row with it, and puts the paper's figures only
 beside rows of the paper's setting: a known-world row is a reference, not a comparison.
-`anl table maze2d` (anl_ti/table.py) and `anl table maze3d` (anl_ti/table3d.py) are two layouts.
+`anl table maze2d` (anl_ti/table.py), `anl table maze3d` (anl_ti/table3d.py) and `anl table office`
+(anl_ti/table_office.py) are three layouts; each env spec names its table's module (`EnvSpec.table`), which
+offers `table_config`, `run_table`, `write_table`, `cell_line`, `DEFAULT_OUTPUT` and `COLUMN_FLAGS` (`table_of`).
 """
 import csv
+import importlib
 import io
 import os
 from abc import ABC, abstractmethod
@@ -98,6 +101,37 @@ class TableLayout(ABC):
     def notes(self, cells: list[Cell]) -> list[str]:
         """Notes under the table, before the skipped cells' ones."""
         return []
+
+
+def table_of(env: str):
+    """The module of `anl table ENV`, as the kind's spec names it (None: the kind has no table)."""
+    from anl_ti.envs.registry import env_spec
+
+    name = env_spec(env).table
+    return None if name is None else importlib.import_module(name)
+
+
+def table_request(env: str, names: tuple[str, ...] | None, episodes: int, seed: int, columns: dict):
+    """(the table's module, its config) that `anl table ENV` asks for: `names` the rows (None: the default ones),
+    `columns` the column filters given (flag -> values), those the table does not take refused in one line."""
+    from anl_ti.envs.registry import ENV_NAMES
+
+    kind = table_of(env)
+    if kind is None:
+        raise AnlError(f"no table for {env}")
+    refused = [flag for flag, given in columns.items() if given and flag not in kind.COLUMN_FLAGS]
+    if refused:
+        takes = [name for name in ENV_NAMES if set(refused) <= set(getattr(table_of(name), "COLUMN_FLAGS", ()))]
+        raise AnlError(f"{', '.join('--' + flag for flag in refused)}: for {' and '.join(takes)} only, not {env}")
+    return kind, kind.table_config(names, episodes, seed, **{flag: tuple(columns[flag]) for flag in kind.COLUMN_FLAGS})
+
+
+def done_text(cell: Cell, extras: tuple[str, ...] = ()) -> str:
+    """A cell's progress line after its name: accuracy, the `extras` figures and seconds, or why it was skipped."""
+    if cell.result is None:
+        return f"skipped: {cell.note}"
+    shown = "".join(f" {key}={cell.result[key]:.3f}" for key in extras)
+    return f"acc={cell.result['acc']:.3f}{shown} time={cell.result['seconds']:.2f}s"
 
 
 def run_table(layout: TableLayout, report: Callable[[Cell], None] | None = None) -> list[Cell]:

@@ -11,13 +11,15 @@ from anl_ti import results_table
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalRequest, run_eval
 from anl_ti.methods.registry import BUILDERS
-from anl_ti.models.checkpoint import default_checkpoint_path
+from anl_ti.envs.registry import env_spec
 from anl_ti.paper import MAZE2D_LABELS, MAZE2D_SETTINGS, MAZE2D_TABLE
 
 ENV = "maze2d"
 # The paper's rows first, in its order, then the exact planner.
 TABLE_METHODS = ("markov", "aml-fast", "aml-slow", "anl", "optimal")
 CHECKPOINT_METHOD = "anl"  # evaluated from the shipped checkpoint of each setting
+DEFAULT_OUTPUT = "maze2d-table.md"
+COLUMN_FLAGS = ()  # no column filter: every setting of the paper's Table 1
 # Rows that are not the paper's.
 OWN_LABELS = {"optimal": "Optimal (exact search over the hypotheses)"}
 
@@ -63,6 +65,22 @@ def check_methods(methods: tuple[str, ...]) -> None:
         raise AnlError(f"method '{repeated[0]}' is given twice; each row once")
 
 
+def table_config(names: tuple[str, ...] | None = None, episodes: int = 1000, seed: int = 0) -> TableConfig:
+    """The table `anl table maze2d` asks for (names None: the default rows), checked before any work."""
+    methods = default_methods() if names is None else names
+    check_methods(methods)
+    return TableConfig(methods=methods, episodes=episodes, seed=seed)
+
+
+def cell_line(cell: Cell) -> str:
+    """One cell's progress line on stderr."""
+    return f"{cell.method} m={cell.size} l={cell.episode_length} {results_table.done_text(cell)}"
+
+
+def shipped_policy(size: int, episode_length: int) -> Path:
+    return env_spec(ENV).shipped_policy(size, episode_length)
+
+
 class Maze2DLayout(results_table.TableLayout):
     cell_type = Cell
     title = "Maze2D: this project beside the paper"
@@ -93,14 +111,14 @@ class Maze2DLayout(results_table.TableLayout):
     def skip_reason(self, row: str, column: tuple[int, int]) -> str | None:
         if row != CHECKPOINT_METHOD:
             return None
-        path = default_checkpoint_path(ENV, *column)
+        path = shipped_policy(*column)
         if not path.is_file():
             return f"no checkpoint {path.parent.name}/{path.name}"
         return None
 
     def evaluate(self, row: str, column: tuple[int, int]) -> dict:
         size, length = column
-        checkpoint = str(default_checkpoint_path(ENV, size, length)) if row == CHECKPOINT_METHOD else None
+        checkpoint = str(shipped_policy(size, length)) if row == CHECKPOINT_METHOD else None
         return run_eval(EvalRequest(ENV, size, length, row, episodes=self.config.episodes, seed=self.config.seed,
                                     checkpoint=checkpoint))
 

@@ -17,10 +17,11 @@ from typing import Callable
 
 from anl_ti import results_table
 from anl_ti.errors import AnlError
+from anl_ti.envs.registry import env_spec
 from anl_ti.evaluate import eval_request, run_eval
 from anl_ti.methods.registry import AML_PRESETS_3D
 from anl_ti.models.anl3d import LEARNED
-from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path
+from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception
 from anl_ti.paper import MAZE2D_LABELS, MAZE3D_LABELS, MAZE3D_SETTINGS, MAZE3D_TABLE
 from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.world.maze_world import LANDMARK_COUNTS
@@ -31,6 +32,8 @@ ENV = "maze3d"
 CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its perception is the checkpoint's
 BASELINES = ("markov", "aml-fast", "aml-slow", "explore")
 ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
+DEFAULT_OUTPUT = "maze3d-table.md"
+COLUMN_FLAGS = ("landmarks", "textures")  # `anl table maze3d --landmarks K --textures SPLIT`: only those columns
 DEFAULT_ROWS = (
     "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:learned",
     "aml-fast:hog", "aml-fast:render", "aml-slow:hog", "aml-slow:render",
@@ -149,13 +152,26 @@ def table_config(names: tuple[str, ...] | None = None, episodes: int = TEST_EPIS
     rows = DEFAULT_ROWS if names is None else expand_rows(names)
     check_rows(rows)
     check_episodes(episodes)
+    landmarks = tuple(int(count) for count in landmarks)  # the command line gives them as text
     return TableConfig(rows=rows, episodes=episodes, seed=seed, settings=select_settings(textures, landmarks))
+
+
+def cell_line(cell: Cell) -> str:
+    """One cell's progress line on stderr."""
+    return (f"{cell.row} textures={cell.textures} landmarks={cell.landmarks} "
+            f"{results_table.done_text(cell, (WITHIN_ONE[0],))}")
+
+
+def shipped_policy(landmarks: int) -> Path:
+    """The shipped ANL checkpoint the `anl` row runs in a column of K landmarks."""
+    spec = env_spec(ENV, landmarks=landmarks)
+    return spec.shipped_policy(spec.default_size, spec.default_episode_length)
 
 
 def learned_weights(landmarks: int) -> Path | None:
     """Where a learned row's CNN comes from: the shipped checkpoint of K where it holds one (anl3d),
     else the committed warm start; None when neither is there."""
-    shipped = maze3d_checkpoint_path(landmarks)
+    shipped = shipped_policy(landmarks)
     if shipped.is_file() and checkpoint_perception(shipped) == LEARNED:
         return shipped
     return WARM_START if WARM_START.is_file() else None
@@ -212,11 +228,11 @@ class Maze3DLayout(results_table.TableLayout):
         method, perception = parse_row(row)
         landmarks = column[1]
         if method == CHECKPOINT_METHOD:
-            path = maze3d_checkpoint_path(landmarks)
+            path = shipped_policy(landmarks)
             return None if path.is_file() else f"no checkpoint {path.parent.name}/{path.name}"
         if perception == LEARNED and learned_weights(landmarks) is None:
             return (f"no perceptual weights for K = {landmarks} (neither an {LEARNED} "
-                    f"{shown_path(maze3d_checkpoint_path(landmarks))} nor {shown_path(WARM_START)})")
+                    f"{shown_path(shipped_policy(landmarks))} nor {shown_path(WARM_START)})")
         return None
 
     def evaluate(self, row: str, column: tuple[str, int]) -> dict:
@@ -224,7 +240,7 @@ class Maze3DLayout(results_table.TableLayout):
         textures, landmarks = column
         checkpoint, weights = None, None
         if method == CHECKPOINT_METHOD:
-            checkpoint = maze3d_checkpoint_path(landmarks)
+            checkpoint = shipped_policy(landmarks)
             weights = checkpoint if checkpoint_perception(checkpoint) == LEARNED else None
         elif perception == LEARNED:
             checkpoint = weights = learned_weights(landmarks)

@@ -15,19 +15,22 @@ from typing import Callable
 from anl_ti import results_table
 from anl_ti.conventions import LIGHTS
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import TRANSFER_LANDMARKS, eval_request, run_eval, transfer_request
+from anl_ti.envs.registry import env_spec
+from anl_ti.evaluate import eval_request, run_eval, transfer_policy, transfer_request
 from anl_ti.models.anl3d import LEARNED
-from anl_ti.models.checkpoint import maze3d_checkpoint_path, office_checkpoint_path
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
 from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.table3d import (
     BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE, WITHIN_ONE, check_episodes,
-    check_rows, parse_row, unknown_row,
+    check_rows, parse_row, shown_path, unknown_row,
 )
 from anl_ti.world.test_worlds import TEST_EPISODES
 
 ENV = "office"
+TRANSFER = "maze3d-to-office"  # the `transfer` row's `anl transfer`
 TRANSFER_ROW = "transfer"  # the Maze3D model on the office, no fine-tuning
+DEFAULT_OUTPUT = "office-table.md"
+COLUMN_FLAGS = ()  # both lightings, always
 DEFAULT_ROWS = (
     "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:render-lcn",
     "explore:render", "explore:render-lcn", CHECKPOINT_METHOD, TRANSFER_ROW,
@@ -65,6 +68,20 @@ def office_table_config(names: tuple[str, ...] | None = None, episodes: int = TE
     check_rows(rows, parse_office_row)
     check_episodes(episodes)
     return OfficeTableConfig(rows=tuple(rows), episodes=episodes, seed=seed)
+
+
+table_config = office_table_config  # the name every table module gives it (anl_ti/results_table.py)
+
+
+def cell_line(cell: results_table.Cell) -> str:
+    """One cell's progress line on stderr."""
+    return f"{cell.row} lights={cell.column[0]} {results_table.done_text(cell, (WITHIN_ONE[0],))}"
+
+
+def office_policy() -> Path:
+    """The office checkpoint the `anl` row runs."""
+    spec = env_spec(ENV)
+    return spec.shipped_policy(spec.default_size, spec.default_episode_length)
 
 
 class OfficeLayout(results_table.TableLayout):
@@ -111,8 +128,8 @@ class OfficeLayout(results_table.TableLayout):
 
     def skip_reason(self, row: str, column: tuple[str]) -> str | None:
         method, _ = parse_office_row(row)
-        path = {CHECKPOINT_METHOD: office_checkpoint_path(),
-                TRANSFER_ROW: maze3d_checkpoint_path(TRANSFER_LANDMARKS)}.get(method)
+        path = {CHECKPOINT_METHOD: office_policy, TRANSFER_ROW: lambda: transfer_policy(TRANSFER)}.get(method)
+        path = None if path is None else path()
         if path is not None and not path.is_file():
             return f"no checkpoint {path.parent.name}/{path.name}"
         return None
@@ -122,7 +139,7 @@ class OfficeLayout(results_table.TableLayout):
         lights = column[0]
         common = dict(episodes=self.config.episodes, seed=self.config.seed)
         if method == TRANSFER_ROW:
-            request = transfer_request("maze3d-to-office", None, lights, **common)
+            request = transfer_request(TRANSFER, None, lights, **common)
         else:
             request = eval_request(ENV, None, None, method, perception=perception, lights=lights, **common)
         return run_eval(request)
@@ -148,11 +165,11 @@ class OfficeLayout(results_table.TableLayout):
         through = {cell.row: f", seeing through `{cell.result['perception']}`"
                    for cell in cells if cell.result is not None}
         if CHECKPOINT_METHOD in rows:
-            notes.append(f"`{CHECKPOINT_METHOD}`: checkpoints/office.pt (checkpoints/README.md)"
+            notes.append(f"`{CHECKPOINT_METHOD}`: {shown_path(office_policy())} (checkpoints/README.md)"
                          f"{through.get(CHECKPOINT_METHOD, '')}.")
         if TRANSFER_ROW in rows:
-            notes.append(f"`{TRANSFER_ROW}`: `anl transfer maze3d-to-office [--lights off]`, the shipped "
-                         f"checkpoints/maze3d-k{TRANSFER_LANDMARKS}.pt{through.get(TRANSFER_ROW, '')}; the paper "
+            notes.append(f"`{TRANSFER_ROW}`: `anl transfer {TRANSFER} [--lights off]`, the shipped "
+                         f"{shown_path(transfer_policy(TRANSFER))}{through.get(TRANSFER_ROW, '')}; the paper "
                          "reports its transfer with the lights on only.")
         if any(parse_office_row(row)[0] == "explore" for row in rows):
             notes.append("`explore`: the scripted explore-then-turn strategy on the belief (anl_ti/methods/explore.py), "

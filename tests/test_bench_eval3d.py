@@ -6,9 +6,9 @@ import pytest
 from click.testing import CliRunner
 
 from anl_ti.bench.eval3d import bench_episodes
-from anl_ti.envs.maze3d_spec import GRID_SIZE
+from anl_ti.envs.maze3d_spec import EPISODE_LENGTH, GRID_SIZE
 from anl_ti.envs.registry import env_spec
-from anl_ti.evaluate import MAZE3D_EPISODE_LENGTH, EvalConfig, evaluate
+from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.methods.registry import MethodSpec, build_method
 from cli import main
 
@@ -36,9 +36,9 @@ def test_cli_bench_eval3d_reports_both_runs_side_by_side():
     # Both runs are the evaluator's on the bench's episodes: the figures `anl eval` gives for them.
     spec = env_spec("maze3d", landmarks=10, textures="seen", perception="hog")
     episodes = bench_episodes(spec.test_worlds(GRID_SIZE), worlds=1, per_world=2)
-    method = build_method(MethodSpec("markov", GRID_SIZE, MAZE3D_EPISODE_LENGTH, env="maze3d",
+    method = build_method(MethodSpec("markov", GRID_SIZE, EPISODE_LENGTH, env="maze3d",
                                      env_options=(("landmarks", 10), ("textures", "seen"), ("perception", "hog"))))
-    result = evaluate(spec, method, episodes, EvalConfig(MAZE3D_EPISODE_LENGTH, len(episodes)))
+    result = evaluate(spec, method, episodes, EvalConfig(EPISODE_LENGTH, len(episodes)))
     assert (row["batched"]["acc"], row["batched"]["acc_within1"]) == (result.acc, result.metrics["acc_within1"])
 
 

@@ -4,7 +4,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from anl_ti.models.checkpoint import checkpoint_perception, maze3d_checkpoint_path
+from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception
 from anl_ti.perception.registry import build_perception
 from cli import main
 
@@ -55,7 +55,7 @@ def test_aml_with_rendered_views_on_unseen_textures_and_a_maze_file(tmp_path):
 def test_the_used_by_form_names_what_works_without_a_checkpoint(monkeypatch, tmp_path):
     import anl_ti.models.checkpoint as checkpoint
 
-    monkeypatch.setattr(checkpoint, "maze3d_checkpoint_path", lambda landmarks: tmp_path / f"maze3d-k{landmarks}.pt")
+    monkeypatch.setattr(checkpoint, "CHECKPOINT_DIR", tmp_path)  # no shipped policy there
     result = run("eval", "--unseen-textures")
     assert result.exit_code == 2
     assert result.output.startswith("anl: error:") and result.output.count("\n") == 1
@@ -98,6 +98,6 @@ def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
     assert result.exit_code == 0, result.output
     figures = json.loads(result.stdout)
     assert (figures["env"], figures["method"], figures["landmarks"]) == ("maze3d", "anl", 5)
-    trained_through = checkpoint_perception(maze3d_checkpoint_path(5))
+    trained_through = checkpoint_perception(CHECKPOINT_DIR / "maze3d-k5.pt")
     assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", trained_through, 2)
     assert figures["setting"] == build_perception(trained_through).setting

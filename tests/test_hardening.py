@@ -604,9 +604,10 @@ def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeyp
 
 
 def test_the_default_validation_is_no_longer_than_a_short_run():
-    from anl_ti.train.a3c import TRAIN_DEFAULTS, train_config
+    from anl_ti.envs.registry import env_spec
+    from anl_ti.train.a3c import TrainConfig, train_config
 
-    length, default = TRAIN_DEFAULTS["maze2d"]["episode_length"], TRAIN_DEFAULTS["maze2d"]["validation_episodes"]
+    length, default = env_spec("maze2d").default_episode_length, TrainConfig.validation_episodes
     assert train_config("maze2d", steps=1000).validation_episodes == 1000 // length  # was 500 episodes: 7500 steps
     assert train_config("maze2d", steps=10**6).validation_episodes == default
     assert train_config("maze2d", steps=1000, validation_episodes=300).validation_episodes == 300  # as given

@@ -9,8 +9,8 @@ import pytest
 
 from anl_ti.datasets import load_test_set
 from anl_ti.envs.registry import env_spec
-from anl_ti.envs.maze3d_spec import GRID_SIZE
-from anl_ti.evaluate import MAZE3D_EPISODE_LENGTH, EvalConfig, evaluate
+from anl_ti.envs.maze3d_spec import EPISODE_LENGTH, GRID_SIZE
+from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, load_policy
 
@@ -55,12 +55,12 @@ def test_every_checkpoint_names_the_command_that_recorded_its_sample():
 def test_shipped_maze3d_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("maze3d", landmarks=entry["landmarks"], perception=checkpoint_perception(path))
-    policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
+    policy, _ = load_policy(path, spec, GRID_SIZE, EPISODE_LENGTH)
     # Episode e runs in test world e % 20: every 20th is the first world's 50, one world's views to render;
     # a file whose sample is `anl eval ... -n 50` replays the first 50 episodes instead.
     episodes = spec.test_worlds(GRID_SIZE)
     worlds = episodes[:EPISODES] if entry["sample"] == FIRST_EPISODES else episodes[::MAZE3D_TEST_WORLDS]
-    result = evaluate(spec, PolicyAgent(policy), worlds, EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
+    result = evaluate(spec, PolicyAgent(policy), worlds, EvalConfig(EPISODE_LENGTH, EPISODES))
     assert result.acc == entry["sample_acc"]
 
 
@@ -79,8 +79,8 @@ def test_shipped_checkpoint_replays_its_recorded_accuracy(entry):
 def test_shipped_office_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("office", lights="on", perception=checkpoint_perception(path))
-    policy, _ = load_policy(path, spec, GRID_SIZE, MAZE3D_EPISODE_LENGTH)
-    result = evaluate(spec, PolicyAgent(policy), spec.test_worlds(GRID_SIZE), EvalConfig(MAZE3D_EPISODE_LENGTH, EPISODES))
+    policy, _ = load_policy(path, spec, GRID_SIZE, EPISODE_LENGTH)
+    result = evaluate(spec, PolicyAgent(policy), spec.test_worlds(GRID_SIZE), EvalConfig(EPISODE_LENGTH, EPISODES))
     assert result.acc == entry["sample_acc"]
 
 

@@ -29,7 +29,7 @@ def test_each_cell_shows_its_run_beside_the_papers_figure_of_the_same_row_and_co
 
 
 def test_table_runs_rows_skips_missing_checkpoints_and_writes_both_files(tmp_path, monkeypatch):
-    monkeypatch.setattr(table, "default_checkpoint_path", lambda env, m, length: tmp_path / f"maze2d-m{m}-l{length}.pt")
+    monkeypatch.setattr(table, "shipped_policy", lambda m, length: tmp_path / f"maze2d-m{m}-l{length}.pt")
     config = table.TableConfig(methods=("markov", "aml-fast", "anl"), episodes=5, settings=SETTINGS)
     seen = []
     cells = table.run_table(config, seen.append)

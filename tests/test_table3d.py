@@ -14,7 +14,7 @@ from cli import main
 @pytest.fixture
 def no_shipped_checkpoints(tmp_path, monkeypatch):
     """No ANL checkpoint for any K (the ANL row's cells are skipped, the learned rows take the warm start)."""
-    monkeypatch.setattr(table3d, "maze3d_checkpoint_path", lambda landmarks: tmp_path / f"maze3d-k{landmarks}.pt")
+    monkeypatch.setattr(table3d, "shipped_policy", lambda landmarks: tmp_path / f"maze3d-k{landmarks}.pt")
 
 
 def fake_result(row: str, column: tuple[str, int]) -> dict:
@@ -61,7 +61,7 @@ def test_rows_and_columns_are_chosen_and_checked():
 
 def test_learned_weights_come_from_an_anl3d_checkpoint_else_the_warm_start(tmp_path, monkeypatch):
     shipped = tmp_path / "maze3d-k5.pt"
-    monkeypatch.setattr(table3d, "maze3d_checkpoint_path", lambda landmarks: shipped)
+    monkeypatch.setattr(table3d, "shipped_policy", lambda landmarks: shipped)
     assert table3d.learned_weights(5) == table3d.WARM_START  # no shipped file
     shipped.write_bytes(b"stand-in")
     monkeypatch.setattr(table3d, "checkpoint_perception", lambda path: "render")

@@ -35,7 +35,7 @@ def test_the_paper_figure_of_each_row_and_lighting():
 
 @pytest.mark.slow
 def test_cli_table_office_writes_both_lightings_and_skips_a_missing_checkpoint(tmp_path, monkeypatch):
-    monkeypatch.setattr(table_office, "office_checkpoint_path", lambda: tmp_path / "office.pt")
+    monkeypatch.setattr(table_office, "office_policy", lambda: tmp_path / "office.pt")
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)

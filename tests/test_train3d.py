@@ -7,11 +7,13 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from anl_ti.envs.registry import env_spec
 from anl_ti.models.anl3d import ARCHITECTURE, architecture_for, perception_state
 from anl_ti.models.checkpoint import PERCEPTION_ARCHITECTURE, save_checkpoint
 from anl_ti.models.perception3d import PerceptionCNN
-from anl_ti.train.a3c import MAZE3D_DEFAULT_PERCEPTION
 from cli import main
+
+MAZE3D_DEFAULT_PERCEPTION = env_spec("maze3d").train_perception  # what anl train maze3d sees through unless told
 
 pytestmark = pytest.mark.slow  # every test here trains (over 10 s on 2 cores)
 

@@ -18,10 +18,10 @@ import numpy as np
 import torch
 
 from anl_ti.envs.maze3d import EpisodeSet
-from anl_ti.envs.maze3d_spec import GRID_SIZE
+from anl_ti.envs.maze3d_spec import EPISODE_LENGTH, GRID_SIZE
 from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import MAZE3D_EPISODE_LENGTH, EvalConfig, evaluate
+from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.methods.registry import MethodSpec, build_method
 from anl_ti.models.anl3d import LEARNED
 from anl_ti.runtime import init_taichi
@@ -72,7 +72,7 @@ def bench_episodes(test_set: EpisodeSet, worlds: int, per_world: int) -> Episode
 
 
 def _run(spec, method, episodes: EpisodeSet, config: Eval3DBenchConfig, batch: int) -> dict:
-    eval_config = EvalConfig(episode_length=MAZE3D_EPISODE_LENGTH, episodes=len(episodes), seed=config.seed,
+    eval_config = EvalConfig(episode_length=EPISODE_LENGTH, episodes=len(episodes), seed=config.seed,
                              batch_size=batch)
     result = evaluate(spec, method, episodes, eval_config)
     return {
@@ -87,7 +87,7 @@ def _timing(perception: str, config: Eval3DBenchConfig) -> dict:
         options += (("perception_checkpoint", str(WARM_START)),)
     spec = env_spec("maze3d", **dict(options))
     episodes = bench_episodes(spec.test_worlds(GRID_SIZE), config.worlds, config.episodes_per_world)
-    method = build_method(MethodSpec(config.method, GRID_SIZE, MAZE3D_EPISODE_LENGTH, env="maze3d",
+    method = build_method(MethodSpec(config.method, GRID_SIZE, EPISODE_LENGTH, env="maze3d",
                                      env_options=options))
     batched = _run(spec, method, episodes, config, len(episodes))
     loop = _run(spec, method, episodes, config, REFERENCE_BATCH)
@@ -106,6 +106,6 @@ def bench_eval3d(config: Eval3DBenchConfig) -> dict:
     rows = [_timing(perception, config) for perception in config.perceptions]
     return {
         "method": config.method, "landmarks": config.landmarks, "textures": "seen", "worlds": config.worlds,
-        "episodes": config.worlds * config.episodes_per_world, "episode_length": MAZE3D_EPISODE_LENGTH,
+        "episodes": config.worlds * config.episodes_per_world, "episode_length": EPISODE_LENGTH,
         "threads": torch.get_num_threads(), "eval3d": rows, "wall_seconds": time.perf_counter() - started,
     }

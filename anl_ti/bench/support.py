@@ -15,12 +15,11 @@ from dataclasses import dataclass, replace
 import torch
 
 from anl_ti.bench.eval3d import bench_episodes, check_episode_choice
-from anl_ti.envs.maze3d_spec import GRID_SIZE
+from anl_ti.envs.maze3d_spec import EPISODE_LENGTH, GRID_SIZE
 from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
-from anl_ti.evaluate import MAZE3D_EPISODE_LENGTH, EvalConfig, evaluate
+from anl_ti.evaluate import EvalConfig, evaluate
 from anl_ti.methods.registry import MethodSpec, build_method
-from anl_ti.models.checkpoint import maze3d_checkpoint_path
 from anl_ti.pipeline import PerceptionFilter
 from anl_ti.runtime import init_taichi
 from anl_ti.world.test_worlds import EPISODES_PER_WORLD
@@ -84,7 +83,7 @@ def timed_spec(spec, wrapper, timer: dict):
 
 def _run(spec, method, episodes, config: SupportBenchConfig, wrapper) -> dict:
     timer = {"seconds": 0.0}
-    eval_config = EvalConfig(episode_length=MAZE3D_EPISODE_LENGTH, episodes=len(episodes), seed=config.seed)
+    eval_config = EvalConfig(episode_length=EPISODE_LENGTH, episodes=len(episodes), seed=config.seed)
     result = evaluate(timed_spec(spec, wrapper, timer), method, episodes, eval_config)
     return {
         "seconds": result.seconds, "likelihood_seconds": timer["seconds"], "acc": result.acc,
@@ -99,15 +98,15 @@ def bench_support(config: SupportBenchConfig) -> dict:
     options = (("landmarks", config.landmarks), ("textures", "seen"), ("perception", PERCEPTION))
     spec = env_spec("maze3d", **dict(options))
     episodes = bench_episodes(spec.test_worlds(GRID_SIZE), config.worlds, config.episodes_per_world)
-    checkpoint = str(maze3d_checkpoint_path(config.landmarks)) if config.method == "anl" else None
-    method = build_method(MethodSpec(config.method, GRID_SIZE, MAZE3D_EPISODE_LENGTH, checkpoint, env="maze3d",
+    checkpoint = str(spec.shipped_policy(GRID_SIZE, EPISODE_LENGTH)) if config.method == "anl" else None
+    method = build_method(MethodSpec(config.method, GRID_SIZE, EPISODE_LENGTH, checkpoint, env="maze3d",
                                      env_options=options))
     started = time.perf_counter()
     support = _run(spec, method, episodes, config, TimedSupportLikelihood)
     whole = _run(spec, method, episodes, config, TimedLikelihood)
     return {
         "method": config.method, "perception": PERCEPTION, "landmarks": config.landmarks, "textures": "seen",
-        "worlds": config.worlds, "episodes": len(episodes), "episode_length": MAZE3D_EPISODE_LENGTH,
+        "worlds": config.worlds, "episodes": len(episodes), "episode_length": EPISODE_LENGTH,
         "threads": torch.get_num_threads(), "support": support, "whole": whole,
         "likelihood_ratio": whole["likelihood_seconds"] / support["likelihood_seconds"],
         "ratio": whole["seconds"] / support["seconds"],

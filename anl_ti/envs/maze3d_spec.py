@@ -9,14 +9,14 @@ landmarked as the shipped ones. The belief grid is the world grid (70 x 70), so
 `size` is the grid side.
 """
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import OBSERVATION_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
-from anl_ti.envs.registry import MAZE3D_DEFAULT_LANDMARKS
-from anl_ti.envs.specs import EnvSpec
+from anl_ti.envs.specs import EnvSpec, GymKind
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import load_maze_set
@@ -25,17 +25,38 @@ from anl_ti.models.anl3d import ANL3D, LEARNED, PERCEPTION_MODULES, SCAN, archit
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.pipeline import PerceptionFilter, TrainedPerceptionFilter
 from anl_ti.perception.state_features import state_feature_source
-from anl_ti.world.maze_world import LANDMARK_COUNTS, build_world
+from anl_ti.world.maze_world import LANDMARK_COUNTS, World, build_world
 from anl_ti.world.test_worlds import test_episode_set
 from anl_ti.world.textures import SPLITS, make_texture_bank
 
+NAME = "maze3d"
 GRID_SIZE = Maze3DConfig().world.grid_size
+EPISODE_LENGTH = Maze3DConfig.episode_length  # actions per episode (the paper's 30), the office's too
+DEFAULT_LANDMARKS = 5  # the landmark count a command takes when none is given
 TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
+# --lighting: the observations' lighting in training (the map is always known lit); random draws it per
+# episode (anl_ti/world/maze_world.py `random_lighting`).
+TRAIN_LIGHTINGS = ("on", "random")
+# What `anl train` takes for Maze3D (and the office) where it is not given: 4 episodes per world (its views
+# are the expensive part), validations of 100 episodes every 10 minutes, 3 hours unless told otherwise; a
+# smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the untrained critic's
+# large advantages saturate the policy within minutes on turning in place (it sees four views of one cell:
+# a sharp belief soon, and a local optimum).
+TRAIN_DEFAULTS = (("envs_per_worker", 32), ("eval_every_seconds", 600.0), ("validation_episodes", 100),
+                  ("minutes", 180.0), ("learning_rate", 3e-4), ("entropy_weight", 0.1), ("teacher_envs", 32))
+# The perception a baseline of `anl eval` sees through where none is given, and the one a policy of `anl train`
+# is trained through (the views at every state of the known map, as contrast-normalised thumbnails,
+# anl_ti/perception/render.py: that of the shipped known-world checkpoints; checkpoints/README.md).
+BASELINE_PERCEPTION = "hog"
+TRAIN_PERCEPTION = "render-lcn"
+# The flags of `anl eval` and `anl train` Maze3D takes beyond the common ones.
+EVAL_FLAGS = ("landmarks", "unseen_textures", "perception")
+TRAIN_FLAGS = ("landmarks", "perception", "lighting", "init_perception", "warmup_minutes")
 
 
 @dataclass(frozen=True)
 class Maze3DOptions:
-    landmarks: int = MAZE3D_DEFAULT_LANDMARKS
+    landmarks: int = DEFAULT_LANDMARKS
     textures: str = "seen"  # the split the test worlds are textured from
     perception: str = "hog"  # a name of anl_ti.perception.registry
     perception_checkpoint: str | None = None  # where a `learned` perception's weights come from
@@ -151,12 +172,68 @@ def make_state_features(options: Maze3DOptions):
     return state_feature_source(make_perception(options))
 
 
+def eval_options(given: dict) -> tuple:
+    """What `anl eval maze3d [--landmarks K] [--unseen-textures]` means: the test worlds' K and texture split."""
+    landmarks = DEFAULT_LANDMARKS if given.get("landmarks") is None else given["landmarks"]
+    return (("landmarks", landmarks), ("textures", "unseen" if given.get("unseen_textures") else "seen"))
+
+
+def train_options(given: dict) -> tuple:
+    """What `anl train maze3d [--landmarks K] --perception P [--lighting L]` trains on and through."""
+    lighting = given.get("lighting")
+    if lighting not in (None, *TRAIN_LIGHTINGS):
+        raise AnlError(f"unknown lighting '{lighting}' (choose from {', '.join(TRAIN_LIGHTINGS)})")
+    landmarks = DEFAULT_LANDMARKS if given.get("landmarks") is None else given["landmarks"]
+    options = (("landmarks", landmarks), ("perception", given["perception"]))
+    return options + ((("lights", lighting),) if lighting not in (None, "on") else ())
+
+
+def policy_file(options: Maze3DOptions, size: int, episode_length: int) -> str:
+    """The file a policy of K landmarks is saved as, and shipped under (checkpoints/)."""
+    return f"{NAME}-k{options.landmarks}.pt"
+
+
+def shipped_policy(options: Maze3DOptions, size: int, episode_length: int):
+    """The shipped policy of K landmarks (policy and perceptual model)."""
+    from anl_ti.models.checkpoint import shipped_path
+
+    return shipped_path(policy_file(options, size, episode_length))
+
+
+def missing_policy(options: Maze3DOptions, size: int, episode_length: int) -> str:
+    return f"no shipped Maze3D checkpoint for {options.landmarks} landmarks yet"
+
+
+def frame_bounds(size: int) -> tuple:
+    """One observation for Gymnasium: the first-person RGB frame, height x width x 3."""
+    camera = Maze3DConfig().camera
+    return 0, 255, (camera.height, camera.width, 3), np.uint8
+
+
+def is_world_list(worlds) -> bool:
+    """A reset's worlds of a first-person kind: an EpisodeSet, or a sequence of Worlds."""
+    return isinstance(worlds, EpisodeSet) or (
+        isinstance(worlds, Sequence) and not isinstance(worlds, str) and all(isinstance(world, World) for world in worlds))
+
+
+WORLDS_DESCRIPTION = "a list of Worlds or an EpisodeSet (anl_ti.world)"
+
+
+def gym_spec(landmarks: int = Maze3DOptions.landmarks, textures: str = Maze3DOptions.textures,
+             perception: str = Maze3DOptions.perception,
+             perception_checkpoint: str | None = Maze3DOptions.perception_checkpoint) -> tuple[EnvSpec, int]:
+    """anl/Maze3D-v0's options (Maze3DOptions'); the grid side is the world's."""
+    options = Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
+                            perception_checkpoint=perception_checkpoint)
+    return spec(options), GRID_SIZE
+
+
 Options = Maze3DOptions  # the registry's name for a kind's options
 
 
 def spec(options: Maze3DOptions) -> EnvSpec:
     return EnvSpec(
-        name="maze3d",
+        name=NAME,
         make_env=functools.partial(make_maze3d, options),
         test_worlds=functools.partial(test_episodes, options),
         load_worlds=functools.partial(file_episodes, options),
@@ -175,4 +252,19 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         policy_reads_observation=False,
         first_person=True,
         line_fields=("landmarks", "textures"),
+        default_size=GRID_SIZE,
+        fixed_size=True,
+        default_episode_length=EPISODE_LENGTH,
+        eval_flags=EVAL_FLAGS,
+        eval_options=eval_options,
+        train_flags=TRAIN_FLAGS,
+        train_options=train_options,
+        train_defaults=TRAIN_DEFAULTS,
+        baseline_perception=BASELINE_PERCEPTION,
+        train_perception=TRAIN_PERCEPTION,
+        policy_file=functools.partial(policy_file, options),
+        shipped_policy=functools.partial(shipped_policy, options),
+        missing_policy=functools.partial(missing_policy, options),
+        table="anl_ti.table3d",
+        gym=GymKind("anl/Maze3D-v0", gym_spec, frame_bounds, is_world_list, WORLDS_DESCRIPTION),
     )

@@ -18,7 +18,7 @@ import numpy as np
 
 from anl_ti.envs import maze3d_spec
 from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig, random_start
-from anl_ti.envs.specs import EnvSpec
+from anl_ti.envs.specs import EnvSpec, GymKind
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.metrics import belief_entropy, maze3d_metrics
@@ -30,6 +30,9 @@ from anl_ti.world.test_worlds import TEST_EPISODES, test_episodes
 
 NAME = "office"
 VALIDATION_START_SEED = 1  # validation starts differ from the test starts (seed 0)
+# The flags of `anl eval` and `anl train` the office takes beyond the common ones (it trains lit).
+EVAL_FLAGS = ("lights", "perception")
+TRAIN_FLAGS = ("perception", "init_perception", "warmup_minutes")
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,39 @@ def validation_episodes(options: OfficeOptions, size: int, count: int) -> Episod
     return office_episodes(count, start_seed=VALIDATION_START_SEED)
 
 
+def eval_options(given: dict) -> tuple:
+    """What `anl eval office [--lights on|off]` means: the test frames' lighting (the map is known lit)."""
+    return (("lights", given.get("lights") or OfficeOptions.lights),)
+
+
+def train_options(given: dict) -> tuple:
+    """`anl train office --perception P`: on the office plan, lights on, through P."""
+    return (("lights", "on"), ("perception", given["perception"]))
+
+
+def policy_file(size: int, episode_length: int) -> str:
+    """The file an office policy is saved as, and shipped under (checkpoints/)."""
+    return f"{NAME}.pt"
+
+
+def shipped_policy(size: int, episode_length: int):
+    """What `anl eval office --method anl` reads by default."""
+    from anl_ti.models.checkpoint import shipped_path
+
+    return shipped_path(policy_file(size, episode_length))
+
+
+def missing_policy(size: int, episode_length: int) -> str:
+    return (f"no office checkpoint at {shipped_policy(size, episode_length)} yet (a Maze3D one transfers: "
+            "anl transfer maze3d-to-office)")
+
+
+def gym_spec(lights: str = OfficeOptions.lights, perception: str = OfficeOptions.perception,
+             perception_checkpoint: str | None = OfficeOptions.perception_checkpoint) -> tuple[EnvSpec, int]:
+    """anl/Office-v0's options (OfficeOptions'); the grid is the office's."""
+    return spec(OfficeOptions(lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)), GRID_SIZE
+
+
 Options = OfficeOptions  # the registry's name for a kind's options
 
 
@@ -132,4 +168,20 @@ def spec(options: OfficeOptions) -> EnvSpec:
         policy_reads_observation=False,
         first_person=True,
         line_fields=("lights",),
+        default_size=GRID_SIZE,
+        fixed_size=True,
+        default_episode_length=maze3d_spec.EPISODE_LENGTH,
+        eval_flags=EVAL_FLAGS,
+        eval_options=eval_options,
+        train_flags=TRAIN_FLAGS,
+        train_options=train_options,
+        train_defaults=maze3d_spec.TRAIN_DEFAULTS,
+        baseline_perception=maze3d_spec.BASELINE_PERCEPTION,
+        train_perception=maze3d_spec.TRAIN_PERCEPTION,
+        policy_file=policy_file,
+        shipped_policy=shipped_policy,
+        missing_policy=missing_policy,
+        table="anl_ti.table_office",
+        gym=GymKind("anl/Office-v0", gym_spec, maze3d_spec.frame_bounds, maze3d_spec.is_world_list,
+                    maze3d_spec.WORLDS_DESCRIPTION),
     )

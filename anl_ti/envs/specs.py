@@ -5,11 +5,31 @@ specs"), so that `anl_ti.evaluate` and `anl_ti.train` import no environment.
 Specs are found by name in `anl_ti.envs.registry`.
 """
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 import torch
 
 from anl_ti.pipeline import BeliefPeaks, BeliefUpdater, Environment, Filter, Perception, PerceptionFilter
+
+def no_options(given: dict) -> tuple:
+    """A kind without options of its own for a command: none, whatever was given."""
+    return ()
+
+
+@dataclass(frozen=True)
+class GymKind:
+    """How the Gymnasium adapter (anl_ti/gym.py) offers a kind: its id, its factory, one observation's
+    bounds and what a reset's options["worlds"] may be."""
+
+    env_id: str  # e.g. "anl/Maze2D-v0"
+    # The factory's keyword options, each with its default -> (the spec, the map side); bad input raises AnlError.
+    make: Callable[..., tuple["EnvSpec", int]]
+    # The map side -> (low, high, shape, dtype) of one observation (a depth, a frame).
+    observation: Callable[[int], tuple[float, float, tuple[int, ...], Any]]
+    is_worlds: Callable[[Any], bool]  # whether options["worlds"] is of the kind's type
+    worlds_description: str  # that type, for the message
+
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -60,6 +80,33 @@ class EnvSpec:
     first_person: bool = False
     # The result's fields the one-line output names after the env, before the method and figures.
     line_fields: tuple[str, ...] = ("m", "l")
+    # What the commands take where nothing is given: the map side (the kind's own grid where `fixed_size`: -m
+    # is refused unless it is that one) and the episode length.
+    default_size: int = 7
+    fixed_size: bool = False
+    default_episode_length: int = 15
+    # The flags of `anl eval` (`anl train`) the kind takes beyond the common ones, and what the given ones
+    # (flag -> value, None where not given) mean as the kind's options, (name, value) pairs, defaults filled in.
+    eval_flags: tuple[str, ...] = ()
+    eval_options: Callable[[dict], tuple] = no_options
+    train_flags: tuple[str, ...] = ()
+    train_options: Callable[[dict], tuple] = no_options
+    # TrainConfig fields (name, value) that `anl train` takes for the kind where they are not given.
+    train_defaults: tuple[tuple[str, Any], ...] = ()
+    # The perception a baseline of `anl eval` sees through, and a policy of `anl train` is trained through,
+    # where --perception is not given (None: the kind has no choice of perception).
+    baseline_perception: str | None = None
+    train_perception: str | None = None
+    # (size, episode_length) -> the file name a policy of this spec is saved as (`anl train`'s default -o).
+    policy_file: Callable[[int, int], str] | None = None
+    # (size, episode_length) -> the shipped policy `--method anl` reads unless told, and why there is none
+    # where it is missing (the start of a one-line message).
+    shipped_policy: Callable[[int, int], Path] | None = None
+    missing_policy: Callable[[int, int], str] | None = None
+    # The module of `anl table ENV` (its table_config, run_table, write_table, cell_line, DEFAULT_OUTPUT,
+    # COLUMN_FLAGS; anl_ti/results_table.py), named, not imported: it sits above the envs.
+    table: str | None = None
+    gym: GymKind | None = None
 
     def measure(self, env: Environment, updater: BeliefUpdater, belief: torch.Tensor) -> dict[str, torch.Tensor]:
         """The (B,) metric flags (and figures) of the current beliefs of `env`, which `updater` returned."""

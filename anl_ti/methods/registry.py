@@ -1,7 +1,7 @@
 """Localization methods by name, as `anl eval --method NAME` picks them."""
 from dataclasses import dataclass, replace
 
-from anl_ti.envs.registry import FIRST_PERSON_ENVS, env_spec
+from anl_ti.envs.registry import env_spec, first_person_envs
 from anl_ti.errors import AnlError
 from anl_ti.methods.aml import AML_FAST, AML_SLOW, AMLConfig, ActiveMarkovLocalization
 from anl_ti.methods.aml3d import ActiveMarkovLocalization3D
@@ -9,7 +9,7 @@ from anl_ti.methods.explore import ExploreThenTurn
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.methods.optimal_batch import OptimalConfig, OptimalLocalization
-from anl_ti.models.checkpoint import default_checkpoint_path, load_policy
+from anl_ti.models.checkpoint import load_policy
 
 
 # The one method whose parameters the command line sets; the presets fix theirs.
@@ -18,8 +18,6 @@ AML_PRESETS = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW, FREE_AML: AML_FAST}
 # The paper's 3D settings: AML (Slow) looks 3 actions ahead and takes 3 (n_l = n_g = 3, n_m = 10).
 AML_SLOW_3D = AMLConfig(lookahead=3, greedy=3, max_states=10)
 AML_PRESETS_3D = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW_3D, FREE_AML: AML_FAST}
-# What works without a shipped checkpoint, named in the error.
-NO_CHECKPOINT_HINTS = {"maze3d": ", or --method markov|aml-fast|aml-slow with --perception hog|render"}
 
 
 @dataclass(frozen=True)
@@ -52,10 +50,9 @@ def _markov(spec: MethodSpec):
 
 def _anl(spec: MethodSpec):
     env = spec.env_spec()
-    path = spec.checkpoint or default_checkpoint_path(spec.env, spec.size, spec.episode_length)
+    path = spec.checkpoint or env.shipped_policy(spec.size, spec.episode_length)
     if spec.checkpoint is None and not path.exists():
-        raise AnlError(f"no shipped {spec.env} checkpoint for m={spec.size} l={spec.episode_length}; "
-                       f"pass --checkpoint FILE{NO_CHECKPOINT_HINTS.get(spec.env, '')}")
+        raise AnlError(f"{env.missing_policy(spec.size, spec.episode_length)}; pass --checkpoint FILE")
     policy, _ = load_policy(path, env, spec.size, spec.episode_length)
     return PolicyAgent(policy)
 
@@ -82,16 +79,16 @@ def _optimal(spec: MethodSpec):
 BUILDERS = {"anl": _anl, "markov": _markov, "aml-fast": _aml, "aml-slow": _aml, "aml": _aml, "optimal": _optimal,
             "explore": _explore}
 CHECKPOINT_METHOD = "anl"  # the one method that reads a checkpoint
-# The env kinds of the methods that do not run in every one: optimal searches Maze2D's exact hypotheses (its
-# tables hold designs up to 63 cells a side), explore scripts its moves for a first-person belief.
-METHOD_ENVS = {"optimal": ("maze2d",), "explore": FIRST_PERSON_ENVS}
+# The env kinds of the methods that do not run in every one (() -> their names): optimal searches Maze2D's exact
+# hypotheses (its tables hold designs up to 63 cells a side), explore scripts its moves for a first-person belief.
+METHOD_ENVS = {"optimal": lambda: ("maze2d",), "explore": first_person_envs}
 
 
 def check_method(name: str, env: str) -> None:
     """Refuse, before any work, a method that does not exist or does not run in `env`."""
     if name not in BUILDERS:
         raise AnlError(f"unknown method '{name}' (choose from {', '.join(BUILDERS)})")
-    envs = METHOD_ENVS.get(name, (env,))
+    envs = METHOD_ENVS[name]() if name in METHOD_ENVS else (env,)
     if env not in envs:
         raise AnlError(f"--method {name} is for {' and '.join(envs)} only, not {env}")
 

@@ -12,10 +12,10 @@ as version 2.
 """
 import io
 from pathlib import Path
+from typing import Any, Callable, Protocol
 
 import torch
 
-from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write, check_input_file
 
@@ -25,6 +25,19 @@ VERSION = 2
 LEGACY_FORMAT, LEGACY_VERSION = "anl-ti/policy2d", 1
 LEGACY_ENV, LEGACY_ARCHITECTURE = "maze2d", "policy2d"
 CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+class PolicyKind(Protocol):
+    """What a checkpoint is checked against and built by: an env spec's policy fields (anl_ti.envs.specs.EnvSpec),
+    named here so that this module, below the envs, imports none."""
+
+    name: str
+    architecture: str
+    build_policy: Callable[[int, int], torch.nn.Module]
+    policy_envs: tuple[str, ...]
+    policy_builders: tuple[tuple[str, Callable[[int, int], Any]], ...]
+
+
 # The original release's Policy2D state dict.
 POLICY_KEYS = (
     "policy_conv1.weight", "policy_conv1.bias", "policy_conv2.weight", "policy_conv2.bias",
@@ -33,18 +46,9 @@ POLICY_KEYS = (
 )
 
 
-def default_checkpoint_path(env: str, size: int, episode_length: int) -> Path:
-    return CHECKPOINT_DIR / f"{env}-m{size}-l{episode_length}.pt"
-
-
-def office_checkpoint_path() -> Path:
-    """Where `anl train office` writes, and what `anl eval office --method anl` reads by default."""
-    return CHECKPOINT_DIR / "office.pt"
-
-
-def maze3d_checkpoint_path(landmarks: int) -> Path:
-    """The shipped Maze3D checkpoint of K landmarks (policy and perceptual model)."""
-    return CHECKPOINT_DIR / f"maze3d-k{landmarks}.pt"
+def shipped_path(name: str) -> Path:
+    """A shipped file of checkpoints/ by name (each env spec names its own: `EnvSpec.shipped_policy`)."""
+    return CHECKPOINT_DIR / name
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:
@@ -112,7 +116,7 @@ def read_checkpoint(path: str | Path) -> dict:
     raise AnlError(f"{source}: not an anl-ti checkpoint nor an original-layout state dict")
 
 
-def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, source: str,
+def check_setting(content: dict, spec: PolicyKind, size: int, episode_length: int, source: str,
                   exact: bool = True) -> None:
     """Fail unless `content` was trained for this env (or one whose policies it runs), architecture and setting;
     `exact=False` accepts any architecture the spec can build (`EnvSpec.policy_builders`)."""
@@ -133,7 +137,7 @@ def check_setting(content: dict, spec: EnvSpec, size: int, episode_length: int, 
         )
 
 
-def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int, source: str,
+def policy_from_state(state: dict, spec: PolicyKind, size: int, episode_length: int, source: str,
                       architecture: str | None = None) -> torch.nn.Module:
     """A policy of `architecture` (default the spec's) holding `state`."""
     policy = dict(spec.policy_builders).get(architecture, spec.build_policy)(size, episode_length)
@@ -145,7 +149,7 @@ def policy_from_state(state: dict, spec: EnvSpec, size: int, episode_length: int
     return policy
 
 
-def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int,
+def load_policy(path: str | Path, spec: PolicyKind, size: int, episode_length: int,
                 exact: bool = False) -> tuple[torch.nn.Module, dict]:
     """The best policy in `path`, checked against the setting it is asked to run: of any architecture the
     spec builds, or only of the spec's own with `exact` (a training run's start)."""
@@ -158,7 +162,6 @@ def load_policy(path: str | Path, spec: EnvSpec, size: int, episode_length: int,
 
 PERCEPTION_ARCHITECTURE = "perception3d"  # a file of the perceptual CNN alone (a warm start)
 SCAN_ARCHITECTURE = "depth-scan"  # a file of the depth-scan network alone (anl_ti/train/depth_scan.py)
-ANL3D_ENVS = ("maze3d", "office")  # the env kinds whose policies are ANL3D models
 
 
 def shipped_perception_path(perception: str) -> Path | None:
@@ -210,12 +213,13 @@ def shipped_weights(source: str | Path, output: str | Path, perception_file: str
 
 
 def checkpoint_perception(path: str | Path) -> str:
-    """The perception a Maze3D (or office) ANL checkpoint's policy was trained through (learned, render, hog)."""
+    """The perception a first-person (Maze3D, office) ANL checkpoint's policy was trained through (scan, render-lcn,
+    ...): its architecture names it."""
     from anl_ti.models.anl3d import ARCHITECTURE as ANL3D_ARCHITECTURE, perception_of
 
     content = read_checkpoint(path)
     perception = perception_of(content.get("architecture", ""))
-    if content.get("env") not in ANL3D_ENVS or perception is None:
+    if perception is None:
         raise AnlError(f"{path}: trained on {content.get('env')} ({content.get('architecture')}), but an "
-                       f"{ANL3D_ARCHITECTURE} checkpoint trained on {' or '.join(ANL3D_ENVS)} is needed here")
+                       f"{ANL3D_ARCHITECTURE} checkpoint (a first-person policy) is needed here")
     return perception

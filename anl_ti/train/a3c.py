@@ -30,7 +30,7 @@ import torch
 import torch.multiprocessing as mp
 import torch.nn.functional as F
 
-from anl_ti.envs.registry import FIRST_PERSON_ENVS, MAZE3D_DEFAULT_LANDMARKS, env_spec
+from anl_ti.envs.registry import env_spec, refuse_flags
 from anl_ti.envs.specs import EnvSpec
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import EvalConfig, evaluate
@@ -606,49 +606,24 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
     )
 
 
-# Each env kind's defaults for what `anl train` leaves unset.
-TRAIN_DEFAULTS = {
-    "maze2d": {"size": 7, "episode_length": 15, "envs_per_worker": 32, "eval_every_seconds": 60.0,
-               "validation_episodes": 500, "teacher_envs": ImitationConfig.rollout_envs},
-    # Maze3D: 4 episodes per world (its views are the expensive part), validations of 100 episodes every
-    # 10 minutes, 3 hours unless told otherwise; a smaller step and a larger entropy bonus, because at the paper's 0.001 and 0.01 the
-    # untrained critic's large advantages saturate the policy within minutes on turning in place
-    # (it sees four views of one cell: a sharp belief soon, and a local optimum).
-    "maze3d": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
-               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1,
-               "teacher_envs": 32},
-    # The office trains like Maze3D, on its one plan with the lights on.
-    "office": {"size": 70, "episode_length": 30, "envs_per_worker": 32, "eval_every_seconds": 600.0,
-               "validation_episodes": 100, "minutes": 180.0, "learning_rate": 3e-4, "entropy_weight": 0.1,
-               "teacher_envs": 32},
-}
-# --lighting: the observations' lighting in training (the map is always known lit); random draws it per
-# episode (anl_ti/world/maze_world.py `random_lighting`), Maze3D only.
-TRAIN_LIGHTINGS = ("on", "random")
-# The perception a Maze3D or office policy is trained through unless told: the views at every state of
-# the known map, as contrast-normalised thumbnails (anl_ti/perception/render.py), that of every shipped
-# 3D checkpoint; `learned` trains the CNN end to end, after a warm start of MAZE3D_WARMUP_MINUTES.
-# checkpoints/README.md has the runs' figures.
-MAZE3D_DEFAULT_PERCEPTION = "render-lcn"
-MAZE3D_WARMUP_MINUTES = 40.0
+# `--perception learned` trains its CNN end to end, after a supervised warm start of these minutes unless told.
+LEARNED_WARMUP_MINUTES = 40.0
 
 
 def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
                  init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
                  arch: str | None = None, **given) -> TrainConfig:
-    """The TrainConfig `anl train ENV` means: the env kind's defaults for what is None, options it does
+    """The TrainConfig `anl train ENV` means: the env kind's defaults (its spec's) for what is None, flags it does
     not take refused, the default output in the current directory, named as the shipped file would be
     (maze2d-mM-lL.pt, maze3d-kK.pt, office.pt) but never in the shipped folder by default; train()
     refuses to overwrite it without --resume."""
-    from anl_ti.models.checkpoint import (
-        CHECKPOINT_DIR, checkpoint_perception, maze3d_checkpoint_path, office_checkpoint_path,
-        shipped_perception_path,
-    )
+    from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, shipped_perception_path
 
-    if env not in TRAIN_DEFAULTS:
-        raise AnlError(f"anl train has no defaults for {env}")
+    kind = env_spec(env)
     named = output is not None
-    settings = {**TRAIN_DEFAULTS[env], **{key: value for key, value in given.items() if value is not None}}
+    base = {"size": kind.default_size, "episode_length": kind.default_episode_length,
+            "envs_per_worker": TrainConfig.envs_per_worker, "validation_episodes": TrainConfig.validation_episodes}
+    settings = {**base, **dict(kind.train_defaults), **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
     if given.get("teacher") is None:
@@ -657,37 +632,24 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
         if imitation:
             raise AnlError(f"{' and '.join(imitation)}: for the imitation of --teacher only; give --teacher NAME "
                            "or drop them")
-    if lighting is not None and env != "maze3d":
-        raise AnlError(f"--lighting is for maze3d (the office trains with its lights on), not {env}")
-    if lighting not in (None, *TRAIN_LIGHTINGS):
-        raise AnlError(f"unknown lighting '{lighting}' (choose from {', '.join(TRAIN_LIGHTINGS)})")
-    if env in FIRST_PERSON_ENVS:
-        if arch is not None:
-            raise AnlError(f"--arch picks a maze2d policy; {env} policies are named by --perception")
-        if given.get("size") not in (None, TRAIN_DEFAULTS[env]["size"]):
-            raise AnlError(f"{env} worlds are {TRAIN_DEFAULTS[env]['size']} cells wide: drop -m")
-        if env == "office":
-            if landmarks is not None:
-                raise AnlError("--landmarks is for maze3d; the office has its own decorations")
-            output = output or office_checkpoint_path().name
-        else:
-            landmarks = MAZE3D_DEFAULT_LANDMARKS if landmarks is None else landmarks
-            output = output or maze3d_checkpoint_path(landmarks).name
-        _check_resumed_env(env, output, given.get("resume"))
+    flags = {"landmarks": landmarks, "perception": perception, "lighting": lighting, "init_perception": init_perception,
+             "warmup_minutes": given.get("warmup_minutes"), "arch": arch}
+    refuse_flags(env, flags, "train_flags")
+    if kind.fixed_size and given.get("size") not in (None, kind.default_size):
+        raise AnlError(f"{env} worlds are {kind.default_size} cells wide: drop -m")
+    if kind.first_person:
         if init_perception is not None and given.get("resume"):
             raise AnlError("--init-perception starts a new run's perception; a resumed run keeps the one it saved")
+        asked = kind.train_options({**flags, "perception": perception or kind.train_perception})  # checked first
+        output = output or env_spec(env, **dict(asked)).policy_file(settings["size"], settings["episode_length"])
+        _check_resumed_env(env, output, given.get("resume"))
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
-        perception = perception or MAZE3D_DEFAULT_PERCEPTION
+        perception = perception or kind.train_perception
         trainable = (SCAN, LEARNED, *FIXED_PERCEPTIONS)
         if perception not in trainable:
             raise AnlError(f"unknown perception '{perception}' (choose from {', '.join(trainable)})")
-        if env == "office":
-            options = (("lights", "on"), ("perception", perception))
-        else:
-            options = (("landmarks", landmarks), ("perception", perception))
-            if lighting not in (None, "on"):
-                options += (("lights", lighting),)
+        options = kind.train_options({**flags, "perception": perception})
         if perception == LEARNED and given.get("teacher") is not None:
             raise AnlError("--teacher trains the policy through a fixed perception; drop it or choose "
                            f"--perception {' or '.join(FIXED_PERCEPTIONS)}")
@@ -704,16 +666,13 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
                                f"--perception {perception} has none")
         elif given.get("warmup_minutes") is None:
             # A given CNN replaces the default warm start.
-            settings["warmup_minutes"] = 0.0 if init_perception is not None else MAZE3D_WARMUP_MINUTES
+            settings["warmup_minutes"] = 0.0 if init_perception is not None else LEARNED_WARMUP_MINUTES
     else:
-        if any(value is not None for value in (landmarks, perception, init_perception, given.get("warmup_minutes"))):
-            raise AnlError(f"--landmarks, --perception, --init-perception and --warmup-minutes are for maze3d "
-                           f"and the office, not {env}")
-        output = output or f"{env}-m{settings['size']}-l{settings['episode_length']}.pt"
+        output = output or kind.policy_file(settings["size"], settings["episode_length"])
         _check_resumed_env(env, output, given.get("resume"))
         if arch is None and given.get("resume") and Path(output).is_file():
             arch = read_checkpoint(output).get("architecture")  # a resumed run keeps its architecture
-        options = () if arch in (None, env_spec(env).architecture) else (("arch", arch),)
+        options = kind.train_options({**flags, "arch": arch})
     if not named and Path(output).resolve().parent == CHECKPOINT_DIR:
         raise AnlError(f"the default -o {output} would be in the shipped checkpoints folder {CHECKPOINT_DIR}; "
                        "name the file with -o to write there")

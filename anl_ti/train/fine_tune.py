@@ -24,7 +24,7 @@ def fine_tune_transfer(request: EvalRequest, minutes: float, output: str | None 
     output = output or DEFAULT_OUTPUT
     if Path(output).exists():
         raise AnlError(f"{output} exists: choose another -o for the fine-tuned checkpoint")
-    config = train_config("office", perception=checkpoint_perception(request.checkpoint), minutes=minutes,
+    config = train_config(request.env, perception=checkpoint_perception(request.checkpoint), minutes=minutes,
                           output=output, workers=workers, envs_per_worker=envs_per_worker,
                           validation_episodes=validation_episodes, warmup_minutes=0.0, seed=request.seed,
                           init_policy=request.checkpoint)
@@ -33,6 +33,6 @@ def fine_tune_transfer(request: EvalRequest, minutes: float, output: str | None 
     before = run_eval(request)
     trained = train(config, report)
     lights = dict(request.env_options)["lights"]
-    after = run_eval(eval_request("office", None, None, "anl", checkpoint=trained.output, lights=lights,
+    after = run_eval(eval_request(request.env, None, None, "anl", checkpoint=trained.output, lights=lights,
                                   episodes=request.episodes, seed=request.seed))
     return {"before": before, "after": after, "training": trained.__dict__}
