@@ -11,6 +11,10 @@ adapter knows nothing of one kind's internals.
     env = gymnasium.make("anl/Maze2D-v0", size=7, episode_length=15)
     envs = gymnasium.make_vec("anl/Maze2D-v0", num_envs=256)  # AnlVectorEnv: one batched env
     office = gymnasium.make("anl/Office-v0", lights="off")  # the office, test frames without lights
+    same = anl_ti.gym.make("maze2d", size=7)  # by the kind's name; make_vector("maze2d", 256) the batched one
+
+Each kind's id, factory options (with their defaults), observation bounds and worlds type are its
+spec's `gym` (`anl_ti.envs.specs.GymKind`); `ENV_IDS` maps each kind's name to its id.
 
 Observation (a Dict, for an H x W grid and episodes of L actions):
   belief       Box(0, 1 + 1e-6, (4, H, W), float32)  the Bayes filter's belief after the last observation,
@@ -38,9 +42,9 @@ episode of a batch has the same length, so all end, and restart, together.
 Bad input (a size, an episode length, num_envs past the memory, a seed or an episode id out of the
 CLI's ranges, options of the wrong type or key) raises `GymInputError`, before anything is allocated.
 """
-import importlib.util
+import functools
 import reprlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -60,9 +64,8 @@ except ImportError as exc:  # the optional extra
     raise AnlError("the Gymnasium adapter needs gymnasium: pip install 'anl-ti[gym]'") from exc
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
-from anl_ti.envs.registry import env_spec
-from anl_ti.envs.specs import EnvSpec
-from anl_ti.maze import MazeSet
+from anl_ti.envs.registry import ENV_NAMES, env_spec
+from anl_ti.envs.specs import EnvSpec, GymKind
 from anl_ti.metrics import step_reward
 from anl_ti.runtime import init_taichi
 
@@ -99,37 +102,20 @@ def _checked_episode_length(episode_length) -> int:
     return _checked_integer("episode_length", episode_length, 1, limits.EPISODE_LENGTH_MAX)
 
 
-MAZE2D_ID = "anl/Maze2D-v0"
-MAZE3D_ID = "anl/Maze3D-v0"
-OFFICE_ID = "anl/Office-v0"
-MAZE3D_SPEC_MODULE = "anl_ti.envs.maze3d_spec"
-FRAME_SHAPE = (60, 108, 3)  # a Maze3D first-person frame: height, width, RGB
-FRAME_MAX = 255
 BELIEF_MAX = 1.0 + 1e-6  # a probability, up to the rounding of the filter's normalisation (a few ulp)
 RENDER_MODES = ("rgb_array",)
 RENDER_FPS = 4
 
 
-def _depth_space(size: int) -> spaces.Space:
-    return spaces.Box(0, size, shape=(), dtype=np.int32)
-
-
-def _frame_space(size: int) -> spaces.Space:
-    return spaces.Box(0, FRAME_MAX, shape=FRAME_SHAPE, dtype=np.uint8)
-
-
-# The single observation's space of each environment kind, from the grid side.
-OBSERVATION_SPACES = {"maze2d": _depth_space, "maze3d": _frame_space, "office": _frame_space}
-
-
 def observation_space(spec: EnvSpec, size: int, episode_length: int) -> spaces.Dict:
     """The Dict space of one environment's observation (see the module docstring)."""
-    if spec.name not in OBSERVATION_SPACES:
-        raise AnlError(f"no Gymnasium observation space for environment '{spec.name}' (add one to OBSERVATION_SPACES)")
+    if spec.gym is None:
+        raise AnlError(f"no Gymnasium adapter for environment '{spec.name}' (its spec has no `gym`)")
+    low, high, shape, dtype = spec.gym.observation(size)
     return spaces.Dict({
         "belief": spaces.Box(0.0, BELIEF_MAX, shape=(NUM_ORIENTATIONS, size, size), dtype=np.float32),
         "map": spaces.Box(0, 1, shape=(size, size), dtype=np.uint8),
-        "observation": OBSERVATION_SPACES[spec.name](size),
+        "observation": spaces.Box(low, high, shape=shape, dtype=dtype),
         "step": spaces.Discrete(episode_length + 1),
     })
 
@@ -244,33 +230,12 @@ def _reset_options(options, allowed: tuple[str, ...]) -> dict:
     return dict(options)
 
 
-def _is_maze_set(worlds) -> bool:
-    return isinstance(worlds, MazeSet)
-
-
-def _is_world_list(worlds) -> bool:
-    from anl_ti.world.episodes import EpisodeSet
-    from anl_ti.world.maze_world import World
-
-    return isinstance(worlds, EpisodeSet) or (
-        isinstance(worlds, Sequence) and not isinstance(worlds, str) and all(isinstance(world, World) for world in worlds))
-
-
-# What options["worlds"] may be in each environment kind: a test, and its description for the message.
-WORLDS_TYPES = {
-    "maze2d": (_is_maze_set, "a MazeSet (anl_ti.maze)"),
-    "maze3d": (_is_world_list, "a list of Worlds or an EpisodeSet (anl_ti.world)"),
-    "office": (_is_world_list, "a list of Worlds or an EpisodeSet (anl_ti.world)"),
-}
-
-
 def _checked_worlds(spec: EnvSpec, worlds, batch_size: int):
     """options["worlds"] of the kind's type, one per environment (None: the kind's random worlds)."""
     if worlds is None:
         return None
-    is_kind, description = WORLDS_TYPES[spec.name]
-    if not is_kind(worlds):
-        raise GymInputError(f"options['worlds'] must be {description}, got {type(worlds).__name__}")
+    if not spec.gym.is_worlds(worlds):
+        raise GymInputError(f"options['worlds'] must be {spec.gym.worlds_description}, got {type(worlds).__name__}")
     if len(worlds) != batch_size:
         raise GymInputError(f"options['worlds'] must hold {batch_size} episodes, one per environment, got {len(worlds)}")
     return worlds
@@ -391,71 +356,41 @@ class AnlVectorEnv(VectorEnv):
         return self.episodes.observations(), outcome.rewards, outcome.terminated, truncated, outcome.info
 
 
-def _maze2d_spec(size) -> EnvSpec:
-    if _checked_integer("size", size, limits.MAZE_SIZE_MIN, limits.MAZE_SIZE_MAX) % 2 == 0:
-        raise GymInputError(f"size must be odd (a maze's walls and cells alternate), got {size}")
-    return env_spec("maze2d")
+def _kind(name: str) -> GymKind:
+    gym = env_spec(name).gym
+    if gym is None:
+        raise AnlError(f"no Gymnasium adapter for environment '{name}' (its spec has no `gym`)")
+    return gym
 
 
-def _maze3d_spec(landmarks: int, textures: str, perception: str, perception_checkpoint: str | None) -> tuple[EnvSpec, int]:
-    """The Maze3D spec and its grid side, resolved only when an environment is made."""
-    if importlib.util.find_spec(MAZE3D_SPEC_MODULE) is None:
-        raise AnlError(f"this checkout has no Maze3D spec ({MAZE3D_SPEC_MODULE})")
-    module = importlib.import_module(MAZE3D_SPEC_MODULE)
+def _resolved(name: str, options: dict) -> tuple[EnvSpec, int, int]:
+    """The spec, map side and episode length of kind `name` for the factory's keyword options."""
+    episode_length = options.pop("episode_length", None)
     with _as_input_error():
-        options = module.Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
-                                       perception_checkpoint=perception_checkpoint)
-    return module.spec(options), module.GRID_SIZE
+        spec, size = _kind(name).make(**options)
+    return spec, size, spec.default_episode_length if episode_length is None else episode_length
 
 
-def make_maze2d(size: int = 7, episode_length: int = 15, render_mode: str | None = None) -> AnlEnv:
-    return AnlEnv(_maze2d_spec(size), size, episode_length, render_mode)
-
-
-def make_maze2d_vector(num_envs: int = 1, size: int = 7, episode_length: int = 15, copy: bool = True) -> AnlVectorEnv:
-    return AnlVectorEnv(_maze2d_spec(size), size, episode_length, num_envs, copy)
-
-
-def make_maze3d(landmarks: int = 5, textures: str = "seen", perception: str = "hog",
-                perception_checkpoint: str | None = None, episode_length: int = 30,
-                render_mode: str | None = None) -> AnlEnv:
-    spec, size = _maze3d_spec(landmarks, textures, perception, perception_checkpoint)
+def make(name: str, render_mode: str | None = None, **options) -> AnlEnv:
+    """One environment of kind `name`: its spec's Gymnasium options (e.g. Maze2D: size; Maze3D: landmarks,
+    textures, perception, perception_checkpoint; the office: lights, ...) and episode_length."""
+    spec, size, episode_length = _resolved(name, options)
     return AnlEnv(spec, size, episode_length, render_mode)
 
 
-def make_maze3d_vector(num_envs: int = 1, landmarks: int = 5, textures: str = "seen", perception: str = "hog",
-                       perception_checkpoint: str | None = None, episode_length: int = 30,
-                       copy: bool = True) -> AnlVectorEnv:
-    spec, size = _maze3d_spec(landmarks, textures, perception, perception_checkpoint)
+def make_vector(name: str, num_envs: int = 1, copy: bool = True, **options) -> AnlVectorEnv:
+    """`num_envs` environments of kind `name` as one batched vector env (options as `make`'s)."""
+    spec, size, episode_length = _resolved(name, options)
     return AnlVectorEnv(spec, size, episode_length, num_envs, copy)
 
 
-def _office_spec(lights: str, perception: str, perception_checkpoint: str | None) -> tuple[EnvSpec, int]:
-    with _as_input_error():
-        spec = env_spec("office", lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)
-    from anl_ti.world.office import GRID_SIZE
-
-    return spec, GRID_SIZE
-
-
-def make_office(lights: str = "on", perception: str = "hog", perception_checkpoint: str | None = None,
-                episode_length: int = 30, render_mode: str | None = None) -> AnlEnv:
-    spec, size = _office_spec(lights, perception, perception_checkpoint)
-    return AnlEnv(spec, size, episode_length, render_mode)
-
-
-def make_office_vector(num_envs: int = 1, lights: str = "on", perception: str = "hog",
-                       perception_checkpoint: str | None = None, episode_length: int = 30,
-                       copy: bool = True) -> AnlVectorEnv:
-    spec, size = _office_spec(lights, perception, perception_checkpoint)
-    return AnlVectorEnv(spec, size, episode_length, num_envs, copy)
-
-
-def _register(env_id: str, single: str, vector: str) -> None:
+def _register(name: str) -> None:
+    env_id = _kind(name).env_id
     if env_id not in gymnasium.registry:
-        gymnasium.register(id=env_id, entry_point=f"{__name__}:{single}", vector_entry_point=f"{__name__}:{vector}")
+        gymnasium.register(id=env_id, entry_point=functools.partial(make, name),
+                           vector_entry_point=functools.partial(make_vector, name))
 
 
-_register(MAZE2D_ID, "make_maze2d", "make_maze2d_vector")
-_register(MAZE3D_ID, "make_maze3d", "make_maze3d_vector")
-_register(OFFICE_ID, "make_office", "make_office_vector")
+ENV_IDS = {name: _kind(name).env_id for name in ENV_NAMES if env_spec(name).gym is not None}
+for _name in ENV_IDS:
+    _register(_name)

@@ -1,5 +1,4 @@
 """The Gymnasium adapter: the env checker, seeding, the paper's reward, the vector form against single envs."""
-import importlib.util
 import json
 
 import numpy as np
@@ -14,6 +13,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 SIZE, LENGTH = 7, 6
 BATCH = 5
+FRAME_SHAPE = (60, 108, 3)  # a first-person frame: height, width, RGB
 
 
 def _rollout(env, seed: int, actions, options=None):
@@ -27,38 +27,36 @@ def _rollout(env, seed: int, actions, options=None):
 
 
 def test_check_env_passes_on_maze2d():
-    env = gymnasium.make(anl_gym.MAZE2D_ID, size=SIZE, episode_length=LENGTH, render_mode="rgb_array")
+    env = gymnasium.make(anl_gym.ENV_IDS["maze2d"], size=SIZE, episode_length=LENGTH, render_mode="rgb_array")
     check_env(env.unwrapped)
     assert env.action_space == gymnasium.spaces.Discrete(3)
     assert env.observation_space["belief"].shape == (4, SIZE, SIZE)
     assert env.observation_space["observation"].dtype == np.int32
 
 
-@pytest.mark.skipif(importlib.util.find_spec(anl_gym.MAZE3D_SPEC_MODULE) is None,
-                    reason="this checkout has no Maze3D spec (anl_ti/envs/maze3d_spec.py)")
 @pytest.mark.slow
 def test_check_env_passes_on_maze3d():
-    env = gymnasium.make(anl_gym.MAZE3D_ID, episode_length=3, render_mode="rgb_array")
+    env = gymnasium.make(anl_gym.ENV_IDS["maze3d"], episode_length=3, render_mode="rgb_array")
     check_env(env.unwrapped)
-    assert env.observation_space["observation"].shape == anl_gym.FRAME_SHAPE
+    assert env.observation_space["observation"].shape == FRAME_SHAPE
 
 
 @pytest.mark.slow
 def test_check_env_passes_on_the_office_with_the_lights_off():
-    env = gymnasium.make(anl_gym.OFFICE_ID, lights="off", episode_length=3, render_mode="rgb_array")
+    env = gymnasium.make(anl_gym.ENV_IDS["office"], lights="off", episode_length=3, render_mode="rgb_array")
     check_env(env.unwrapped)
     observation, info = env.reset(seed=3)
-    assert observation["map"].shape == (70, 70) and observation["observation"].shape == anl_gym.FRAME_SHAPE
+    assert observation["map"].shape == (70, 70) and observation["observation"].shape == FRAME_SHAPE
     from anl_ti.world.office import office_world
 
     assert np.array_equal(observation["map"], office_world().occupancy)  # a seeded reset is in the office
-    vector = gymnasium.make_vec(anl_gym.OFFICE_ID, num_envs=2)
+    vector = gymnasium.make_vec(anl_gym.ENV_IDS["office"], num_envs=2)
     observations, _ = vector.reset(seed=3)
     assert observations["belief"].shape == (2, 4, 70, 70)
 
 
 def test_same_seed_same_rollout_and_the_papers_reward():
-    env = anl_gym.make_maze2d(SIZE, LENGTH)
+    env = anl_gym.make("maze2d", size=SIZE, episode_length=LENGTH)
     actions = np.random.default_rng(0).integers(3, size=LENGTH)
     first = _rollout(env, 11, actions)
     second = _rollout(env, 11, actions)
@@ -78,7 +76,7 @@ def test_same_seed_same_rollout_and_the_papers_reward():
 def test_accurate_episodes_earn_the_bonus():
     # Random actions over 15 steps localize many 7x7 episodes: the last reward is the peak plus 1 exactly there.
     batch, length = 64, 15
-    vector = anl_gym.make_maze2d_vector(batch, SIZE, length)
+    vector = anl_gym.make_vector("maze2d", batch, size=SIZE, episode_length=length)
     vector.reset(seed=0)
     actions = np.random.default_rng(2).integers(3, size=(length, batch))
     for step in range(length):
@@ -96,7 +94,7 @@ def test_numbered_generators_match_spawned_ones():
 
 
 def test_vector_env_agrees_with_single_envs_and_autoresets():
-    vector = gymnasium.make_vec(anl_gym.MAZE2D_ID, num_envs=BATCH, size=SIZE, episode_length=LENGTH)
+    vector = gymnasium.make_vec(anl_gym.ENV_IDS["maze2d"], num_envs=BATCH, size=SIZE, episode_length=LENGTH)
     assert isinstance(vector, anl_gym.AnlVectorEnv)
     actions = np.random.default_rng(1).integers(3, size=(LENGTH, BATCH))
     observation, _ = vector.reset(seed=7)
@@ -108,7 +106,7 @@ def test_vector_env_agrees_with_single_envs_and_autoresets():
         assert vector.observation_space.contains(observation)
     assert terminated.all() and not truncated.any()
     beliefs, rewards = np.stack(beliefs, axis=1), np.stack(rewards, axis=1)  # (B, L + 1, ...), (B, L)
-    single = anl_gym.make_maze2d(SIZE, LENGTH)
+    single = anl_gym.make("maze2d", size=SIZE, episode_length=LENGTH)
     for b in range(BATCH):
         single_beliefs, single_rewards, *_ = _rollout(single, 7, actions[:, b], options={"episode_id": b})
         np.testing.assert_allclose(beliefs[b], single_beliefs, atol=1e-6)
@@ -121,7 +119,7 @@ def test_vector_env_agrees_with_single_envs_and_autoresets():
 
 
 def test_observations_are_not_overwritten_by_later_steps():
-    vector = anl_gym.make_maze2d_vector(BATCH, SIZE, LENGTH)
+    vector = anl_gym.make_vector("maze2d", BATCH, size=SIZE, episode_length=LENGTH)
     observation, _ = vector.reset(seed=3)
     kept = observation["belief"].copy()
     for _ in range(3):
@@ -130,13 +128,13 @@ def test_observations_are_not_overwritten_by_later_steps():
 
 
 def test_bad_input_is_refused():
-    env = anl_gym.make_maze2d(SIZE, LENGTH)
+    env = anl_gym.make("maze2d", size=SIZE, episode_length=LENGTH)
     env.reset(seed=0)
     with pytest.raises(anl_gym.AnlError):
         env.step(3)
     with pytest.raises(anl_gym.AnlError):
         env.reset(options={"bogus": 1})
-    vector = anl_gym.make_maze2d_vector(2, SIZE, LENGTH)
+    vector = anl_gym.make_vector("maze2d", 2, size=SIZE, episode_length=LENGTH)
     with pytest.raises(anl_gym.AnlError):
         vector.reset(seed=[1, 2])
     vector.reset(seed=1)
@@ -148,7 +146,7 @@ def test_bad_input_is_refused():
 
 
 def test_render_gives_the_episode_frame():
-    env = anl_gym.make_maze2d(SIZE, LENGTH, render_mode="rgb_array")
+    env = anl_gym.make("maze2d", size=SIZE, episode_length=LENGTH, render_mode="rgb_array")
     env.reset(seed=2)
     first = env.render()
     env.step(int(Action.FORWARD))

@@ -34,16 +34,16 @@ def no_allocation(monkeypatch):
 
 
 MAKES = [
-    (anl_gym.MAZE3D_ID, {"num_envs": 10**9}, "memory"),  # grew to 4.9 GB in 6 s
-    (anl_gym.MAZE3D_ID, {"num_envs": TOO_BIG}, "memory"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 10**9}, "memory"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 2.5}, "num_envs"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 0}, "num_envs"),
-    (anl_gym.MAZE2D_ID, {"num_envs": True}, "num_envs"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 2, "episode_length": 10**9}, "episode_length"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 2, "size": 8}, "odd"),
-    (anl_gym.MAZE2D_ID, {"num_envs": 2, "size": limits.MAZE_SIZE_MAX + 2}, "size"),
-    (anl_gym.OFFICE_ID, {"num_envs": 2, "lights": "dim"}, "lights"),
+    (anl_gym.ENV_IDS["maze3d"], {"num_envs": 10**9}, "memory"),  # grew to 4.9 GB in 6 s
+    (anl_gym.ENV_IDS["maze3d"], {"num_envs": TOO_BIG}, "memory"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 10**9}, "memory"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 2.5}, "num_envs"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 0}, "num_envs"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": True}, "num_envs"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 2, "episode_length": 10**9}, "episode_length"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 2, "size": 8}, "odd"),
+    (anl_gym.ENV_IDS["maze2d"], {"num_envs": 2, "size": limits.MAZE_SIZE_MAX + 2}, "size"),
+    (anl_gym.ENV_IDS["office"], {"num_envs": 2, "lights": "dim"}, "lights"),
 ]
 
 
@@ -53,15 +53,15 @@ def test_bad_sizes_are_refused_before_any_allocation(env_id, kwargs, named, no_a
 
 
 def test_the_single_env_has_the_clis_bounds(no_allocation):
-    _refused(lambda: gymnasium.make(anl_gym.MAZE2D_ID, episode_length=10**9), "episode_length")
-    _refused(lambda: gymnasium.make(anl_gym.MAZE2D_ID, episode_length=0), "episode_length")
-    _refused(lambda: gymnasium.make(anl_gym.MAZE2D_ID, size=7.0), "size")
-    _refused(lambda: gymnasium.make(anl_gym.MAZE3D_ID, landmarks=7), "landmarks")
+    _refused(lambda: gymnasium.make(anl_gym.ENV_IDS["maze2d"], episode_length=10**9), "episode_length")
+    _refused(lambda: gymnasium.make(anl_gym.ENV_IDS["maze2d"], episode_length=0), "episode_length")
+    _refused(lambda: gymnasium.make(anl_gym.ENV_IDS["maze2d"], size=7.0), "size")
+    _refused(lambda: gymnasium.make(anl_gym.ENV_IDS["maze3d"], landmarks=7), "landmarks")
 
 
 @pytest.fixture(scope="module")
 def single():
-    return anl_gym.make_maze2d(SIZE, LENGTH)
+    return anl_gym.make("maze2d", size=SIZE, episode_length=LENGTH)
 
 
 RESETS = [
@@ -104,7 +104,7 @@ VECTOR_IDS = [[0, 1], [0, 1, -1], [0, 1, 2**64], [0.5, 1, 2], ["a", "b", "c"], 7
 
 @pytest.mark.parametrize("ids", VECTOR_IDS, ids=repr)
 def test_bad_vector_episode_ids_are_refused(ids):
-    vector = anl_gym.make_maze2d_vector(BATCH, SIZE, LENGTH)
+    vector = anl_gym.make_vector("maze2d", BATCH, size=SIZE, episode_length=LENGTH)
     _refused(lambda: vector.reset(seed=0, options={"episode_ids": ids}), "episode_ids")
     _refused(lambda: vector.reset(seed=TOO_BIG), "seed")
     _refused(lambda: vector.reset(seed=0, options=[1]), "options")

@@ -56,9 +56,9 @@ def _plain_seconds(spec, config: GymBenchConfig, actions: np.ndarray) -> float:
 
 
 def _adapter_seconds(config: GymBenchConfig, actions: np.ndarray, copy: bool) -> float:
-    from anl_ti.gym import make_maze2d_vector
+    from anl_ti.gym import make_vector
 
-    vector = make_maze2d_vector(config.batch, config.size, config.episode_length, copy)
+    vector = make_vector("maze2d", config.batch, copy, size=config.size, episode_length=config.episode_length)
     seconds = 0.0
     for episode in range(config.episodes):
         vector.reset(seed=config.seed + episode)
