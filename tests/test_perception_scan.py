@@ -130,6 +130,27 @@ def test_bad_frames_and_an_unbegun_perception_get_one_line_errors():
         perception.likelihood(frames.float(), known)
     with pytest.raises(AnlError, match="uint8"):
         perception.likelihood(frames[:, :30], known)
+    # A map of another size or batch than the one begun on.
+    other_env, other_frames = reset_env(count=3)
+    with pytest.raises(AnlError, match="began on 2 maps of 70 x 70, asked about 3"):
+        perception.likelihood(other_frames, other_env.known_map(Setting.PAPER))
+
+
+def test_a_checkpoint_of_the_other_setting_gets_a_one_line_error(tmp_path):
+    from click.testing import CliRunner
+
+    from anl_ti.models.anl3d import architecture_for
+    from anl_ti.models.checkpoint import load_perception_model, save_checkpoint
+    from cli import main
+
+    # The scan policy asked to see through render-lcn (known world), and a render-lcn policy through scan.
+    result = CliRunner().invoke(main, ["eval", "maze3d", "--checkpoint", "checkpoints/maze3d-k10-scan.pt",
+                                       "--perception", "render-lcn", "-n", "1"])
+    assert result.exit_code == 2 and "(scan)" in result.output and "Traceback" not in result.output
+    policy = tmp_path / "render-lcn.pt"
+    save_checkpoint(policy, {"env": "maze3d", "architecture": architecture_for("render-lcn"), "model": {}})
+    with pytest.raises(AnlError, match="holds no scan perception"):
+        load_perception_model(policy, "scan")
 
 
 def test_state_features_are_the_map_scans_and_a_planner_on_them_keeps_the_paper_setting():

@@ -43,6 +43,7 @@ import numpy as np
 import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS
+from anl_ti.errors import AnlError
 from anl_ti.world.views import render_poses
 from anl_ti.models.depth_scan import DepthScanCNN
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
@@ -177,12 +178,20 @@ class ScanPerception(Perception):
         return torch.cat([part[0] for part in parts]), torch.cat([part[1] for part in parts])
 
     def likelihood(self, frames, known: PaperMap) -> torch.Tensor:
-        self._require_begun(self.map_scans is not None)
+        self._require_begun_on(known)
         return self._likelihood(check_frames(frames, known), self.free[self.world], known)
 
     def likelihood_on(self, frames, known: PaperMap, support: torch.Tensor) -> torch.Tensor:
-        self._require_begun(self.map_scans is not None)
+        self._require_begun_on(known)
         return self._likelihood(check_frames(frames, known), self.free[self.world] & support.flatten(1), known)
+
+    def _require_begun_on(self, known: PaperMap) -> None:
+        """A one-line error unless begin() has seen a map of this one's size and batch."""
+        self._require_begun(self.map_scans is not None)
+        shape = tuple(known.maps.shape)
+        if shape != (len(self.world), *self.grid):
+            raise AnlError(f"the scan perception began on {len(self.world)} maps of {self.grid[0]} x {self.grid[1]}, "
+                           f"asked about {shape[0]} of {shape[1]} x {shape[2]}: call begin() with this map first")
 
     def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor, known: PaperMap) -> torch.Tensor:
         """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
