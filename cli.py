@@ -214,11 +214,14 @@ def _format_eval_line(result: dict) -> str:
 @click.option("--lights", type=click.Choice(LIGHTS), default=None,
               help="office: the test frames lit with the lights on (default) or off; the map is always known lit")
 @click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
-              help="maze3d, office: the perceptual model (default: the one of the anl checkpoint; hog for the baselines)")
+              help="maze3d, office: the perceptual model (default scan, the paper's setting: the baselines see through "
+                   "it, and --method anl runs the shipped policy through it; render-lcn runs the known-world ones)")
 @click.option("--mazes", "mazes_file", type=str, default=None,
               help="maze file (default: the shipped test set; maze3d: 19x19 designs, textured as the shipped ones)")
 @click.option("--checkpoint", type=str, default=None,
-              help="policy checkpoint (--method anl); in maze3d also the weights of --perception learned")
+              help="policy checkpoint (--method anl; default the shipped one of the setting: maze3d "
+                   "checkpoints/maze3d-k10-scan.pt for every K, the office that Maze3D policy transferred, no "
+                   "office-trained scan policy being shipped); in maze3d also the weights of --perception learned")
 @click.option("--lookahead", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_l: planned sequence length (--method aml)")
 @click.option("--greedy", type=click.IntRange(1, limits.LOOKAHEAD_MAX), default=None, help="AML n_g: actions taken per plan (--method aml)")
 @click.option("--max-states", type=click.IntRange(1, limits.MAX_STATES_MAX), default=None, help="AML n_m: plan once at most this many states (--method aml)")
@@ -230,7 +233,8 @@ def _format_eval_line(result: dict) -> str:
 @_fails_cleanly
 def evaluate(env, size, episode_length, method, landmarks, unseen_textures, lights, perception, mazes_file, checkpoint,
              lookahead, greedy, max_states, ties, episodes, seed, as_json):
-    """Evaluate a localization method on a maze set (default env: maze3d, as in `anl eval --unseen-textures`)."""
+    """Evaluate a localization method on a maze set (default env: maze3d, as in `anl eval --unseen-textures`; in 3D
+    the paper's setting, through scan, unless --perception says otherwise)."""
     from anl_ti.evaluate import eval_request
 
     request = eval_request(
@@ -263,7 +267,8 @@ def _format_transfer_line(result: dict) -> str:
 @main.command()
 @click.argument("transfer", type=click.Choice(tuple(TRANSFERS)))
 @click.option("--checkpoint", type=str, default=None,
-              help="a Maze3D ANL checkpoint (default: the shipped checkpoints/maze3d-k10.pt)")
+              help="a Maze3D ANL checkpoint (default: the shipped checkpoints/maze3d-k10-scan.pt, the paper's "
+                   "setting; checkpoints/maze3d-k10-render-lcn.pt is the known world's)")
 @click.option("--lights", type=click.Choice(LIGHTS), default="on", show_default=True,
               help="the office's test frames lit with the lights on or off (its map is always known lit)")
 @click.option("-n", "episodes", type=POSITIVE, default=1000, show_default=True, help="episodes (at most 1000)")
@@ -474,9 +479,10 @@ def _training_reporter():
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default=None,
               help="maze3d: landmark faces per training maze (default 5)")
 @click.option("--perception", type=click.Choice(PERCEPTIONS), default=None,
-              help="maze3d, office: what the policy sees through: render-lcn (the views at every state of the known "
-                   "map, contrast-normalised; default), render (the same, plain), learned (the CNN, trained end to "
-                   "end), hog")
+              help="maze3d, office: what the policy sees through: scan (the paper's setting: a depth scan read from "
+                   "the frame by the shipped network, matched against the map design; default), render-lcn (the "
+                   "views at every state of the known world, contrast-normalised), render (the same, plain), learned "
+                   "(the CNN, trained end to end), hog")
 @click.option("--lighting", type=click.Choice(["on", "random"]), default=None,
               help="maze3d: the training frames lit normally (on, default) or by a lighting drawn per episode "
                    "(random: ambient level, point lights on or off, intensity); memory images stay lit")
@@ -513,7 +519,8 @@ def _training_reporter():
 @click.option("--validation", "validation_episodes", type=click.IntRange(1, limits.VALIDATION_MAX), default=None,
               help="validation episodes (default 500 in maze2d, 100 in maze3d and the office)")
 @click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
-              help="checkpoint (default in the current directory: maze2d-mM-lL.pt, maze3d-kK.pt, office.pt; refused "
+              help="checkpoint (default in the current directory: maze2d-mM-lL.pt, maze3d-kK-PERCEPTION.pt, "
+                   "office-PERCEPTION.pt; refused "
                    "if it exists without --resume); its log goes beside it as .csv")
 @click.option("--resume", is_flag=True, help="continue the run saved in -o")
 @click.option("--seed", type=SEED, default=0, show_default=True)
@@ -777,7 +784,7 @@ def _format_support_bench(result: dict) -> str:
               help="the first episodes of each world (at most 50)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), default="10", show_default=True)
 @click.option("--method", type=click.Choice(["anl", "markov"]), default="anl", show_default=True,
-              help="anl: the shipped checkpoint of --landmarks")
+              help="anl: the shipped render-lcn checkpoint of --landmarks (checkpoints/maze3d-kK-render-lcn.pt)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def bench_support(worlds, episodes_per_world, landmarks, method, as_json):

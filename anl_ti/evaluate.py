@@ -192,7 +192,7 @@ def run_eval(request: EvalRequest, progress: Callable[[int], None] | None = None
     }
 
 
-BASELINE_HINT = "--method markov|aml-fast|aml-slow with --perception hog|render"
+BASELINE_HINT = "--method markov|aml-fast|aml-slow (through scan, or --perception hog|render|render-lcn)"
 
 
 def _perception_options(method: str, perception: str | None, checkpoint: str | None,
@@ -209,7 +209,7 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
         perception = trained_through
     if method != "anl" and checkpoint is not None and perception is None:
         raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception learned: --method "
-                       f"{method} takes none (its default --perception {default} has none)")
+                       f"{method} takes none (its default --perception {default} takes no --checkpoint)")
     perception = perception or default
     if method != "anl" and checkpoint is not None and perception != "learned":
         raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
@@ -238,13 +238,13 @@ def eval_request(
 
     setting = kind.eval_options(flags)
     policy_checkpoint = None
-    if method == "anl":
-        shipped = env_spec(env, **dict(setting))
+    if method == "anl":  # the shipped policy of the setting, through --perception (default the kind's)
+        shipped = env_spec(env, **dict(setting), perception=perception or kind.default_perception)
         policy_checkpoint = checkpoint or str(shipped.shipped_policy(size, episode_length))
         if checkpoint is None and not Path(policy_checkpoint).is_file():
             raise AnlError(f"{shipped.missing_policy(size, episode_length)}; pass --checkpoint FILE, or {BASELINE_HINT}")
     options = setting + _perception_options(method, perception, checkpoint, policy_checkpoint,
-                                            kind.baseline_perception)
+                                            kind.default_perception)
     if policy_checkpoint is not None:  # its env, architecture and setting, before the test worlds are built
         check_setting(read_checkpoint(policy_checkpoint), env_spec(env, **dict(options)), size, episode_length,
                       policy_checkpoint, exact=False)
@@ -269,7 +269,10 @@ def transfer_request(transfer: str, checkpoint: str | None, lights: str | None =
     return eval_request(target, None, None, "anl", checkpoint=path, lights=lights, **rest)
 
 
-def transfer_policy(transfer: str) -> Path:
-    """The shipped policy `anl transfer NAME` runs unless told: the source kind's of the transfer's options."""
-    spec = env_spec(TRANSFERS[transfer].source, **dict(TRANSFERS[transfer].source_options))
+def transfer_policy(transfer: str, perception: str | None = None) -> Path:
+    """The shipped policy `anl transfer NAME` runs unless told: the source kind's of the transfer's options,
+    through `perception` (default the source kind's: the paper's setting)."""
+    source = TRANSFERS[transfer].source
+    perception = perception or env_spec(source).default_perception
+    spec = env_spec(source, **dict(TRANSFERS[transfer].source_options), perception=perception)
     return spec.shipped_policy(spec.default_size, spec.default_episode_length)

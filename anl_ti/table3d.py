@@ -30,6 +30,7 @@ from anl_ti.world.textures import SPLITS
 
 ENV = "maze3d"
 CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its perception is the checkpoint's
+ANL_PERCEPTION = "render-lcn"  # the `anl` rows' shipped policies: the known-world ones (checkpoints/README.md)
 BASELINES = ("markov", "aml-fast", "aml-slow", "explore")
 ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
 DEFAULT_OUTPUT = "maze3d-table.md"
@@ -163,8 +164,9 @@ def cell_line(cell: Cell) -> str:
 
 
 def shipped_policy(landmarks: int) -> Path:
-    """The shipped ANL checkpoint the `anl` row runs in a column of K landmarks."""
-    spec = env_spec(ENV, landmarks=landmarks)
+    """The shipped ANL checkpoint the `anl` row runs in a column of K landmarks: the known-world reference of K
+    (through ANL_PERCEPTION); the paper-setting policy is `anl eval maze3d`'s default."""
+    spec = env_spec(ENV, landmarks=landmarks, perception=ANL_PERCEPTION)
     return spec.shipped_policy(spec.default_size, spec.default_episode_length)
 
 
@@ -312,8 +314,9 @@ def _weights_note(row: str, cells: list[Cell]) -> str:
 def _anl_note(cells: list[Cell]) -> str:
     through = "; ".join(f"`{perception}` for {_counts(counts)}"
                         for perception, counts in _by_landmarks(cells, "perception").items())
-    return ("`anl`: the shipped checkpoints/maze3d-kK.pt of each column, its policy seeing through the "
-            f"perception it was trained with{': ' + through if through else ''}.")
+    return (f"`anl`: the shipped checkpoints/maze3d-kK-{ANL_PERCEPTION}.pt of each column (the known-world "
+            "reference), its policy seeing through the perception it was trained with"
+            f"{': ' + through if through else ''}.")
 
 
 def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None) -> list[Cell]:

@@ -1,9 +1,9 @@
 """`anl table office`: the baselines, the office-trained ANL model and the Maze3D transfer, lights on and off.
 
 A row is a Maze3D table row (`METHOD:PERCEPTION`, or `anl`: the office checkpoint
-checkpoints/office.pt, seeing through the perception it was trained with) or `transfer`:
-the shipped Maze3D K = 10 checkpoint on the office without fine-tuning, as `anl transfer
-maze3d-to-office` runs it. A column is the lighting of the test frames; the map is always
+checkpoints/office-render-lcn.pt, seeing through the perception it was trained with) or `transfer`:
+the shipped Maze3D K = 10 checkpoint checkpoints/maze3d-k10-render-lcn.pt on the office without
+fine-tuning, as `anl transfer maze3d-to-office --checkpoint` runs it (both the known-world references). A column is the lighting of the test frames; the map is always
 known lit (as in the paper). Every row is tagged with its information setting, and the paper's
 figures stand only beside rows of the paper's setting (anl_ti/table3d.py). Every cell runs the 1000 seeded test episodes of the one
 office plan as `anl eval office` does; the paper's figures are its Table 2 office columns.
@@ -21,8 +21,8 @@ from anl_ti.models.anl3d import LEARNED
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
 from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.table3d import (
-    BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE, WITHIN_ONE, check_episodes,
-    check_rows, parse_row, shown_path, unknown_row,
+    ANL_PERCEPTION, BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE, WITHIN_ONE,
+    check_episodes, check_rows, parse_row, shown_path, unknown_row,
 )
 from anl_ti.world.test_worlds import TEST_EPISODES
 
@@ -79,9 +79,14 @@ def cell_line(cell: results_table.Cell) -> str:
 
 
 def office_policy() -> Path:
-    """The office checkpoint the `anl` row runs."""
-    spec = env_spec(ENV)
+    """The office-trained checkpoint the `anl` row runs: the known-world one (through ANL_PERCEPTION)."""
+    spec = env_spec(ENV, perception=ANL_PERCEPTION)
     return spec.shipped_policy(spec.default_size, spec.default_episode_length)
+
+
+def transfer_row_policy() -> Path:
+    """The Maze3D checkpoint the `transfer` row runs: the known-world one of K = 10."""
+    return transfer_policy(TRANSFER, ANL_PERCEPTION)
 
 
 class OfficeLayout(results_table.TableLayout):
@@ -128,7 +133,7 @@ class OfficeLayout(results_table.TableLayout):
 
     def skip_reason(self, row: str, column: tuple[str]) -> str | None:
         method, _ = parse_office_row(row)
-        path = {CHECKPOINT_METHOD: office_policy, TRANSFER_ROW: lambda: transfer_policy(TRANSFER)}.get(method)
+        path = {CHECKPOINT_METHOD: office_policy, TRANSFER_ROW: transfer_row_policy}.get(method)
         path = None if path is None else path()
         if path is not None and not path.is_file():
             return f"no checkpoint {path.parent.name}/{path.name}"
@@ -139,7 +144,7 @@ class OfficeLayout(results_table.TableLayout):
         lights = column[0]
         common = dict(episodes=self.config.episodes, seed=self.config.seed)
         if method == TRANSFER_ROW:
-            request = transfer_request(TRANSFER, None, lights, **common)
+            request = transfer_request(TRANSFER, str(transfer_row_policy()), lights, **common)
         else:
             request = eval_request(ENV, None, None, method, perception=perception, lights=lights, **common)
         return run_eval(request)
@@ -169,7 +174,7 @@ class OfficeLayout(results_table.TableLayout):
                          f"{through.get(CHECKPOINT_METHOD, '')}.")
         if TRANSFER_ROW in rows:
             notes.append(f"`{TRANSFER_ROW}`: `anl transfer {TRANSFER} [--lights off]`, the shipped "
-                         f"{shown_path(transfer_policy(TRANSFER))}{through.get(TRANSFER_ROW, '')}; the paper "
+                         f"{shown_path(transfer_row_policy())}{through.get(TRANSFER_ROW, '')}; the paper "
                          "reports its transfer with the lights on only.")
         if any(parse_office_row(row)[0] == "explore" for row in rows):
             notes.append("`explore`: the scripted explore-then-turn strategy on the belief (anl_ti/methods/explore.py), "

@@ -18,7 +18,7 @@ def run(*args):
 
 @pytest.fixture(scope="module")
 def markov_hog():
-    result = run("eval", "maze3d", "--method", "markov", "-n", "2", "--json")
+    result = run("eval", "maze3d", "--method", "markov", "--perception", "hog", "-n", "2", "--json")
     assert result.exit_code == 0, result.output
     return json.loads(result.output)
 
@@ -35,7 +35,7 @@ def test_markov_with_hog_reports_the_3d_figures(markov_hog):
 
 @pytest.mark.slow  # the module's hog evaluation: over 10 s
 def test_same_seed_same_figures(markov_hog):
-    again = json.loads(run("eval", "maze3d", "--method", "markov", "-n", "2", "--json").output)
+    again = json.loads(run("eval", "maze3d", "--method", "markov", "--perception", "hog", "-n", "2", "--json").output)
     for key in ("acc", "acc_within1", "mean_entropy_final"):
         assert again[key] == markov_hog[key]
 
@@ -65,7 +65,7 @@ def test_the_used_by_form_names_what_works_without_a_checkpoint(monkeypatch, tmp
 @pytest.mark.parametrize("args, message", [
     (["eval", "maze2d", "--landmarks", "5"], "for maze3d only"),
     (["eval", "maze3d", "-m", "7", "--method", "markov"], "drop -m"),
-    (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "--perception hog has none"),
+    (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "--perception scan takes no --checkpoint"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned"], "needs a checkpoint"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned", "--checkpoint", "missing.pt"], "missing.pt"),
     (["eval", "maze3d", "--landmarks", "3"], "--landmarks"),
@@ -92,12 +92,35 @@ def test_an_episode_renders_in_3d_with_the_first_person_frame(tmp_path):
 
 @pytest.mark.slow
 def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
-    """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped model through the
-    perception it was trained with."""
+    """`anl eval --unseen-textures` (here on 2 episodes): maze3d, K = 5, the shipped paper-setting model
+    (maze3d-k10-scan.pt) through the perception it was trained with, `scan`."""
     result = run("eval", "--unseen-textures", "-n", "2", "--json")
     assert result.exit_code == 0, result.output
     figures = json.loads(result.stdout)
     assert (figures["env"], figures["method"], figures["landmarks"]) == ("maze3d", "anl", 5)
-    trained_through = checkpoint_perception(CHECKPOINT_DIR / "maze3d-k5.pt")
+    trained_through = checkpoint_perception(CHECKPOINT_DIR / "maze3d-k10-scan.pt")
     assert (figures["textures"], figures["perception"], figures["episodes"]) == ("unseen", trained_through, 2)
-    assert figures["setting"] == build_perception(trained_through).setting
+    assert figures["setting"] == build_perception(trained_through).setting == "paper"
+
+
+def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_world_files():
+    """No --perception: the baselines see through scan, --method anl runs the shipped scan policy (trained at
+    K = 10, for every K; the office runs it transferred, no office-trained scan policy being shipped); with
+    --perception render-lcn the known-world files of each K (and the office's own) run."""
+    from anl_ti.evaluate import eval_request, transfer_request
+    from anl_ti.train.a3c import train_config
+
+    for env, flags in (("maze3d", {}), ("maze3d", {"landmarks": 0, "unseen_textures": True}), ("office", {})):
+        assert dict(eval_request(env, None, None, "markov", **flags).env_options)["perception"] == "scan"
+        request = eval_request(env, None, None, "anl", **flags)
+        assert request.checkpoint == str(CHECKPOINT_DIR / "maze3d-k10-scan.pt")
+        assert dict(request.env_options)["perception"] == "scan"
+    for landmarks in (0, 5, 10):
+        request = eval_request("maze3d", None, None, "anl", landmarks=landmarks, perception="render-lcn")
+        assert request.checkpoint == str(CHECKPOINT_DIR / f"maze3d-k{landmarks}-render-lcn.pt")
+    office = eval_request("office", None, None, "anl", perception="render-lcn", lights="off")
+    assert office.checkpoint == str(CHECKPOINT_DIR / "office-render-lcn.pt")
+    assert transfer_request("maze3d-to-office", None).checkpoint == str(CHECKPOINT_DIR / "maze3d-k10-scan.pt")
+    trained = train_config("maze3d", landmarks=5, steps=10)
+    assert dict(trained.env_options)["perception"] == "scan" and trained.output == "maze3d-k5-scan.pt"
+    assert trained.init_perception == str(CHECKPOINT_DIR / "maze3d-depth-scan.pt")

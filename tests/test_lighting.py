@@ -49,7 +49,7 @@ def test_lighting_random_reaches_the_training_env_of_maze3d_only():
     assert "lights" not in dict(train_config("maze3d", steps=10, output="x.pt", perception="hog").env_options)
     office = train_config("office", steps=10, perception="hog")
     assert dict(office.env_options) == {"lights": "on", "perception": "hog"}
-    assert office.output == "office.pt"  # in the current directory, as every default output
+    assert office.output == "office-hog.pt"  # in the current directory, as every default output
     for env, options in (("office", {"lighting": "random"}), ("maze2d", {"lighting": "random"}),
                          ("office", {"landmarks": 5}), ("maze3d", {"lighting": "off"})):
         with pytest.raises(AnlError):

@@ -117,9 +117,9 @@ def _invoke(*args):
 
 @pytest.mark.slow
 def test_eval_office_runs_a_baseline_with_the_lights_on_and_off():
-    lit = _invoke("eval", "office", "--method", "markov", "-n", "1")
+    lit = _invoke("eval", "office", "--method", "markov", "--perception", "hog", "-n", "1")
     assert lit.exit_code == 0 and lit.stdout.startswith("office lights=on method=markov perception=hog setting=paper episodes=1 ")
-    dark = _invoke("eval", "office", "--method", "markov", "--lights", "off", "-n", "2", "--json")
+    dark = _invoke("eval", "office", "--method", "markov", "--perception", "hog", "--lights", "off", "-n", "2", "--json")
     assert dark.exit_code == 0, dark.output
     dark = json.loads(dark.stdout)
     assert (dark["env"], dark["lights"], dark["perception"], dark["episodes"]) == ("office", "off", "hog", 2)
@@ -144,11 +144,11 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 
 
 def test_transfer_without_the_shipped_checkpoint_names_the_option(monkeypatch, tmp_path):
-    monkeypatch.setattr(checkpoint, "CHECKPOINT_DIR", tmp_path)  # no maze3d-k10.pt there
+    monkeypatch.setattr(checkpoint, "CHECKPOINT_DIR", tmp_path)  # no maze3d-k10-scan.pt there
     result = _invoke("transfer", "maze3d-to-office")
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--checkpoint" in lines[0] and "maze3d-k10.pt" in lines[0]
+    assert len(lines) == 1 and "--checkpoint" in lines[0] and "maze3d-k10-scan.pt" in lines[0]
     office = _invoke("eval", "office", "--method", "anl")
     assert office.exit_code == 2 and "--checkpoint" in office.stderr and len(office.stderr.strip().splitlines()) == 1
 

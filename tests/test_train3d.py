@@ -13,7 +13,7 @@ from anl_ti.models.checkpoint import PERCEPTION_ARCHITECTURE, save_checkpoint
 from anl_ti.models.perception3d import PerceptionCNN
 from cli import main
 
-MAZE3D_DEFAULT_PERCEPTION = env_spec("maze3d").train_perception  # what anl train maze3d sees through unless told
+MAZE3D_DEFAULT_PERCEPTION = env_spec("maze3d").default_perception  # what anl train maze3d sees through unless told
 
 pytestmark = pytest.mark.slow  # every test here trains (over 10 s on 2 cores)
 
@@ -122,14 +122,17 @@ def test_the_committed_warm_start_loads_and_beats_a_uniform_guess():
     assert figures["log_posterior"] > uniform + 2.0
 
 
-def test_a_policy_trained_through_the_default_perception_holds_no_cnn_and_evaluates_through_it(tmp_path):
-    path = tmp_path / "render.pt"
+def test_a_policy_trained_through_the_default_perception_holds_its_network_and_evaluates_through_it(tmp_path):
+    """The default, the paper's `scan`: the policy and the shipped depth-scan network it starts from."""
+    from anl_ti.models.anl3d import PERCEPTION_MODULES
+
+    path = tmp_path / "scan.pt"
     runner = CliRunner()
     trained = runner.invoke(main, ["train", "maze3d", *TINY, "--steps", "40", "-o", str(path), "--json"])
     assert trained.exit_code == 0, trained.output
     content = torch.load(path, weights_only=True)
     assert content["architecture"] == architecture_for(MAZE3D_DEFAULT_PERCEPTION) != ARCHITECTURE
-    assert content["model"] and not perception_state(content["model"])
+    assert content["model"] and bool(perception_state(content["model"])) == (MAZE3D_DEFAULT_PERCEPTION in PERCEPTION_MODULES)
     evaluated = runner.invoke(main, ["eval", "maze3d", "--checkpoint", str(path), "-n", "2", "--json"])
     assert evaluated.exit_code == 0, evaluated.output
     assert json.loads(evaluated.stdout)["perception"] == MAZE3D_DEFAULT_PERCEPTION

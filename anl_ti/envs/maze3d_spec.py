@@ -8,6 +8,7 @@ maze file of 19 x 19 designs gives test worlds on its designs, textured and
 landmarked as the shipped ones. The belief grid is the world grid (70 x 70), so
 `size` is the grid side.
 """
+import dataclasses
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -44,11 +45,12 @@ TRAIN_LIGHTINGS = ("on", "random")
 # a sharp belief soon, and a local optimum).
 TRAIN_DEFAULTS = (("envs_per_worker", 32), ("eval_every_seconds", 600.0), ("validation_episodes", 100),
                   ("minutes", 180.0), ("learning_rate", 3e-4), ("entropy_weight", 0.1), ("teacher_envs", 32))
-# The perception a baseline of `anl eval` sees through where none is given, and the one a policy of `anl train`
-# is trained through (the views at every state of the known map, as contrast-normalised thumbnails,
-# anl_ti/perception/render.py: that of the shipped known-world checkpoints; checkpoints/README.md).
-BASELINE_PERCEPTION = "hog"
-TRAIN_PERCEPTION = "render-lcn"
+# The perception every command takes where --perception is not given, the paper's setting: a depth scan read
+# from the frame and matched against the map design, calibrated on the memory images (docs/paper-setting.md).
+DEFAULT_PERCEPTION = "scan"
+# The shipped policies are named by K and perception, maze3d-kK-PERCEPTION.pt (render-lcn: one per K, the
+# known-world reference); a perception named here has one policy, trained at that K, that every K runs.
+SHIPPED_AT_LANDMARKS = {"scan": 10}
 # The flags of `anl eval` and `anl train` Maze3D takes beyond the common ones.
 EVAL_FLAGS = ("landmarks", "unseen_textures", "perception")
 TRAIN_FLAGS = ("landmarks", "perception", "lighting", "init_perception", "warmup_minutes")
@@ -189,19 +191,23 @@ def train_options(given: dict) -> tuple:
 
 
 def policy_file(options: Maze3DOptions, size: int, episode_length: int) -> str:
-    """The file a policy of K landmarks is saved as, and shipped under (checkpoints/)."""
-    return f"{NAME}-k{options.landmarks}.pt"
+    """The file a policy of K landmarks through a perception is saved as, and shipped under (checkpoints/)."""
+    return f"{NAME}-k{options.landmarks}-{options.perception}.pt"
 
 
 def shipped_policy(options: Maze3DOptions, size: int, episode_length: int):
-    """The shipped policy of K landmarks (policy and perceptual model)."""
+    """The shipped policy (policy and perceptual model) `anl eval maze3d --landmarks K --perception P` runs:
+    scan's one, trained at K = 10, for every K (the paper's setting); render-lcn's of each K (known world)."""
     from anl_ti.models.checkpoint import shipped_path
 
-    return shipped_path(policy_file(options, size, episode_length))
+    landmarks = SHIPPED_AT_LANDMARKS.get(options.perception, options.landmarks)
+    return shipped_path(policy_file(dataclasses.replace(options, landmarks=landmarks), size, episode_length))
 
 
 def missing_policy(options: Maze3DOptions, size: int, episode_length: int) -> str:
-    return f"no shipped Maze3D checkpoint for {options.landmarks} landmarks yet"
+    return (f"no shipped Maze3D policy sees through --perception {options.perception} at {options.landmarks} "
+            f"landmarks ({shipped_policy(options, size, episode_length).name} is not there; shipped: scan, the "
+            "paper's setting, and render-lcn, the known world's)")
 
 
 def frame_bounds(size: int) -> tuple:
@@ -260,8 +266,7 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         train_flags=TRAIN_FLAGS,
         train_options=train_options,
         train_defaults=TRAIN_DEFAULTS,
-        baseline_perception=BASELINE_PERCEPTION,
-        train_perception=TRAIN_PERCEPTION,
+        default_perception=DEFAULT_PERCEPTION,
         policy_file=functools.partial(policy_file, options),
         shipped_policy=functools.partial(shipped_policy, options),
         missing_policy=functools.partial(missing_policy, options),

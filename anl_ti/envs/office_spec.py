@@ -120,21 +120,27 @@ def train_options(given: dict) -> tuple:
     return (("lights", "on"), ("perception", given["perception"]))
 
 
-def policy_file(size: int, episode_length: int) -> str:
-    """The file an office policy is saved as, and shipped under (checkpoints/)."""
-    return f"{NAME}.pt"
+def policy_file(options: OfficeOptions, size: int, episode_length: int) -> str:
+    """The file an office policy through a perception is saved as, and shipped under (checkpoints/)."""
+    return f"{NAME}-{options.perception}.pt"
 
 
-def shipped_policy(size: int, episode_length: int):
-    """What `anl eval office --method anl` reads by default."""
+def shipped_policy(options: OfficeOptions, size: int, episode_length: int):
+    """What `anl eval office --perception P` runs by default: the office-trained policy through P where one is
+    shipped (render-lcn: office-render-lcn.pt, the known world's), else the Maze3D one through P, transferred
+    without fine-tuning (scan: maze3d-k10-scan.pt, the paper's setting; no office-trained one is shipped)."""
     from anl_ti.models.checkpoint import shipped_path
 
-    return shipped_path(policy_file(size, episode_length))
+    own = shipped_path(policy_file(options, size, episode_length))
+    if own.is_file():
+        return own
+    return maze3d_spec.shipped_policy(maze3d_spec.Maze3DOptions(perception=options.perception), size, episode_length)
 
 
-def missing_policy(size: int, episode_length: int) -> str:
-    return (f"no office checkpoint at {shipped_policy(size, episode_length)} yet (a Maze3D one transfers: "
-            "anl transfer maze3d-to-office)")
+def missing_policy(options: OfficeOptions, size: int, episode_length: int) -> str:
+    return (f"no shipped office or Maze3D policy sees through --perception {options.perception} "
+            f"({policy_file(options, size, episode_length)} and {shipped_policy(options, size, episode_length).name} "
+            "are not there; a Maze3D one transfers: anl transfer maze3d-to-office --checkpoint FILE)")
 
 
 def gym_spec(lights: str = OfficeOptions.lights, perception: str = OfficeOptions.perception,
@@ -176,11 +182,10 @@ def spec(options: OfficeOptions) -> EnvSpec:
         train_flags=TRAIN_FLAGS,
         train_options=train_options,
         train_defaults=maze3d_spec.TRAIN_DEFAULTS,
-        baseline_perception=maze3d_spec.BASELINE_PERCEPTION,
-        train_perception=maze3d_spec.TRAIN_PERCEPTION,
-        policy_file=policy_file,
-        shipped_policy=shipped_policy,
-        missing_policy=missing_policy,
+        default_perception=maze3d_spec.DEFAULT_PERCEPTION,
+        policy_file=functools.partial(policy_file, options),
+        shipped_policy=functools.partial(shipped_policy, options),
+        missing_policy=functools.partial(missing_policy, options),
         table="anl_ti.table_office",
         gym=GymKind("anl/Office-v0", gym_spec, maze3d_spec.frame_bounds, maze3d_spec.is_world_list,
                     maze3d_spec.WORLDS_DESCRIPTION),

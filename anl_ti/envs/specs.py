@@ -93,10 +93,10 @@ class EnvSpec:
     train_options: Callable[[dict], tuple] = no_options
     # TrainConfig fields (name, value) that `anl train` takes for the kind where they are not given.
     train_defaults: tuple[tuple[str, Any], ...] = ()
-    # The perception a baseline of `anl eval` sees through, and a policy of `anl train` is trained through,
-    # where --perception is not given (None: the kind has no choice of perception).
-    baseline_perception: str | None = None
-    train_perception: str | None = None
+    # The perception `anl eval` and `anl train` take where --perception is not given: what a baseline sees
+    # through, what `--method anl`'s shipped policy is picked by, what a policy is trained through (None: the
+    # kind has no choice of perception).
+    default_perception: str | None = None
     # (size, episode_length) -> the file name a policy of this spec is saved as (`anl train`'s default -o).
     policy_file: Callable[[int, int], str] | None = None
     # (size, episode_length) -> the shipped policy `--method anl` reads unless told, and why there is none

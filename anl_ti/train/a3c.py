@@ -615,8 +615,8 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
                  arch: str | None = None, **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults (its spec's) for what is None, flags it does
     not take refused, the default output in the current directory, named as the shipped file would be
-    (maze2d-mM-lL.pt, maze3d-kK.pt, office.pt) but never in the shipped folder by default; train()
-    refuses to overwrite it without --resume."""
+    (maze2d-mM-lL.pt, maze3d-kK-PERCEPTION.pt, office-PERCEPTION.pt) but never in the shipped folder by default;
+    train() refuses to overwrite it without --resume."""
     from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception, shipped_perception_path
 
     kind = env_spec(env)
@@ -640,12 +640,12 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     if kind.first_person:
         if init_perception is not None and given.get("resume"):
             raise AnlError("--init-perception starts a new run's perception; a resumed run keeps the one it saved")
-        asked = kind.train_options({**flags, "perception": perception or kind.train_perception})  # checked first
+        asked = kind.train_options({**flags, "perception": perception or kind.default_perception})  # checked first
         output = output or env_spec(env, **dict(asked)).policy_file(settings["size"], settings["episode_length"])
         _check_resumed_env(env, output, given.get("resume"))
         if perception is None and given.get("resume") and Path(output).is_file():
             perception = checkpoint_perception(output)  # a resumed run keeps what it sees through
-        perception = perception or kind.train_perception
+        perception = perception or kind.default_perception
         trainable = (SCAN, LEARNED, *FIXED_PERCEPTIONS)
         if perception not in trainable:
             raise AnlError(f"unknown perception '{perception}' (choose from {', '.join(trainable)})")
