@@ -1,4 +1,5 @@
-# `make run` evaluates the shipped 7x7 checkpoint on the shipped test set; `make test` runs every test,
+# `make run` evaluates the shipped 7x7 checkpoint on the shipped test set, then the headline: Maze3D with unseen
+# textures in the paper's setting on 50 of its 1000 test episodes (README, "Quick start"); `make test` runs every test,
 # `make test-fast` those not marked slow (tests over about 10 s on 2 cores).
 # Each creates .venv on first use, installing pinned versions from constraints.txt.
 PYTHON ?= python3
@@ -15,6 +16,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 run: $(STAMP)
 	$(BIN)/anl eval maze2d -m 7 -l 15
+	$(BIN)/anl eval --unseen-textures -n 50
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
