@@ -207,14 +207,15 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
             raise AnlError(f"--method anl sees through the perception its checkpoint was trained with "
                            f"({trained_through}): drop --perception {perception}, or pick a baseline")
         perception = trained_through
-    if method != "anl" and checkpoint is not None and perception is None:
-        raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception learned: --method "
-                       f"{method} takes none (its default --perception {default} takes no --checkpoint)")
+    from anl_ti.models.anl3d import PERCEPTION_MODULES
+
+    weighted = ", ".join(PERCEPTION_MODULES)  # the perceptions with weights of their own
     perception = perception or default
-    if method != "anl" and checkpoint is not None and perception != "learned":
-        raise AnlError(f"--checkpoint gives a learned perception's weights; --perception {perception} has none")
+    if method != "anl" and checkpoint is not None and perception not in PERCEPTION_MODULES:
+        raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception {weighted}: "
+                       f"--perception {perception} has none")
     options = (("perception", perception),)
-    if perception == "learned":
+    if perception in PERCEPTION_MODULES:
         options += (("perception_checkpoint", policy_checkpoint or checkpoint),)
     return options
 

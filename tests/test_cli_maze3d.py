@@ -65,7 +65,8 @@ def test_the_used_by_form_names_what_works_without_a_checkpoint(monkeypatch, tmp
 @pytest.mark.parametrize("args, message", [
     (["eval", "maze2d", "--landmarks", "5"], "for maze3d only"),
     (["eval", "maze3d", "-m", "7", "--method", "markov"], "drop -m"),
-    (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "--perception scan takes no --checkpoint"),
+    (["eval", "maze3d", "--method", "markov", "--checkpoint", "x.pt"], "x.pt: no such checkpoint"),  # scan's weights
+    (["eval", "maze3d", "--method", "markov", "--perception", "hog", "--checkpoint", "x.pt"], "--perception hog has none"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned"], "needs a checkpoint"),
     (["eval", "maze3d", "--method", "markov", "--perception", "learned", "--checkpoint", "missing.pt"], "missing.pt"),
     (["eval", "maze3d", "--landmarks", "3"], "--landmarks"),
@@ -124,3 +125,14 @@ def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_w
     trained = train_config("maze3d", landmarks=5, steps=10)
     assert dict(trained.env_options)["perception"] == "scan" and trained.output == "maze3d-k5-scan.pt"
     assert trained.init_perception == str(CHECKPOINT_DIR / "maze3d-depth-scan.pt")
+
+
+def test_scan_reads_the_depth_network_of_the_checkpoint_it_is_given():
+    from anl_ti.evaluate import eval_request
+
+    baseline = eval_request("maze3d", None, None, "markov", checkpoint="depth.pt")
+    assert dict(baseline.env_options) == {**dict(baseline.env_options), "perception": "scan",
+                                          "perception_checkpoint": "depth.pt"}
+    # A policy sees through the network it holds, not through the shipped one beside it.
+    policy = eval_request("maze3d", None, None, "anl")
+    assert dict(policy.env_options)["perception_checkpoint"] == policy.checkpoint
