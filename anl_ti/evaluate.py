@@ -216,6 +216,10 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
                        f"--perception {perception} has none")
     options = (("perception", perception),)
     if perception in PERCEPTION_MODULES:
+        if method != "anl" and checkpoint is not None:
+            from anl_ti.models.checkpoint import load_perception_model
+
+            load_perception_model(checkpoint, perception)  # a file without that network: refused before any work
         options += (("perception_checkpoint", policy_checkpoint or checkpoint),)
     return options
 

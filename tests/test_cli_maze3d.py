@@ -130,9 +130,10 @@ def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_w
 def test_scan_reads_the_depth_network_of_the_checkpoint_it_is_given():
     from anl_ti.evaluate import eval_request
 
-    baseline = eval_request("maze3d", None, None, "markov", checkpoint="depth.pt")
+    depth = "checkpoints/maze3d-depth-scan.pt"
+    baseline = eval_request("maze3d", None, None, "markov", checkpoint=depth)
     assert dict(baseline.env_options) == {**dict(baseline.env_options), "perception": "scan",
-                                          "perception_checkpoint": "depth.pt"}
+                                          "perception_checkpoint": depth}
     # A policy sees through the network it holds, not through the shipped one beside it.
     policy = eval_request("maze3d", None, None, "anl")
     assert dict(policy.env_options)["perception_checkpoint"] == policy.checkpoint

@@ -642,8 +642,8 @@ def test_messages_name_what_is_wrong(tmp_path, no_work):
         (["eval", "maze3d", "--checkpoint", "office-run.pt"], "trained on office, but maze3d runs checkpoints trained "
                                                               "on maze3d only"),
         (["eval", "maze3d", "--checkpoint", "maze2d-run.pt"], "trained on maze2d"),
-        # blamed "--perception hog", which was not given
-        (["eval", "maze3d", "--method", "explore", "--checkpoint", "office-run.pt"], "default --perception scan"),
+        # blamed "--perception hog", which was not given; a baseline's --checkpoint is its scan network's file
+        (["eval", "maze3d", "--method", "explore", "--checkpoint", "office-run.pt"], "holds no scan perception"),
         (["eval", "maze3d", "--method", "markov", "--mazes", "small.npy"], "7x7, but 19x19 ones are needed"),
         (["plot", "logs", "-o", "x.png"], "is a directory"),  # said "no such training log"
         (["plot", "fifo.csv", "-o", "x.png"], "FIFO"),
