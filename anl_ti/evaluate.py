@@ -198,8 +198,10 @@ BASELINE_HINT = "--method markov|aml-fast|aml-slow (through scan, or --perceptio
 def _perception_options(method: str, perception: str | None, checkpoint: str | None,
                         policy_checkpoint: str | None, default: str) -> tuple:
     """(perception, name) pairs of a first-person env: --method anl sees through its checkpoint's perception,
-    a baseline through --perception (default `default`), a learned one with the CNN of its checkpoint."""
-    from anl_ti.models.checkpoint import checkpoint_perception
+    a baseline through --perception (default `default`), a perception with weights (learned, scan) with those of
+    its checkpoint."""
+    from anl_ti.models.anl3d import PERCEPTION_MODULES  # the perceptions with weights of their own
+    from anl_ti.models.checkpoint import checkpoint_perception, load_perception_model
 
     if policy_checkpoint is not None:
         trained_through = checkpoint_perception(policy_checkpoint)
@@ -207,19 +209,14 @@ def _perception_options(method: str, perception: str | None, checkpoint: str | N
             raise AnlError(f"--method anl sees through the perception its checkpoint was trained with "
                            f"({trained_through}): drop --perception {perception}, or pick a baseline")
         perception = trained_through
-    from anl_ti.models.anl3d import PERCEPTION_MODULES
-
-    weighted = ", ".join(PERCEPTION_MODULES)  # the perceptions with weights of their own
     perception = perception or default
-    if method != "anl" and checkpoint is not None and perception not in PERCEPTION_MODULES:
-        raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception {weighted}: "
-                       f"--perception {perception} has none")
+    if method != "anl" and checkpoint is not None:  # a baseline's --checkpoint: its perception's weights
+        if perception not in PERCEPTION_MODULES:
+            raise AnlError(f"--checkpoint is for --method anl, or for the weights of --perception "
+                           f"{', '.join(PERCEPTION_MODULES)}: --perception {perception} has none")
+        load_perception_model(checkpoint, perception)  # a file without that network: refused before any work
     options = (("perception", perception),)
     if perception in PERCEPTION_MODULES:
-        if method != "anl" and checkpoint is not None:
-            from anl_ti.models.checkpoint import load_perception_model
-
-            load_perception_model(checkpoint, perception)  # a file without that network: refused before any work
         options += (("perception_checkpoint", policy_checkpoint or checkpoint),)
     return options
 

@@ -15,6 +15,7 @@ Every variant is still a seen texture: no unseen texture is ever used to train.
 import numpy as np
 
 from anl_ti.world.textures import TEXTURE_SIZE
+from kernels.raycast import mip_chain
 
 VARIANTS = ("original", "half scale", "recoloured", "half scale, recoloured")
 GAIN_RANGE = (0.6, 1.4)  # per-channel gain of a recoloured texture
@@ -23,12 +24,9 @@ PIXEL_MAX = 255
 
 
 def half_scale(images: np.ndarray) -> np.ndarray:
-    """(N, T, T, 3) uint8 -> the same textures at half scale: 2 x 2 tiles of their 2 x 2 means (seamless,
-    as the originals tile)."""
-    count, size = images.shape[:2]
-    blocks = images.astype(np.uint32).reshape(count, size // 2, 2, size // 2, 2, 3).sum(axis=(2, 4))
-    halved = ((blocks + 2) // 4).astype(np.uint8)
-    return np.tile(halved, (1, 2, 2, 1))
+    """(N, T, T, 3) uint8 -> the same textures at half scale: 2 x 2 tiles of their first mip level, the
+    rounded 2 x 2 means (seamless, as the originals tile)."""
+    return np.tile(mip_chain(images)[1], (1, 2, 2, 1))
 
 
 def recoloured(images: np.ndarray, rng: np.random.Generator) -> np.ndarray:
