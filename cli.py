@@ -313,13 +313,15 @@ def transfer(transfer, checkpoint, lights, episodes, fine_tune_minutes, output, 
 @main.command()
 @click.argument("env", type=click.Choice(ENV_NAMES))
 @click.option("-n", "episodes", type=TEST_EPISODES, default=1000, show_default=True,
-              help="episodes per cell (maze3d: AML on 1000 episodes takes hours on 2 cores; "
-                   "a few dozen, or fewer rows, for a quick look)")
+              help="episodes per cell (maze3d, office: AML rows on the first 100 at most, AML costing seconds an "
+                   "episode on 2 cores; a few dozen, or fewer rows, for a quick look)")
 @click.option("--methods", type=str, default=None,
               help="comma-separated rows, each once (default: all this checkout can run)")
 @click.option("--method", "method_names", multiple=True,
-              help="a row (repeatable; after the rows of --methods); maze3d rows are METHOD:PERCEPTION "
-                   "(markov, aml-fast, aml-slow with hog, render, learned; a bare METHOD gives its default rows) or anl")
+              help="a row (repeatable; after the rows of --methods); maze3d and office rows are METHOD:PERCEPTION "
+                   "(METHOD markov, aml-fast, aml-slow, explore, anl, office also transfer; PERCEPTION scan, hog, "
+                   "render, render-lcn, learned; maze3d: a bare baseline gives its default rows; a bare anl or "
+                   "transfer sees through scan)")
 @click.option("--landmarks", type=click.Choice(["0", "5", "10"]), multiple=True,
               help="maze3d: only the columns of these landmark counts (repeatable; default all)")
 @click.option("--textures", type=click.Choice(["seen", "unseen"]), multiple=True,

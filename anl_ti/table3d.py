@@ -1,11 +1,15 @@
 """`anl table maze3d`: the baselines and ANL on the Maze3D test worlds, beside the paper's Table 2.
 
 A row is a method seen through a perceptual model, named `METHOD:PERCEPTION` (e.g.
-`markov:hog`), or `anl`, the shipped checkpoint of each column, which sees through the
-perception it was trained with. A column is (texture split, landmarks K). Every cell runs
-as `anl eval maze3d --landmarks K [--unseen-textures] --method M --perception P` does
-(`anl_ti.evaluate.eval_request`, `run_eval`). A `learned` row takes its CNN from the
-shipped ANL checkpoint of its K where that one is an `anl3d` model (policy and CNN), else
+`markov:hog`). For `anl:PERCEPTION` the method is the shipped ANL policy of that perception,
+as `anl eval maze3d --landmarks K --perception P` picks it (scan: checkpoints/maze3d-k10-scan.pt
+at every K, the paper's setting; render-lcn: checkpoints/maze3d-kK-render-lcn.pt, the known
+world's); a bare `anl` is `anl:scan`, the CLI's default perception, and a bare baseline
+(`markov`) stands for its default rows. A column is (texture split, landmarks K). Every cell
+runs as `anl eval maze3d --landmarks K [--unseen-textures] --method M --perception P` does
+(`anl_ti.evaluate.eval_request`, `run_eval`), on the table's episodes, an AML row's on the
+first `aml_episodes` of them (100 by default: AML costs seconds an episode). A `learned` row
+takes its CNN from the shipped ANL policy through `learned` of its K where there is one, else
 from the committed warm start checkpoints/training/maze3d-warmup-perception.pt. The cells,
 the Markdown and the CSV come from anl_ti/results_table.py. Every row is tagged with its
 information setting (anl_ti/perception/known_map.py), and the paper's figures stand only beside
@@ -20,7 +24,7 @@ from anl_ti.errors import AnlError
 from anl_ti.envs.registry import env_spec
 from anl_ti.evaluate import eval_request, run_eval
 from anl_ti.methods.registry import AML_PRESETS_3D
-from anl_ti.models.anl3d import LEARNED
+from anl_ti.models.anl3d import LEARNED, PERCEPTION_MODULES
 from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception
 from anl_ti.paper import MAZE2D_LABELS, MAZE3D_LABELS, MAZE3D_SETTINGS, MAZE3D_TABLE
 from anl_ti.perception.registry import PERCEPTIONS
@@ -29,16 +33,20 @@ from anl_ti.world.test_worlds import TEST_EPISODES
 from anl_ti.world.textures import SPLITS
 
 ENV = "maze3d"
-CHECKPOINT_METHOD = "anl"  # the shipped checkpoint of each column; its perception is the checkpoint's
-ANL_PERCEPTION = "render-lcn"  # the `anl` rows' shipped policies: the known-world ones (checkpoints/README.md)
+CHECKPOINT_METHOD = "anl"  # a shipped ANL policy: anl:PERCEPTION runs the one trained through PERCEPTION
 BASELINES = ("markov", "aml-fast", "aml-slow", "explore")
+AML_METHODS = tuple(AML_PRESETS_3D)  # their cells run at most `aml_episodes` episodes: seconds an episode each
+AML_EPISODES = 100  # the issue's "Markov, AML Fast / Slow at -n 100"
 ROW_SEPARATOR = ":"  # METHOD:PERCEPTION
 DEFAULT_OUTPUT = "maze3d-table.md"
 COLUMN_FLAGS = ("landmarks", "textures")  # `anl table maze3d --landmarks K --textures SPLIT`: only those columns
 DEFAULT_ROWS = (
-    "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:learned",
+    # The paper's setting first: the comparison with the paper.
+    "markov:scan", "aml-fast:scan", "aml-slow:scan", "anl:scan", "explore:scan",
+    "markov:hog", "markov:render", "markov:learned",
     "aml-fast:hog", "aml-fast:render", "aml-slow:hog", "aml-slow:render",
-    "explore:render", CHECKPOINT_METHOD,
+    "explore:render",
+    "anl:render-lcn",  # the known-world reference
 )
 # The supervised warm start of the perceptual CNN (checkpoints/README.md): the learned rows' weights
 # where no shipped checkpoint holds a CNN.
@@ -69,11 +77,26 @@ class TableConfig:
     episodes: int = TEST_EPISODES
     seed: int = 0
     settings: tuple[tuple[str, int], ...] = MAZE3D_SETTINGS
+    aml_episodes: int = AML_EPISODES  # the AML rows' cap on `episodes`
+
+
+def cell_episodes(config, method: str) -> int:
+    """The episodes a cell of `method` runs under a table config (`episodes`, `aml_episodes`): the first
+    `aml_episodes` of the table's for AML, all of them for any other method."""
+    return min(config.episodes, config.aml_episodes) if method in AML_METHODS else config.episodes
+
+
+def aml_episodes_text(config, methods) -> str:
+    """The intro's clause on the AML rows' episodes, where the table has some (`methods`: its rows') and the cap is
+    below its episodes ("" where not)."""
+    if not set(methods) & set(AML_METHODS) or config.aml_episodes >= config.episodes:
+        return ""
+    return f" (the AML rows on the first {config.aml_episodes} of them: AML costs seconds an episode)"
 
 
 @dataclass(frozen=True)
 class Cell(results_table.Cell):
-    """A Maze3D cell: the row is METHOD:PERCEPTION (or anl), the column (texture split, landmarks)."""
+    """A Maze3D cell: the row is METHOD:PERCEPTION, the column (texture split, landmarks)."""
 
     @property
     def method(self) -> str:
@@ -88,34 +111,39 @@ class Cell(results_table.Cell):
         return self.column[1]
 
 
-def parse_row(row: str) -> tuple[str, str | None]:
-    """(method, perception) of a row name; the perception of `anl` is its checkpoint's (None here)."""
-    if row == CHECKPOINT_METHOD:
-        return row, None
+def split_row(row: str, methods: tuple[str, ...], perceptions, bare: dict[str, str], others: str) -> tuple[str, str]:
+    """(method, perception) of `METHOD:PERCEPTION` with METHOD one of `methods`, or of a bare name of `bare`
+    (method -> its default perception); anything else refused, the refusal naming the rows and `others`."""
+    if row in bare:
+        return row, bare[row]
     method, separator, perception = row.partition(ROW_SEPARATOR)
-    if row.startswith(CHECKPOINT_METHOD + ROW_SEPARATOR):
-        raise AnlError(f"row '{row}': anl sees through the perception its checkpoint was trained with; "
-                       f"give '{CHECKPOINT_METHOD}'")
-    if not separator or method not in BASELINES or perception not in PERCEPTIONS:
-        raise unknown_row(row, PERCEPTIONS, f"a bare METHOD for its rows, or {CHECKPOINT_METHOD}")
+    if not separator or method not in methods or perception not in perceptions:
+        raise AnlError(f"unknown row '{row}' (choose METHOD{ROW_SEPARATOR}PERCEPTION with METHOD one of "
+                       f"{', '.join(methods)} and PERCEPTION one of {', '.join(perceptions)}; {others})")
     return method, perception
 
 
-def unknown_row(row: str, perceptions, others: str) -> AnlError:
-    """The refusal of a row a table does not have, naming the rows it has: METHOD:PERCEPTION and `others`."""
-    return AnlError(f"unknown row '{row}' (choose METHOD{ROW_SEPARATOR}PERCEPTION with METHOD one of "
-                    f"{', '.join(BASELINES)} and PERCEPTION one of {', '.join(perceptions)}; {others})")
+def parse_row(row: str) -> tuple[str, str]:
+    """(method, perception) of a row name; a bare `anl` sees through the CLI's default perception (scan)."""
+    default = env_spec(ENV).default_perception
+    return split_row(row, (*BASELINES, CHECKPOINT_METHOD), PERCEPTIONS, {CHECKPOINT_METHOD: default},
+                     f"a bare METHOD for its rows; a bare {CHECKPOINT_METHOD} is "
+                     f"{row_name(CHECKPOINT_METHOD, default)}")
+
+
+def row_name(method: str, perception: str) -> str:
+    return f"{method}{ROW_SEPARATOR}{perception}"
 
 
 def expand_rows(names: tuple[str, ...]) -> tuple[str, ...]:
-    """The rows asked: a bare baseline name stands for its default rows (e.g. markov: hog, render, learned)."""
+    """The rows asked, each by its full name: a bare baseline name stands for its default rows (e.g. markov:
+    scan, hog, render, learned), a bare `anl` for anl through the default perception."""
     rows = []
     for name in names:
         if name in BASELINES:
             rows += [row for row in DEFAULT_ROWS if parse_row(row)[0] == name]
         else:
-            parse_row(name)
-            rows.append(name)
+            rows.append(row_name(*parse_row(name)))
     return tuple(rows)
 
 
@@ -163,17 +191,17 @@ def cell_line(cell: Cell) -> str:
             f"{results_table.done_text(cell, (WITHIN_ONE[0],))}")
 
 
-def shipped_policy(landmarks: int) -> Path:
-    """The shipped ANL checkpoint the `anl` row runs in a column of K landmarks: the known-world reference of K
-    (through ANL_PERCEPTION); the paper-setting policy is `anl eval maze3d`'s default."""
-    spec = env_spec(ENV, landmarks=landmarks, perception=ANL_PERCEPTION)
+def shipped_policy(landmarks: int, perception: str) -> Path:
+    """The shipped ANL policy `anl:PERCEPTION` runs in a column of K landmarks, as `anl eval maze3d --landmarks K
+    --perception P` picks it (scan: the one of K = 10 at every K; render-lcn: the one of K)."""
+    spec = env_spec(ENV, landmarks=landmarks, perception=perception)
     return spec.shipped_policy(spec.default_size, spec.default_episode_length)
 
 
 def learned_weights(landmarks: int) -> Path | None:
-    """Where a learned row's CNN comes from: the shipped checkpoint of K where it holds one (anl3d),
-    else the committed warm start; None when neither is there."""
-    shipped = shipped_policy(landmarks)
+    """Where a learned row's CNN comes from: the shipped ANL policy through `learned` of K where there is one
+    holding a CNN (anl3d), else the committed warm start; None when neither is there."""
+    shipped = shipped_policy(landmarks, LEARNED)
     if shipped.is_file() and checkpoint_perception(shipped) == LEARNED:
         return shipped
     return WARM_START if WARM_START.is_file() else None
@@ -197,7 +225,7 @@ class Maze3DLayout(results_table.TableLayout):
     extras = (WITHIN_ONE,)
     key_fields = ("method", "perception", "landmarks", "textures")
     result_fields = ("setting", "episodes", "acc", "acc_within1", "mean_entropy_final", "seconds",
-                     "steps_per_second", "perception_weights")
+                     "steps_per_second", "policy", "perception_weights")
     names_setting = True
 
     @property
@@ -205,10 +233,12 @@ class Maze3DLayout(results_table.TableLayout):
         return self.config.rows
 
     def intro(self) -> str:
+        methods = [parse_row(row)[0] for row in self.rows]
         return (
             "Each cell, in bold: accuracy (the final belief's most likely state is the agent's cell and orientation), "
             "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
-            f"{self.config.episodes} episodes on the 20 fixed test worlds of the column (seed {self.config.seed}); "
+            f"{self.config.episodes} episodes{aml_episodes_text(self.config, methods)} on the 20 fixed test worlds "
+            f"of the column (seed {self.config.seed}); "
             "after it, in brackets, the paper's Table 2 (accuracy; seconds per 1000 episodes), beside the rows of "
             "the paper's setting only. Columns: the test "
             "worlds' textures (seen: the training split; unseen: held out), landmarks K. "
@@ -220,8 +250,7 @@ class Maze3DLayout(results_table.TableLayout):
 
     def row_label(self, row: str) -> str:
         method, perception = parse_row(row)
-        label = MAZE2D_LABELS[method]
-        return label if perception is None else f"{label}, {PERCEPTION_LABELS[perception]}"
+        return f"{MAZE2D_LABELS[method]}, {PERCEPTION_LABELS[perception]}"
 
     def paper(self, row: str, column: tuple[str, int]) -> tuple[float, float] | None:
         return MAZE3D_TABLE.get(parse_row(row)[0], {}).get(column)
@@ -230,32 +259,33 @@ class Maze3DLayout(results_table.TableLayout):
         method, perception = parse_row(row)
         landmarks = column[1]
         if method == CHECKPOINT_METHOD:
-            path = shipped_policy(landmarks)
+            path = shipped_policy(landmarks, perception)
             return None if path.is_file() else f"no checkpoint {path.parent.name}/{path.name}"
         if perception == LEARNED and learned_weights(landmarks) is None:
             return (f"no perceptual weights for K = {landmarks} (neither an {LEARNED} "
-                    f"{shown_path(shipped_policy(landmarks))} nor {shown_path(WARM_START)})")
+                    f"{shown_path(shipped_policy(landmarks, LEARNED))} nor {shown_path(WARM_START)})")
         return None
 
     def evaluate(self, row: str, column: tuple[str, int]) -> dict:
         method, perception = parse_row(row)
         textures, landmarks = column
-        checkpoint, weights = None, None
+        policy, weights = None, None
         if method == CHECKPOINT_METHOD:
-            checkpoint = shipped_policy(landmarks)
-            weights = checkpoint if checkpoint_perception(checkpoint) == LEARNED else None
+            policy = shipped_policy(landmarks, perception)
+            weights = policy if perception in PERCEPTION_MODULES else None  # the policy file holds its network
         elif perception == LEARNED:
-            checkpoint = weights = learned_weights(landmarks)
+            weights = learned_weights(landmarks)
+        checkpoint = policy or weights
         request = eval_request(
             ENV, None, None, method, landmarks=landmarks, unseen_textures=textures == "unseen", perception=perception,
-            checkpoint=None if checkpoint is None else str(checkpoint), episodes=self.config.episodes,
-            seed=self.config.seed,
+            checkpoint=None if checkpoint is None else str(checkpoint),
+            episodes=cell_episodes(self.config, method), seed=self.config.seed,
         )
-        return {**run_eval(request), "perception_weights": "" if weights is None else shown_path(weights)}
+        return {**run_eval(request), "policy": "" if policy is None else shown_path(policy),
+                "perception_weights": "" if weights is None else shown_path(weights)}
 
     def key_values(self, cell: Cell) -> tuple:
-        perception = parse_row(cell.row)[1] or (cell.result or {}).get("perception", "")
-        return (cell.method, perception, cell.landmarks, cell.textures)
+        return (cell.method, parse_row(cell.row)[1], cell.landmarks, cell.textures)
 
     def notes(self, cells: list[Cell]) -> list[str]:
         rows = list(dict.fromkeys(cell.row for cell in cells))
@@ -263,7 +293,11 @@ class Maze3DLayout(results_table.TableLayout):
         perceptions = {cell.result["perception"] for cell in cells if cell.result is not None}
         notes = [
             SETTINGS_NOTE,
-            "Perceptual models. `hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
+            "Perceptual models. `scan`: a horizontal depth scan read from the frame by a CNN trained on the "
+            "simulator's depths, matched against the scans the map design gives every state, calibrated on the memory "
+            "images, times `hog`'s likelihood for the landmarks (anl_ti/perception/scan.py): the paper's setting by "
+            "geometry. "
+            "`hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
             "against the memory images' (anl_ti/perception/hog.py). `render`: the views rendered at every free "
             "state of the known map from 4 points of its cell, compared with the frame pixel by pixel "
             "(anl_ti/perception/render.py): what a "
@@ -279,16 +313,14 @@ class Maze3DLayout(results_table.TableLayout):
             notes.append(KNOWN_WORLD_NOTE)
         notes += [_weights_note(row, [cell for cell in cells if cell.row == row])
                   for row in rows if parse_row(row)[1] == LEARNED]
-        if methods & {"aml-fast", "aml-slow"}:
-            fast, slow = AML_PRESETS_3D["aml-fast"], AML_PRESETS_3D["aml-slow"]
-            notes.append(f"AML (Fast): n_l = {fast.lookahead}, n_g = {fast.greedy}, n_m = {fast.max_states}; "
-                         f"AML (Slow): n_l = {slow.lookahead}, n_g = {slow.greedy}, n_m = {slow.max_states}, "
-                         "the paper's 3D settings.")
+        if methods & set(AML_METHODS):
+            notes.append(aml_note())
         if "explore" in methods:
             notes.append("`explore`: the scripted explore-then-turn strategy on the belief (anl_ti/methods/explore.py), "
                          "the teacher the shipped ANL policy imitated before A3C.")
-        if CHECKPOINT_METHOD in methods:
-            notes.append(_anl_note([cell for cell in cells if cell.row == CHECKPOINT_METHOD]))
+        notes += [policy_note(row, [cell for cell in cells if cell.row == row], "the shipped ANL policy",
+                              lambda group: " for " + _counts([cell.landmarks for cell in group]))
+                  for row in rows if parse_row(row)[0] == CHECKPOINT_METHOD]
         return notes
 
 
@@ -311,12 +343,26 @@ def _weights_note(row: str, cells: list[Cell]) -> str:
     return f"`{row}`: the CNN's weights from " + "; ".join(parts) + "."
 
 
-def _anl_note(cells: list[Cell]) -> str:
-    through = "; ".join(f"`{perception}` for {_counts(counts)}"
-                        for perception, counts in _by_landmarks(cells, "perception").items())
-    return (f"`anl`: the shipped checkpoints/maze3d-kK-{ANL_PERCEPTION}.pt of each column (the known-world "
-            "reference), its policy seeing through the perception it was trained with"
-            f"{': ' + through if through else ''}.")
+def aml_note() -> str:
+    fast, slow = AML_PRESETS_3D["aml-fast"], AML_PRESETS_3D["aml-slow"]
+    return (f"AML (Fast): n_l = {fast.lookahead}, n_g = {fast.greedy}, n_m = {fast.max_states}; "
+            f"AML (Slow): n_l = {slow.lookahead}, n_g = {slow.greedy}, n_m = {slow.max_states}, "
+            "the paper's 3D settings.")
+
+
+def policy_note(row: str, cells: list[results_table.Cell], what: str,
+                where: Callable[[list[results_table.Cell]], str] = lambda group: "") -> str:
+    """Which policy file a row of a shipped policy ran in its cells (`where`: the columns of a group of them),
+    and in which information setting."""
+    ran = [cell for cell in cells if cell.result is not None]
+    if not ran:
+        return f"`{row}`: no cell ran."
+    files: dict[str, list[results_table.Cell]] = {}
+    for cell in ran:
+        files.setdefault(cell.result["policy"], []).append(cell)
+    parts = [f"{path}{where(group)}" for path, group in files.items()]
+    return (f"`{row}` ({results_table.setting_text(cells)} setting): {what} " + "; ".join(parts)
+            + f", seeing through `{ran[0].result['perception']}`, the perception it was trained with.")
 
 
 def run_table(config: TableConfig, report: Callable[[Cell], None] | None = None) -> list[Cell]:

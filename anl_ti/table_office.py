@@ -1,12 +1,18 @@
-"""`anl table office`: the baselines, the office-trained ANL model and the Maze3D transfer, lights on and off.
+"""`anl table office`: the baselines, the office's ANL policies and the Maze3D transfer, lights on and off.
 
-A row is a Maze3D table row (`METHOD:PERCEPTION`, or `anl`: the office checkpoint
-checkpoints/office-render-lcn.pt, seeing through the perception it was trained with) or `transfer`:
-the shipped Maze3D K = 10 checkpoint checkpoints/maze3d-k10-render-lcn.pt on the office without
-fine-tuning, as `anl transfer maze3d-to-office --checkpoint` runs it (both the known-world references). A column is the lighting of the test frames; the map is always
-known lit (as in the paper). Every row is tagged with its information setting, and the paper's
-figures stand only beside rows of the paper's setting (anl_ti/table3d.py). Every cell runs the 1000 seeded test episodes of the one
-office plan as `anl eval office` does; the paper's figures are its Table 2 office columns.
+A row is a Maze3D table row (`METHOD:PERCEPTION`, anl_ti/table3d.py) through a perception the office
+has, or `transfer:PERCEPTION`. `anl:PERCEPTION` is the policy `anl eval office --perception P` runs:
+the office's own checkpoints/office-P.pt where it is shipped, else the Maze3D one of K = 10 (scan:
+checkpoints/office-scan.pt, the Maze3D policy seeing through the office's depth network, else
+checkpoints/maze3d-k10-scan.pt, the paper's setting; render-lcn: checkpoints/office-render-lcn.pt,
+the known world's). `transfer:PERCEPTION` is the shipped Maze3D K = 10 policy of P on the office
+without fine-tuning, as `anl transfer maze3d-to-office` runs it (scan: its default). A bare `anl` or
+`transfer` sees through scan, the CLI's default perception. A
+column is the lighting of the test frames; the map is always known lit (as in the paper). Every row
+is tagged with its information setting, and the paper's figures stand only beside rows of the
+paper's setting. Every cell runs the seeded test episodes of the one office plan as `anl eval
+office` does (an AML row's the first `aml_episodes` of them, as in anl_ti/table3d.py); the paper's
+figures are its Table 2 office columns.
 """
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,25 +21,28 @@ from typing import Callable
 from anl_ti import results_table
 from anl_ti.conventions import LIGHTS
 from anl_ti.errors import AnlError
-from anl_ti.envs.registry import env_spec
+from anl_ti.envs.registry import TRANSFERS, env_spec
 from anl_ti.evaluate import eval_request, run_eval, transfer_policy, transfer_request
 from anl_ti.models.anl3d import LEARNED
 from anl_ti.paper import MAZE2D_LABELS, OFFICE_FROM_MAZE3D, OFFICE_SETTINGS, OFFICE_TABLE
 from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.table3d import (
-    ANL_PERCEPTION, BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE, WITHIN_ONE,
-    check_episodes, check_rows, parse_row, shown_path, unknown_row,
+    AML_EPISODES, AML_METHODS, BASELINES, CHECKPOINT_METHOD, PERCEPTION_LABELS, ROW_SEPARATOR, SETTINGS_NOTE,
+    WITHIN_ONE, aml_episodes_text, aml_note, cell_episodes, check_episodes, check_rows, policy_note, row_name,
+    shown_path, split_row,
 )
 from anl_ti.world.test_worlds import TEST_EPISODES
 
 ENV = "office"
-TRANSFER = "maze3d-to-office"  # the `transfer` row's `anl transfer`
-TRANSFER_ROW = "transfer"  # the Maze3D model on the office, no fine-tuning
+TRANSFER = "maze3d-to-office"  # the `transfer` rows' `anl transfer`
+TRANSFER_ROW = "transfer"  # transfer:PERCEPTION: the Maze3D policy of PERCEPTION on the office, no fine-tuning
 DEFAULT_OUTPUT = "office-table.md"
 COLUMN_FLAGS = ()  # both lightings, always
 DEFAULT_ROWS = (
-    "markov:scan", "explore:scan", "markov:hog", "markov:render", "markov:render-lcn",
-    "explore:render", "explore:render-lcn", CHECKPOINT_METHOD, TRANSFER_ROW,
+    # The paper's setting first: the comparison with the paper.
+    "markov:scan", "aml-fast:scan", "anl:scan", "transfer:scan", "explore:scan",
+    "markov:hog", "markov:render", "markov:render-lcn", "explore:render", "explore:render-lcn",
+    "anl:render-lcn", "transfer:render-lcn",  # the known-world references
 )
 COLUMNS = tuple((lights,) for lights in LIGHTS)
 PAPER_SETTING = dict(zip(LIGHTS, OFFICE_SETTINGS))  # our lights on / off: the paper's "lights" / "no lights"
@@ -46,28 +55,28 @@ class OfficeTableConfig:
     episodes: int = TEST_EPISODES
     seed: int = 0
     settings: tuple[tuple[str], ...] = COLUMNS
+    aml_episodes: int = AML_EPISODES  # the AML rows' cap on `episodes`
 
 
-def parse_office_row(row: str) -> tuple[str, str | None]:
-    """(method, perception) of a row; `anl` and `transfer` see through their checkpoints' (None here)."""
-    if row == TRANSFER_ROW:
-        return row, None
-    method, separator, perception = row.partition(ROW_SEPARATOR)
-    if perception == LEARNED:
+def parse_office_row(row: str) -> tuple[str, str]:
+    """(method, perception) of a row; a bare `anl` or `transfer` sees through the default perception (scan)."""
+    if row.partition(ROW_SEPARATOR)[2] == LEARNED:
         raise AnlError(f"row '{row}': no CNN is trained for the office; a learned row is Maze3D's (anl table maze3d)")
-    if row != CHECKPOINT_METHOD and method != CHECKPOINT_METHOD and (
-            not separator or method not in BASELINES or perception not in OFFICE_PERCEPTIONS):
-        raise unknown_row(row, OFFICE_PERCEPTIONS, f"or {CHECKPOINT_METHOD}, or {TRANSFER_ROW}")
-    return parse_row(row)
+    bare = {CHECKPOINT_METHOD: env_spec(ENV).default_perception,
+            TRANSFER_ROW: env_spec(TRANSFERS[TRANSFER].source).default_perception}  # `anl transfer`'s default
+    return split_row(row, (*BASELINES, CHECKPOINT_METHOD, TRANSFER_ROW), OFFICE_PERCEPTIONS, bare,
+                     "a bare " + ", a bare ".join(f"{method} is {row_name(method, perception)}"
+                                                  for method, perception in bare.items()))
 
 
 def office_table_config(names: tuple[str, ...] | None = None, episodes: int = TEST_EPISODES,
                         seed: int = 0) -> OfficeTableConfig:
-    """The table `anl table office` asks for (names None: the default rows), checked before any work."""
-    rows = DEFAULT_ROWS if names is None else names
+    """The table `anl table office` asks for (names None: the default rows), each row by its full name, checked
+    before any work."""
+    rows = DEFAULT_ROWS if names is None else tuple(row_name(*parse_office_row(name)) for name in names)
     check_rows(rows, parse_office_row)
     check_episodes(episodes)
-    return OfficeTableConfig(rows=tuple(rows), episodes=episodes, seed=seed)
+    return OfficeTableConfig(rows=rows, episodes=episodes, seed=seed)
 
 
 table_config = office_table_config  # the name every table module gives it (anl_ti/results_table.py)
@@ -78,15 +87,24 @@ def cell_line(cell: results_table.Cell) -> str:
     return f"{cell.row} lights={cell.column[0]} {results_table.done_text(cell, (WITHIN_ONE[0],))}"
 
 
-def office_policy() -> Path:
-    """The office-trained checkpoint the `anl` row runs: the known-world one (through ANL_PERCEPTION)."""
-    spec = env_spec(ENV, perception=ANL_PERCEPTION)
+def office_policy(perception: str) -> Path:
+    """The policy `anl:PERCEPTION` runs, as `anl eval office --perception P` picks it: the office-trained one of P
+    where it is shipped, else the Maze3D one of P."""
+    spec = env_spec(ENV, perception=perception)
     return spec.shipped_policy(spec.default_size, spec.default_episode_length)
 
 
-def transfer_row_policy() -> Path:
-    """The Maze3D checkpoint the `transfer` row runs: the known-world one of K = 10."""
-    return transfer_policy(TRANSFER, ANL_PERCEPTION)
+def transfer_row_policy(perception: str) -> Path:
+    """The Maze3D policy `transfer:PERCEPTION` runs: the shipped one of P at K = 10."""
+    return transfer_policy(TRANSFER, perception)
+
+
+def _row_policy(row: str) -> Path | None:
+    """The policy file a row runs (None: a baseline's row)."""
+    method, perception = parse_office_row(row)
+    if method == CHECKPOINT_METHOD:
+        return office_policy(perception)
+    return transfer_row_policy(perception) if method == TRANSFER_ROW else None
 
 
 class OfficeLayout(results_table.TableLayout):
@@ -94,7 +112,7 @@ class OfficeLayout(results_table.TableLayout):
     extras = (WITHIN_ONE,)
     key_fields = ("row", "method", "perception", "lights")
     result_fields = ("setting", "episodes", "acc", "acc_within1", "mean_entropy_final", "seconds",
-                     "steps_per_second")
+                     "steps_per_second", "policy")
     names_setting = True
 
     @property
@@ -105,7 +123,9 @@ class OfficeLayout(results_table.TableLayout):
         return (
             "Each cell, in bold: accuracy (the final belief's most likely state is the agent's cell and orientation), "
             "in brackets `acc_within1` (orientation right, cell within one of the true cell), and seconds for "
-            f"{self.config.episodes} seeded test episodes on the office plan (seed {self.config.seed}); after it, in "
+            f"{self.config.episodes} seeded test episodes"
+            f"{aml_episodes_text(self.config, [parse_office_row(row)[0] for row in self.rows])} on the office plan "
+            f"(seed {self.config.seed}); after it, in "
             "brackets, the paper's Table 2 office figure (accuracy; seconds per 1000 episodes), beside the rows of "
             "the paper's setting only. Columns: the test "
             "frames lit with the office's ceiling panels (lights on) or by a dim ambient and its windows (lights "
@@ -119,11 +139,9 @@ class OfficeLayout(results_table.TableLayout):
     def row_label(self, row: str) -> str:
         method, perception = parse_office_row(row)
         if method == TRANSFER_ROW:
-            return f"{MAZE2D_LABELS[CHECKPOINT_METHOD]}, the Maze3D model without fine-tuning"
-        label = MAZE2D_LABELS[method]
-        if method == CHECKPOINT_METHOD:
-            return f"{label}, trained on the office"
-        return f"{label}, {PERCEPTION_LABELS[perception]}"
+            return (f"{MAZE2D_LABELS[CHECKPOINT_METHOD]}, the Maze3D model without fine-tuning, "
+                    f"{PERCEPTION_LABELS[perception]}")
+        return f"{MAZE2D_LABELS[method]}, {PERCEPTION_LABELS[perception]}"
 
     def paper(self, row: str, column: tuple[str]) -> tuple[float, float] | None:
         method, _ = parse_office_row(row)
@@ -132,9 +150,7 @@ class OfficeLayout(results_table.TableLayout):
         return OFFICE_TABLE.get(method, {}).get(PAPER_SETTING[column[0]])
 
     def skip_reason(self, row: str, column: tuple[str]) -> str | None:
-        method, _ = parse_office_row(row)
-        path = {CHECKPOINT_METHOD: office_policy, TRANSFER_ROW: transfer_row_policy}.get(method)
-        path = None if path is None else path()
+        path = _row_policy(row)
         if path is not None and not path.is_file():
             return f"no checkpoint {path.parent.name}/{path.name}"
         return None
@@ -142,23 +158,27 @@ class OfficeLayout(results_table.TableLayout):
     def evaluate(self, row: str, column: tuple[str]) -> dict:
         method, perception = parse_office_row(row)
         lights = column[0]
-        common = dict(episodes=self.config.episodes, seed=self.config.seed)
+        policy = _row_policy(row)
+        common = dict(episodes=cell_episodes(self.config, method), seed=self.config.seed)
         if method == TRANSFER_ROW:
-            request = transfer_request(TRANSFER, str(transfer_row_policy()), lights, **common)
+            request = transfer_request(TRANSFER, str(policy), lights, **common)
         else:
-            request = eval_request(ENV, None, None, method, perception=perception, lights=lights, **common)
-        return run_eval(request)
+            request = eval_request(ENV, None, None, method, perception=perception, lights=lights,
+                                   checkpoint=None if policy is None else str(policy), **common)
+        return {**run_eval(request), "policy": "" if policy is None else shown_path(policy)}
 
     def key_values(self, cell: results_table.Cell) -> tuple:
-        method, perception = parse_office_row(cell.row)
-        perception = perception or (cell.result or {}).get("perception", "")
-        return (cell.row, method, perception, cell.column[0])
+        return (cell.row, *parse_office_row(cell.row), cell.column[0])
 
     def notes(self, cells: list[results_table.Cell]) -> list[str]:
         rows = list(dict.fromkeys(cell.row for cell in cells))
         notes = [
             SETTINGS_NOTE,
-            "Perceptual models. `hog`: histograms of oriented gradients against the memory images "
+            "Perceptual models. `scan`: a horizontal depth scan read from the frame by a CNN trained on the "
+            "simulator's depths, matched against the scans the map design gives every state, calibrated on the memory "
+            "images, times `hog`'s likelihood for the landmarks (anl_ti/perception/scan.py): the paper's setting by "
+            "geometry. "
+            "`hog`: histograms of oriented gradients against the memory images "
             "(anl_ti/perception/hog.py). `render`: the views rendered lit at every free state of the plan from 4 "
             "points of its cell, compared "
             "with the frame as grey thumbnails (anl_ti/perception/render.py). `render-lcn`: the same thumbnails, "
@@ -167,16 +187,19 @@ class OfficeLayout(results_table.TableLayout):
             "The paper's Markov and AML rows perceive through ImageNet ResNet-18 features, which cannot be "
             "downloaded here; its figures are in brackets beside ours.",
         ]
-        through = {cell.row: f", seeing through `{cell.result['perception']}`"
-                   for cell in cells if cell.result is not None}
-        if CHECKPOINT_METHOD in rows:
-            notes.append(f"`{CHECKPOINT_METHOD}`: {shown_path(office_policy())} (checkpoints/README.md)"
-                         f"{through.get(CHECKPOINT_METHOD, '')}.")
-        if TRANSFER_ROW in rows:
-            notes.append(f"`{TRANSFER_ROW}`: `anl transfer {TRANSFER} [--lights off]`, the shipped "
-                         f"{shown_path(transfer_row_policy())}{through.get(TRANSFER_ROW, '')}; the paper "
-                         "reports its transfer with the lights on only.")
-        if any(parse_office_row(row)[0] == "explore" for row in rows):
+        methods = {parse_office_row(row)[0] for row in rows}
+        if methods & set(AML_METHODS):
+            notes.append(aml_note())
+        for row in rows:
+            method, perception = parse_office_row(row)
+            row_cells = [cell for cell in cells if cell.row == row]
+            if method == CHECKPOINT_METHOD:
+                notes.append(policy_note(row, row_cells, f"`anl eval {ENV} --perception {perception}`'s policy"))
+            elif method == TRANSFER_ROW:
+                notes.append(policy_note(row, row_cells, f"`anl transfer {TRANSFER} [--lights off]` (no fine-tuning) "
+                                                         "with the shipped Maze3D policy")
+                             + " The paper reports its transfer with the lights on only.")
+        if "explore" in methods:
             notes.append("`explore`: the scripted explore-then-turn strategy on the belief (anl_ti/methods/explore.py), "
                          "the teacher the shipped ANL policies imitated.")
         return notes
