@@ -565,11 +565,11 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
 
 
 @main.command(name="train-perception")
-@click.argument("env", type=click.Choice(["maze3d"]))
+@click.argument("env", type=click.Choice(["maze3d", "office"]))
 @click.option("--minutes", type=MINUTES, default=None, help="wall-clock budget (default 120 unless --steps)")
 @click.option("--steps", type=click.IntRange(1, limits.SCAN_STEPS_MAX), default=None, help="gradient steps")
-@click.option("-o", "output", type=click.Path(dir_okay=False), default="maze3d-depth-scan.pt", show_default=True,
-              help="the best network; its training state and CSV log go beside it")
+@click.option("-o", "output", type=click.Path(dir_okay=False), default=None,
+              help="the best network (default ENV-depth-scan.pt); its training state and CSV log go beside it")
 @click.option("--resume", is_flag=True, help="continue the run that wrote -o")
 @click.option("--init", "init", type=click.Path(dir_okay=False), default=None,
               help="start from this depth-scan network (or a policy seeing through one)")
@@ -580,22 +580,29 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
               help="frames per gradient step (default 128)")
 @click.option("--validate-every", type=click.IntRange(1, limits.SCAN_STEPS_MAX), default=None,
               help="gradient steps between validations, each one saving the state (default 500)")
+@click.option("--worlds", type=click.IntRange(1, limits.SCAN_WORLDS_MAX), default=None,
+              help="worlds per chunk of data (default 8)")
+@click.option("--frames-per-world", type=click.IntRange(1, limits.SCAN_BATCH_MAX), default=None,
+              help="frames of each world in a chunk (default 128)")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def train_perception(env, minutes, steps, output, resume, init, no_augment, learning_rate, batch_size, validate_every,
-                     seed, as_json):
-    """Train the scan perception's depth-scan network, supervised on the simulator's exact depths."""
+                     worlds, frames_per_world, seed, as_json):
+    """Train the scan perception's depth-scan network, supervised on the simulator's exact depths (maze3d: on the
+    training designs; office: on the office plan, lit at random)."""
     from anl_ti.train.depth_scan import DEFAULT_MINUTES, ScanTrainingConfig, run_scan_training
 
     given = {name: value for name, value in (("learning_rate", learning_rate), ("batch_size", batch_size),
-                                             ("validate_every", validate_every)) if value is not None}
-    config = ScanTrainingConfig(minutes=DEFAULT_MINUTES if minutes is None and steps is None else minutes,
+                                             ("validate_every", validate_every), ("worlds", worlds),
+                                             ("frames_per_world", frames_per_world)) if value is not None}
+    config = ScanTrainingConfig(env=env, minutes=DEFAULT_MINUTES if minutes is None and steps is None else minutes,
                                 steps=steps, augment=not no_augment, seed=seed, **given)
+    output = output or f"{env}-depth-scan.pt"
     command = " ".join(["anl", *sys.argv[1:]])
     report = None if as_json else (lambda f: click.echo(
         f"validation nll={f['nll']:.3f} log_depth_error={f['log_depth_error']:.3f} "
-        f"unseen_log_depth_error={f['unseen_log_depth_error']:.3f} steps={f['steps']} "
+        f"held_out_log_depth_error={f['held_out_log_depth_error']:.3f} steps={f['steps']} "
         f"elapsed={f['seconds'] / 60:.1f}min", err=True))
     result = run_scan_training(config, output, resume, command, report, init)
     line = (f"{env} perception=scan steps={result['steps']} nll={result['nll']:.3f} "

@@ -14,7 +14,9 @@ adapter knows nothing of one kind's internals.
     same = anl_ti.gym.make("maze2d", size=7)  # by the kind's name; make_vector("maze2d", 256) the batched one
 
 Each kind's id, factory options (with their defaults), observation bounds and worlds type are its
-spec's `gym` (`anl_ti.envs.specs.GymKind`); `ENV_IDS` maps each kind's name to its id.
+spec's `gym` (`anl_ti.envs.specs.GymKind`); `ENV_IDS` maps each kind's name to its id. Maze3D and the
+office see through `scan` unless `perception=` says otherwise, as the CLI does: the paper's setting
+(the map design, the memory images and the frames; the office through its own shipped network).
 
 Observation (a Dict, for an H x W grid and episodes of L actions):
   belief       Box(0, 1 + 1e-6, (4, H, W), float32)  the Bayes filter's belief after the last observation,

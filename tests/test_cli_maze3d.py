@@ -2,6 +2,7 @@
 import json
 
 import pytest
+import torch
 from click.testing import CliRunner
 
 from anl_ti.models.checkpoint import CHECKPOINT_DIR, checkpoint_perception
@@ -105,17 +106,30 @@ def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
 
 
 def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_world_files():
-    """No --perception: the baselines see through scan, --method anl runs the shipped scan policy (trained at
-    K = 10, for every K; the office runs it transferred, no office-trained scan policy being shipped); with
-    --perception render-lcn the known-world files of each K (and the office's own) run."""
+    """No --perception: the baselines see through scan (the office through its own depth network), --method anl
+    runs the shipped scan policy (Maze3D: trained at K = 10, for every K; the office: that policy seeing through
+    the office's network, office-scan.pt), the transfer that Maze3D policy as it is; with --perception
+    render-lcn the known-world files of each K (and the office's own) run."""
+    from anl_ti.envs.registry import env_spec
     from anl_ti.evaluate import eval_request, transfer_request
+    from anl_ti.models.checkpoint import load_perception_model
     from anl_ti.train.a3c import train_config
 
-    for env, flags in (("maze3d", {}), ("maze3d", {"landmarks": 0, "unseen_textures": True}), ("office", {})):
+    for env, flags, policy in (("maze3d", {}, "maze3d-k10-scan.pt"),
+                               ("maze3d", {"landmarks": 0, "unseen_textures": True}, "maze3d-k10-scan.pt"),
+                               ("office", {}, "office-scan.pt")):
         assert dict(eval_request(env, None, None, "markov", **flags).env_options)["perception"] == "scan"
         request = eval_request(env, None, None, "anl", **flags)
-        assert request.checkpoint == str(CHECKPOINT_DIR / "maze3d-k10-scan.pt")
+        assert request.checkpoint == str(CHECKPOINT_DIR / policy)
         assert dict(request.env_options)["perception"] == "scan"
+    office_network = load_perception_model(CHECKPOINT_DIR / "office-depth-scan.pt", "scan").state_dict()
+    baseline = env_spec("office", perception="scan").make_perception().model.state_dict()
+    assert all(torch.equal(weight, baseline[name]) for name, weight in office_network.items())
+    # The office's policy file holds the office's network; the transferred one its own Maze3D network.
+    held = load_perception_model(CHECKPOINT_DIR / "office-scan.pt", "scan").state_dict()
+    maze = load_perception_model(CHECKPOINT_DIR / "maze3d-k10-scan.pt", "scan").state_dict()
+    assert all(torch.equal(weight, held[name]) for name, weight in office_network.items())
+    assert not all(torch.equal(weight, maze[name]) for name, weight in office_network.items())
     for landmarks in (0, 5, 10):
         request = eval_request("maze3d", None, None, "anl", landmarks=landmarks, perception="render-lcn")
         assert request.checkpoint == str(CHECKPOINT_DIR / f"maze3d-k{landmarks}-render-lcn.pt")
@@ -125,6 +139,7 @@ def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_w
     trained = train_config("maze3d", landmarks=5, steps=10)
     assert dict(trained.env_options)["perception"] == "scan" and trained.output == "maze3d-k5-scan.pt"
     assert trained.init_perception == str(CHECKPOINT_DIR / "maze3d-depth-scan.pt")
+    assert train_config("office", steps=10).init_perception == str(CHECKPOINT_DIR / "office-depth-scan.pt")
 
 
 def test_scan_reads_the_depth_network_of_the_checkpoint_it_is_given():

@@ -8,7 +8,8 @@ from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
 from anl_ti.errors import AnlError
 from anl_ti.models.depth_scan import SCAN_RAYS, STRIP_FEATURES, DepthScanCNN, scan_nll, strip_profiles
 from anl_ti.runtime import init_taichi
-from anl_ti.train.depth_scan import ScanSampler, ScanTrainingConfig, scan_figures, train_depth_scan, true_scans
+from anl_ti.train.depth_scan import (ScanSampler, ScanTrainingConfig, scan_figures, scan_source, train_depth_scan,
+                                     true_scans)
 
 TINY = ScanTrainingConfig(steps=12, batch_size=16, worlds=2, frames_per_world=32, chunks_per_world=2,
                           validation_frames=64, validate_every=6)
@@ -17,6 +18,29 @@ TINY = ScanTrainingConfig(steps=12, batch_size=16, worlds=2, frames_per_world=32
 @pytest.fixture(scope="module", autouse=True)
 def taichi():
     init_taichi()
+
+
+def reference_profiles(frames: torch.Tensor, rays: int) -> torch.Tensor:
+    """The strip profiles in plain torch, whole-frame operations (the kernel's reference)."""
+    count, rows, cols, _ = frames.shape
+    width = cols // rays
+    rgb = frames.double() / 127.5 - 1.0
+    grey = rgb @ torch.tensor((0.299, 0.587, 0.114), dtype=torch.float64)  # (N, H, W)
+    colour = rgb.view(count, rows, rays, width, 3).mean(dim=3)  # (N, H, K, 3)
+    across = torch.nn.functional.pad((grey[:, :, 1:] - grey[:, :, :-1]).abs(), (0, 1), mode="replicate")
+    across = across.view(count, rows, rays, width).mean(dim=3)
+    down = (grey[:, 1:] - grey[:, :-1]).abs().view(count, rows - 1, rays, width).mean(dim=3)
+    down = torch.cat([down, down[:, -1:]], dim=1)
+    strips = torch.cat([colour, across.unsqueeze(-1), down.unsqueeze(-1)], dim=-1)  # (N, H, K, 5)
+    return strips.permute(0, 2, 3, 1).reshape(count * rays, 5, rows).float()
+
+
+@pytest.mark.parametrize("rays", [SCAN_RAYS, 6, 108])
+def test_strip_profiles_kernel_matches_the_reference(rays):
+    frames = torch.randint(0, 256, (3, 60, 108, 3), dtype=torch.uint8)
+    frames[1] = 255  # a flat frame: no differences at all
+    assert torch.allclose(strip_profiles(frames, rays), reference_profiles(frames, rays), atol=1e-5)
+    assert strip_profiles(frames[:0], rays).shape == (0, STRIP_FEATURES, 60)
 
 
 def test_strip_profiles_are_the_strips_means():
@@ -58,7 +82,7 @@ def test_true_scans_face_the_wall_ahead():
 
 
 def test_sampler_gives_frames_and_their_scans():
-    sampler = ScanSampler("train", TINY, SCAN_RAYS, seed=1)
+    sampler = ScanSampler(scan_source(TINY, "train"), TINY, SCAN_RAYS, seed=1)
     chunk = sampler.chunk()
     assert chunk.frames.shape == (64, 60, 108, 3) and chunk.frames.dtype == torch.uint8
     assert chunk.log_depth.shape == (64, SCAN_RAYS)
@@ -67,7 +91,7 @@ def test_sampler_gives_frames_and_their_scans():
 
 def test_tiny_training_lowers_the_loss_and_resumes(tmp_path):
     torch.manual_seed(0)
-    sampler = ScanSampler("train", TINY, SCAN_RAYS, seed=2)
+    sampler = ScanSampler(scan_source(TINY, "train"), TINY, SCAN_RAYS, seed=2)
     batch = sampler.chunk()
     model = DepthScanCNN()
     before = float(scan_nll(*model(batch.frames), batch.log_depth).detach())
@@ -95,7 +119,7 @@ def test_scan_figures_of_a_perfect_prediction():
         def forward(self, frames):
             return self.target[: len(frames)], torch.full_like(self.target[: len(frames)], -3.0)
 
-    sampler = ScanSampler("validation", TINY, SCAN_RAYS, seed=3)
+    sampler = ScanSampler(scan_source(TINY, "validation"), TINY, SCAN_RAYS, seed=3)
     batch = sampler.chunk()
     model = Perfect()
     model.target = batch.log_depth
@@ -142,3 +166,32 @@ def test_learning_rate_falls_along_a_half_cosine_to_its_final_share():
     assert config.learning_rate_at(2.0) == pytest.approx(1e-4)  # past the budget (a resumed run) it stays low
     with pytest.raises(AnlError, match="share"):
         ScanTrainingConfig(steps=1, final_lr_share=0.0)
+
+
+def test_office_frames_come_from_its_plan_lit_as_each_split_says():
+    config = ScanTrainingConfig(env="office", steps=1, worlds=2, frames_per_world=8, chunks_per_world=1)
+    lit = ScanSampler(scan_source(config, "validation"), config, SCAN_RAYS, seed=5).chunk()
+    dark = ScanSampler(scan_source(config, "held-out"), config, SCAN_RAYS, seed=5).chunk()
+    assert torch.equal(lit.log_depth, dark.log_depth)  # the same draws: the same poses on the one plan
+    assert float(dark.frames.float().mean()) < 0.5 * float(lit.frames.float().mean())
+    trained = ScanSampler(scan_source(config, "train"), config, SCAN_RAYS, seed=5).chunk()
+    assert torch.equal(trained.log_depth, lit.log_depth) and not torch.equal(trained.frames, lit.frames)
+
+
+def test_cli_trains_on_the_office_and_takes_the_chunk_shape(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from anl_ti.models.checkpoint import read_checkpoint
+    from cli import main
+
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    result = runner.invoke(main, ["train-perception", "office", "--steps", "1", "--batch", "4", "--worlds", "1",
+                                  "--frames-per-world", "8", "--json"])
+    assert result.exit_code == 0, result.output
+    saved = read_checkpoint(tmp_path / "office-depth-scan.pt")  # the default -o names the kind
+    assert saved["env"] == "office" and saved["training"]["worlds"] == 1 and saved["training"]["frames_per_world"] == 8
+    assert "held_out_log_depth_error" in (tmp_path / "office-depth-scan.csv").read_text()
+    huge = runner.invoke(main, ["train-perception", "office", "--steps", "1", "--worlds", "256",
+                                "--frames-per-world", "4096", "-o", "huge.pt"])
+    assert huge.exit_code != 0 and "fewer worlds" in huge.output and not (tmp_path / "huge.pt").exists()

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from anl_ti.runtime import init_taichi
-from anl_ti.train.depth_scan import ScanSampler, ScanTrainingConfig
+from anl_ti.train.depth_scan import ScanSampler, ScanTrainingConfig, scan_source
 from anl_ti.train.texture_variants import VARIANTS, half_scale, recoloured, texture_variants, with_variants
 
 
@@ -68,9 +68,9 @@ def test_augmented_chunk_mirrors_frames_with_their_scans(monkeypatch):
     import anl_ti.train.depth_scan as depth_scan
 
     config = ScanTrainingConfig(steps=1, worlds=2, frames_per_world=16, chunks_per_world=1)
-    mirrored_chunk = ScanSampler("train", config, 18, seed=4, augment=True).chunk()
+    mirrored_chunk = ScanSampler(scan_source(config, "train"), config, 18, seed=4, augment=True).chunk()
     monkeypatch.setattr(depth_scan, "MIRRORED_SHARE", 0.0)  # the same draws, no frame mirrored
-    plain = ScanSampler("train", config, 18, seed=4, augment=True).chunk()
+    plain = ScanSampler(scan_source(config, "train"), config, 18, seed=4, augment=True).chunk()
     flipped = torch.all(mirrored_chunk.log_depth == plain.log_depth.flip(1), dim=1)
     kept = torch.all(mirrored_chunk.log_depth == plain.log_depth, dim=1)
     assert torch.all(flipped | kept)

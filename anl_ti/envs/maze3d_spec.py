@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import OBSERVATION_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.maze3d import OBSERVATION_LIGHTS, RANDOM_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.scan_worlds import DesignWorlds
 from anl_ti.envs.specs import EnvSpec, GymKind
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
@@ -35,6 +36,7 @@ GRID_SIZE = Maze3DConfig().world.grid_size
 EPISODE_LENGTH = Maze3DConfig.episode_length  # actions per episode (the paper's 30), the office's too
 DEFAULT_LANDMARKS = 5  # the landmark count a command takes when none is given
 TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
+SCAN_NETWORK = "maze3d-depth-scan.pt"  # the shipped depth-scan network (anl train-perception maze3d)
 # --lighting: the observations' lighting in training (the map is always known lit); random draws it per
 # episode (anl_ti/world/maze_world.py `random_lighting`).
 TRAIN_LIGHTINGS = ("on", "random")
@@ -99,13 +101,13 @@ def file_episodes(options: Maze3DOptions, path: str, size: int) -> EpisodeSet:
     return test_episode_set(options.textures, options.landmarks, load_maze_set(path, expected_size=design_size).designs)
 
 
-def make_perception(options: Maze3DOptions):
+def make_perception(options: Maze3DOptions, scan_network: str = SCAN_NETWORK):
     """The options' perception; one with weights (`scan`, `learned`) reads them from the options' file, else
-    the shipped one of its kind (`scan`: checkpoints/maze3d-depth-scan.pt)."""
+    the shipped one of its kind (`scan`: checkpoints/`scan_network`)."""
     if options.perception in PERCEPTION_MODULES:
         from anl_ti.models.checkpoint import load_perception_model, shipped_perception_path
 
-        checkpoint = options.perception_checkpoint or shipped_perception_path(options.perception)
+        checkpoint = options.perception_checkpoint or shipped_perception_path(options.perception, scan_network)
         if checkpoint is None:
             raise AnlError(f"the {options.perception} perception needs a checkpoint: pass --checkpoint FILE "
                            "(or --perception scan|hog|render)")
@@ -169,6 +171,14 @@ def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
     return TrainedPerceptionFilter(build_perception(LEARNED, model=model.perception), Filter3D())
 
 
+def scan_worlds(split: str, count: int) -> DesignWorlds:
+    """The depth-scan network's frames (anl_ti/envs/scan_worlds.py): training designs, seen textures;
+    validation designs, seen textures (choosing); validation designs, unseen textures (held out); lit at random."""
+    designs, textures = {"train": ("train", TRAINING_SPLIT), "validation": ("validation", TRAINING_SPLIT),
+                         "held-out": ("validation", "unseen")}[split]
+    return DesignWorlds(designs, textures, RANDOM_LIGHTS, count)
+
+
 def make_state_features(options: Maze3DOptions):
     """AML's world model: what the options' perception predicts every state looks like (StateFeatureSource)."""
     return state_feature_source(make_perception(options))
@@ -226,7 +236,7 @@ WORLDS_DESCRIPTION = "a list of Worlds or an EpisodeSet (anl_ti.world)"
 
 
 def gym_spec(landmarks: int = Maze3DOptions.landmarks, textures: str = Maze3DOptions.textures,
-             perception: str = Maze3DOptions.perception,
+             perception: str = DEFAULT_PERCEPTION,
              perception_checkpoint: str | None = Maze3DOptions.perception_checkpoint) -> tuple[EnvSpec, int]:
     """anl/Maze3D-v0's options (Maze3DOptions'); the grid side is the world's."""
     options = Maze3DOptions(landmarks=landmarks, textures=textures, perception=perception,
@@ -272,4 +282,6 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         missing_policy=functools.partial(missing_policy, options),
         table="anl_ti.table3d",
         gym=GymKind("anl/Maze3D-v0", gym_spec, frame_bounds, is_world_list, WORLDS_DESCRIPTION),
+        scan_worlds=scan_worlds,
+        scan_network=SCAN_NETWORK,
     )

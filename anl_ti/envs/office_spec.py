@@ -5,7 +5,10 @@ office world; `OfficeOptions.lights` says whether the observations are rendered 
 lights on or off, while the perception's memory images and rendered views always see the
 office lit (as in the paper: the map is known with the lights on). The policy, the
 perceptual models and the filter are Maze3D's, so a Maze3D ANL checkpoint runs here unchanged
-(`policy_envs`): `anl transfer maze3d-to-office`.
+(`policy_envs`): `anl transfer maze3d-to-office`. The `scan` perception sees through the office's
+own depth network (SCAN_NETWORK, trained on the office plan lit at random: `anl train-perception
+office`; the paper trains its office model on the office, lights on), except where a policy
+file brings its own (a transferred Maze3D policy sees through the Maze3D network it holds).
 
 Test episodes: 1000 seeded starts on the office (uniform where the agent's disc fits,
 orientation uniform; anl_ti/world/test_worlds.py `test_episodes`), the same for both lights.
@@ -17,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from anl_ti.envs import maze3d_spec
-from anl_ti.envs.maze3d import EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.maze3d import RANDOM_LIGHTS, EpisodeSet, Maze3D, Maze3DConfig, random_start
+from anl_ti.envs.scan_worlds import PlanWorlds
 from anl_ti.envs.specs import EnvSpec, GymKind
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
@@ -33,6 +37,9 @@ VALIDATION_START_SEED = 1  # validation starts differ from the test starts (seed
 # The flags of `anl eval` and `anl train` the office takes beyond the common ones (it trains lit).
 EVAL_FLAGS = ("lights", "perception")
 TRAIN_FLAGS = ("perception", "init_perception", "warmup_minutes")
+# The depth-scan network the office's `scan` sees through: trained on the office plan, lit at random
+# (`anl train-perception office`; the paper trains its office model on the office, lights on).
+SCAN_NETWORK = "office-depth-scan.pt"
 
 
 @dataclass(frozen=True)
@@ -110,6 +117,16 @@ def validation_episodes(options: OfficeOptions, size: int, count: int) -> Episod
     return office_episodes(count, start_seed=VALIDATION_START_SEED)
 
 
+# The lighting of each split of the depth-scan network's office frames (anl_ti/envs/scan_worlds.py): it learns
+# lit at random, is chosen lit as the map is known, and is reported with the lights off (never chosen by).
+SCAN_LIGHTS = {"train": RANDOM_LIGHTS, "validation": "on", "held-out": "off"}
+
+
+def scan_worlds(split: str, count: int) -> PlanWorlds:
+    """The office's frames for the depth-scan network: the one plan, lit as the split says (SCAN_LIGHTS)."""
+    return PlanWorlds(OfficeEnv(Maze3DConfig(lights=SCAN_LIGHTS[split]), count))
+
+
 def eval_options(given: dict) -> tuple:
     """What `anl eval office [--lights on|off]` means: the test frames' lighting (the map is known lit)."""
     return (("lights", given.get("lights") or OfficeOptions.lights),)
@@ -126,9 +143,10 @@ def policy_file(options: OfficeOptions, size: int, episode_length: int) -> str:
 
 
 def shipped_policy(options: OfficeOptions, size: int, episode_length: int):
-    """What `anl eval office --perception P` runs by default: the office-trained policy through P where one is
-    shipped (render-lcn: office-render-lcn.pt, the known world's), else the Maze3D one through P, transferred
-    without fine-tuning (scan: maze3d-k10-scan.pt, the paper's setting; no office-trained one is shipped)."""
+    """What `anl eval office --perception P` runs by default: the office's policy through P where one is shipped
+    (render-lcn: office-render-lcn.pt, the known world's, trained on the office; scan: office-scan.pt, the
+    paper's setting: the Maze3D policy seeing through the office's depth network SCAN_NETWORK), else the Maze3D
+    one through P, transferred without fine-tuning."""
     from anl_ti.models.checkpoint import shipped_path
 
     own = shipped_path(policy_file(options, size, episode_length))
@@ -143,7 +161,7 @@ def missing_policy(options: OfficeOptions, size: int, episode_length: int) -> st
             "are not there; a Maze3D one transfers: anl transfer maze3d-to-office --checkpoint FILE)")
 
 
-def gym_spec(lights: str = OfficeOptions.lights, perception: str = OfficeOptions.perception,
+def gym_spec(lights: str = OfficeOptions.lights, perception: str = maze3d_spec.DEFAULT_PERCEPTION,
              perception_checkpoint: str | None = OfficeOptions.perception_checkpoint) -> tuple[EnvSpec, int]:
     """anl/Office-v0's options (OfficeOptions'); the grid is the office's."""
     return spec(OfficeOptions(lights=lights, perception=perception, perception_checkpoint=perception_checkpoint)), GRID_SIZE
@@ -158,7 +176,7 @@ def spec(options: OfficeOptions) -> EnvSpec:
         make_env=functools.partial(make_office, options),
         test_worlds=functools.partial(test_worlds, options),
         load_worlds=functools.partial(load_worlds, options),
-        make_perception=functools.partial(maze3d_spec.make_perception, options),
+        make_perception=functools.partial(maze3d_spec.make_perception, options, SCAN_NETWORK),
         make_filter=Filter3D,
         architecture=architecture_for(options.perception),
         build_policy=functools.partial(ANL3D, perception=options.perception),
@@ -189,4 +207,6 @@ def spec(options: OfficeOptions) -> EnvSpec:
         table="anl_ti.table_office",
         gym=GymKind("anl/Office-v0", gym_spec, maze3d_spec.frame_bounds, maze3d_spec.is_world_list,
                     maze3d_spec.WORLDS_DESCRIPTION),
+        scan_worlds=scan_worlds,
+        scan_network=SCAN_NETWORK,
     )

@@ -164,10 +164,10 @@ PERCEPTION_ARCHITECTURE = "perception3d"  # a file of the perceptual CNN alone (
 SCAN_ARCHITECTURE = "depth-scan"  # a file of the depth-scan network alone (anl_ti/train/depth_scan.py)
 
 
-def shipped_perception_path(perception: str) -> Path | None:
-    """The shipped weights of a perception that has them (`scan`: the depth-scan network every Maze3D
-    K and the office see through); None where none is shipped (`learned`)."""
-    return CHECKPOINT_DIR / "maze3d-depth-scan.pt" if perception == "scan" else None
+def shipped_perception_path(perception: str, scan_network: str) -> Path | None:
+    """The shipped weights of a perception that has them (`scan`: the depth-scan network `scan_network`, the
+    env kind's own: EnvSpec.scan_network); None where none is shipped (`learned`)."""
+    return CHECKPOINT_DIR / scan_network if perception == "scan" else None
 
 
 def load_perception_model(path: str | Path, perception: str = "learned"):

@@ -21,9 +21,12 @@ import torch
 from torch import nn
 
 from anl_ti.models.perception3d import FRAME_HEIGHT, FRAME_WIDTH, PIXEL_HALF_RANGE
+from anl_ti.runtime import init_taichi
+from kernels.strips import PROFILE_FEATURES
+from kernels.strips import strip_profiles as kernel_profiles
 
 SCAN_RAYS = 18  # strips of 6 columns
-STRIP_FEATURES = 5  # mean R, G, B; mean |grey difference| across and down
+STRIP_FEATURES = PROFILE_FEATURES  # mean R, G, B; mean |grey difference| across and down
 GREY_WEIGHTS = (0.299, 0.587, 0.114)  # BT.601
 ROW_CHANNELS = 16
 ROW_KERNEL = 5
@@ -46,19 +49,15 @@ def _rows_after(rows: int, strides) -> int:
 
 def strip_profiles(frames: torch.Tensor, rays: int) -> torch.Tensor:
     """(N, H, W, 3) uint8 -> (N * rays, STRIP_FEATURES, H): each strip's mean colour and mean absolute
-    grey differences (across the columns, down the rows) in every row."""
+    grey differences (across the columns, down the rows) in every row, in one Taichi pass
+    (kernels/strips.py; the frames carry no gradient)."""
+    init_taichi()
     count, rows, cols, _ = frames.shape
-    width = cols // rays
-    rgb = frames.float().mul_(1.0 / PIXEL_HALF_RANGE).sub_(1.0)  # (N, H, W, 3)
-    grey = rgb @ torch.tensor(GREY_WEIGHTS)  # (N, H, W)
-    colour = rgb.view(count, rows, rays, width, 3).mean(dim=3)  # (N, H, K, 3)
-    # Differences within each strip's columns, and down each row pair (the last row repeated).
-    across = (grey[:, :, 1:] - grey[:, :, :-1]).abs()  # (N, H, W - 1)
-    across = torch.nn.functional.pad(across, (0, 1), mode="replicate").view(count, rows, rays, width).mean(dim=3)
-    down = (grey[:, 1:] - grey[:, :-1]).abs().view(count, rows - 1, rays, width).mean(dim=3)  # (N, H - 1, K)
-    down = torch.cat([down, down[:, -1:]], dim=1)  # (N, H, K)
-    strips = torch.cat([colour, across.unsqueeze(-1), down.unsqueeze(-1)], dim=-1)  # (N, H, K, 5)
-    return strips.permute(0, 2, 3, 1).reshape(count * rays, STRIP_FEATURES, rows)
+    profiles = torch.empty(count * rays, STRIP_FEATURES, rows)
+    if count:
+        kernel_profiles(frames.contiguous().view(-1), profiles.view(-1), count, rows, cols, rays,
+                        1.0 / PIXEL_HALF_RANGE, *GREY_WEIGHTS)
+    return profiles
 
 
 class DepthScanCNN(nn.Module):

@@ -659,7 +659,7 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
                 raise AnlError("--warmup-minutes warm-starts the learned CNN; the scan network is trained by "
                                "anl train-perception")
             if not given.get("resume"):
-                init_perception = init_perception or str(shipped_perception_path(SCAN))
+                init_perception = init_perception or str(shipped_perception_path(SCAN, kind.scan_network))
         elif perception != LEARNED:
             if init_perception is not None or given.get("warmup_minutes"):
                 raise AnlError(f"--init-perception and --warmup-minutes warm-start the learned CNN; "

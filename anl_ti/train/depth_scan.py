@@ -1,18 +1,21 @@
 """Supervised training of the depth-scan network (anl_ti/models/depth_scan.py) on the simulator's own depths.
 
 Training may use what the simulator knows (the true pose, the exact geometry): it is
-supervision, not test-time information. Each chunk of data is `worlds` training worlds (a
-training design, textures and landmarks drawn from the seen split, lit at random: the
-paper's own suggestion for robustness to the light), `frames_per_world` frames each at
-uniformly random poses where the agent fits, and the true scan of each frame, ray-cast on
-the world's occupancy from the same pose (kernels/scan.py). A world serves
+supervision, not test-time information. The frames come from the config's env kind
+(anl_ti/envs/scan_worlds.py; Maze3D: training designs, textures and landmarks drawn from the
+seen split; the office: its one plan, furniture and all), lit at random (the paper's own
+suggestion for robustness to the light). Each chunk of data is `worlds` worlds,
+`frames_per_world` frames each at uniformly random poses where the agent fits, and the true
+scan of each frame, ray-cast on the world's occupancy from the same pose (kernels/scan.py: the
+first occupied cell, a desk as a wall, as the map design has it). A world serves
 `chunks_per_world` chunks before new ones are drawn. With `augment`, each world is rendered
 with one variant of its seen textures (anl_ti/train/texture_variants.py: half scale,
 recoloured) and half of every chunk's frames are mirrored, their scans reversed (a mirrored
-frame is a frame of the mirrored world). Validation is a fixed set of frames on the held-out
-validation designs, seen textures, not augmented (the figures that choose the best network);
-the log-depth error on the validation designs with the unseen textures is reported beside it,
-never used to choose.
+frame is a frame of the mirrored world). Validation is a fixed set of frames of the kind's
+validation source, not augmented (Maze3D: the validation designs, seen textures; the office:
+lights on), the figures that choose the best network; the log-depth error of its held-out
+source (Maze3D: unseen textures; the office: lights off) is reported beside it, never used
+to choose.
 
 The loss is the Gaussian negative log likelihood of the true log depths (`scan_nll`);
 reported beside it, the mean absolute error of log depth (0.1 is a 10 % depth error).
@@ -30,15 +33,15 @@ from typing import Callable
 import numpy as np
 import torch
 
-from anl_ti.datasets import load_maze3d_designs
-from anl_ti.envs.maze3d import Maze3D, Maze3DConfig, RANDOM_LIGHTS, random_start
+from anl_ti.envs.maze3d import Maze3D, random_start
+from anl_ti.envs.registry import env_spec
+from anl_ti import limits
 from anl_ti.errors import AnlError
 from anl_ti.fileio import atomic_write
 from anl_ti.models.checkpoint import SCAN_ARCHITECTURE, load_perception_model, save_checkpoint
 from anl_ti.models.depth_scan import DepthScanCNN, scan_nll
 from anl_ti.runtime import init_taichi
 from anl_ti.train.texture_variants import VARIANTS, texture_variants, with_variants
-from anl_ti.world.maze_world import LANDMARK_COUNTS
 from anl_ti.world.views import render_poses
 from kernels.raycast import RayCaster, pose_views
 from kernels.scan import cast_scans, scan_planes
@@ -51,6 +54,7 @@ DEFAULT_MINUTES = 120.0  # anl train-perception's budget unless told
 
 @dataclass(frozen=True)
 class ScanTrainingConfig:
+    env: str = "maze3d"  # the env kind whose frames train the network (its spec's scan_worlds)
     minutes: float | None = None
     steps: int | None = None  # gradient steps
     batch_size: int = 128
@@ -73,6 +77,9 @@ class ScanTrainingConfig:
                      "validate_every"):
             if getattr(self, name) < 1:
                 raise AnlError(f"{name.replace('_', ' ')} must be positive, got {getattr(self, name)}")
+        if self.worlds * self.frames_per_world > limits.SCAN_CHUNK_FRAMES_MAX:
+            raise AnlError(f"a chunk of {self.worlds} worlds x {self.frames_per_world} frames is past "
+                           f"{limits.SCAN_CHUNK_FRAMES_MAX} frames: give fewer worlds or frames per world")
         if not 0.0 < self.final_lr_share <= 1.0:
             raise AnlError(f"the final learning-rate share must be in (0, 1], got {self.final_lr_share}")
 
@@ -99,33 +106,27 @@ def true_scans(env: Maze3D, positions: np.ndarray, orientations: np.ndarray, wor
 
 
 class ScanSampler:
-    """Chunks of (frame, true scan) pairs from training (or validation) worlds, lit at random; with
+    """Chunks of (frame, true scan) pairs from a source's worlds (anl_ti/envs/scan_worlds.py); with
     `augment`, in texture variants and half of them mirrored."""
 
-    def __init__(self, designs: str, config: ScanTrainingConfig, rays: int, seed: int, textures: str = "seen",
-                 augment: bool = False):
+    def __init__(self, source, config: ScanTrainingConfig, rays: int, seed: int, augment: bool = False):
         self.rng = np.random.default_rng(seed)
-        self.designs = load_maze3d_designs(designs).designs
+        self.source = source
         self.config = config
         self.rays = rays
-        self.envs = {landmarks: Maze3D(Maze3DConfig(landmarks=landmarks, lights=RANDOM_LIGHTS, textures=textures),
-                                       config.worlds) for landmarks in LANDMARK_COUNTS}
         self.augment = augment
-        any_env = next(iter(self.envs.values()))
-        self.texture_count = len(any_env.bank.images)
-        self.renderer = (RayCaster(texture_variants(any_env.bank.images, TEXTURE_VARIANT_SEED), any_env.config.camera)
-                         if augment else any_env.renderer)
+        self.texture_count = len(source.env.bank.images)
+        self.renderer = (RayCaster(texture_variants(source.env.bank.images, TEXTURE_VARIANT_SEED), source.env.config.camera)
+                         if augment else source.env.renderer)
         self.env = None
         self.scenes = None  # the worlds' scenes as rendered (their texture variants)
         self.chunks_left = 0
 
     def _new_worlds(self) -> None:
-        self.env = self.envs[LANDMARK_COUNTS[self.rng.integers(len(LANDMARK_COUNTS))]]
-        designs = self.designs[self.rng.integers(len(self.designs), size=self.config.worlds)]
-        self.env.reset(seed=int(self.rng.integers(2**62)), designs=designs)
+        self.env = self.source.draw(self.rng)
         self.scenes = self.env.observed_scenes
         if self.augment:
-            variant = self.rng.integers(len(VARIANTS), size=self.config.worlds)
+            variant = self.rng.integers(len(VARIANTS), size=self.env.batch_size)
             self.scenes = with_variants(self.scenes, variant, self.texture_count)
         self.chunks_left = self.config.chunks_per_world
 
@@ -152,9 +153,14 @@ class ScanSampler:
         return ScanBatch(frames, log_depth)
 
 
-def validation_batch(config: ScanTrainingConfig, rays: int, textures: str = "seen") -> ScanBatch:
-    """A fixed set of frames on the validation designs (the same for every run of the config)."""
-    sampler = ScanSampler("validation", config, rays, VALIDATION_SEED, textures)
+def scan_source(config: ScanTrainingConfig, split: str):
+    """The frames of `split` (train, validation, held-out) of the config's env kind."""
+    return env_spec(config.env).scan_worlds(split, config.worlds)
+
+
+def validation_batch(config: ScanTrainingConfig, rays: int, split: str = "validation") -> ScanBatch:
+    """A fixed set of frames of `split` (the same for every run of the config)."""
+    sampler = ScanSampler(scan_source(config, split), config, rays, VALIDATION_SEED)
     parts, count = [], 0
     while count < config.validation_frames:
         parts.append(sampler.chunk())
@@ -179,11 +185,13 @@ def scan_figures(model: DepthScanCNN, batch: ScanBatch, chunk: int = 512) -> dic
 def save_scan_model(path: str | Path, model: DepthScanCNN, figures: dict, config: ScanTrainingConfig,
                     command: str) -> None:
     """The network alone, in the checkpoint format (architecture depth-scan), with how it was trained."""
-    save_checkpoint(path, {"env": "maze3d", "architecture": SCAN_ARCHITECTURE, "rays": model.rays,
-                           "model": model.state_dict(), "training": {**figures, "command": command, **asdict(config)}})
+    save_checkpoint(path, {"env": config.env, "architecture": SCAN_ARCHITECTURE, "rays": model.rays,
+                           "model": model.state_dict(),
+                           # The figures after the config: their `steps` (done) replaces its budget's.
+                           "training": {**asdict(config), **figures, "command": command}})
 
 
-LOG_COLUMNS = ("steps", "seconds", "train_nll", "nll", "log_depth_error", "unseen_log_depth_error")
+LOG_COLUMNS = ("steps", "seconds", "train_nll", "nll", "log_depth_error", "held_out_log_depth_error")
 
 
 def state_path_for(output: str | Path) -> Path:
@@ -255,9 +263,9 @@ def train_depth_scan(
         optimizer.load_state_dict(state["optimizer"])
         steps, seconds_before, best = state["steps"], state["seconds"], state["best_nll"]
     # A resumed run draws new data.
-    sampler = ScanSampler("train", config, model.rays, config.seed + steps, augment=config.augment)
+    sampler = ScanSampler(scan_source(config, "train"), config, model.rays, config.seed + steps, augment=config.augment)
     validation = validation_batch(config, model.rays)
-    unseen_validation = validation_batch(config, model.rays, "unseen")
+    held_out = validation_batch(config, model.rays, "held-out")
     start = time.perf_counter()
     figures: dict = {}
 
@@ -291,7 +299,7 @@ def train_depth_scan(
             if steps % config.validate_every == 0 or not budget_left():
                 figures = {"steps": steps, "seconds": round(elapsed(), 1), "train_nll": train_loss / since_validation,
                            **scan_figures(model, validation),
-                           "unseen_log_depth_error": scan_figures(model, unseen_validation)["log_depth_error"]}
+                           "held_out_log_depth_error": scan_figures(model, held_out)["log_depth_error"]}
                 train_loss, since_validation = 0.0, 0
                 if figures["nll"] < best:
                     best = figures["nll"]
