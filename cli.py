@@ -757,7 +757,8 @@ def _format_eval3d_bench(result: dict) -> str:
 
 @bench.command(name="eval3d")
 @click.option("--perception", "perceptions", type=click.Choice(PERCEPTIONS), multiple=True,
-              help="perceptual model (repeatable; default hog, render; learned: the committed warm start's CNN)")
+              help="perceptual model (repeatable; default hog, render; scan: the shipped depth network; learned: the "
+                   "committed warm start's CNN)")
 @click.option("--worlds", type=POSITIVE, default=2, show_default=True, help="test worlds the episodes run in (at most 20)")
 @click.option("--episodes-per-world", type=POSITIVE, default=3, show_default=True,
               help="the first episodes of each world (at most 50)")

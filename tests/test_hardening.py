@@ -648,7 +648,7 @@ def test_messages_name_what_is_wrong(tmp_path, no_work):
         (["plot", "logs", "-o", "x.png"], "is a directory"),  # said "no such training log"
         (["plot", "fifo.csv", "-o", "x.png"], "FIFO"),
         (["plot", "/dev/zero", "-o", "x.png"], "not a regular file"),
-        (["table", "office", "--method", "bogus"], "render-lcn; or anl, or transfer"),  # listed maze3d rows
+        (["table", "office", "--method", "bogus"], "render-lcn; a bare anl is anl:scan"),  # listed maze3d rows
     ]
     for args, named in expected:
         line = _refused(args, tmp_path)

@@ -75,7 +75,8 @@ def test_shipped_checkpoint_replays_its_recorded_accuracy(entry):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env") == "office"], ids=lambda entry: entry["file"])
+@pytest.mark.parametrize("entry", [e for e in shipped() if e.get("env") == "office" and e.get("kind") != "perception"],
+                         ids=lambda entry: entry["file"])
 def test_shipped_office_checkpoint_replays_its_recorded_accuracy(entry):
     path = CHECKPOINT_DIR / entry["file"]
     spec = env_spec("office", lights="on", perception=checkpoint_perception(path))

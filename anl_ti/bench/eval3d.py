@@ -30,7 +30,9 @@ from anl_ti.world.maze_world import LANDMARK_COUNTS
 from anl_ti.world.test_worlds import EPISODES_PER_WORLD, TEST_EPISODES
 
 DEFAULT_PERCEPTIONS = ("hog", "render")
-BENCH_PERCEPTIONS = (*DEFAULT_PERCEPTIONS, LEARNED)  # learned: the CNN of the committed warm start
+# scan: the shipped depth network (the paper's setting); render-lcn: the known world's reference, side by side;
+# learned: the CNN of the committed warm start.
+BENCH_PERCEPTIONS = ("scan", *DEFAULT_PERCEPTIONS, "render-lcn", LEARNED)
 REFERENCE_BATCH = 1
 TEST_WORLDS = TEST_EPISODES // EPISODES_PER_WORLD
 
