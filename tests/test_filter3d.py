@@ -11,7 +11,8 @@ from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL, Action
 from anl_ti.envs.maze3d import disc_hits_wall, sweep
 from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D, MotionTransition, correct
-from anl_ti.filters.motion3d import MotionModel, Quadrature, pattern_stencils, tap_offsets
+from anl_ti.filters.motion3d import (PATTERNS, STENCIL_TABLE, MotionModel, Quadrature, pattern_stencils,
+                                     quadrature_stencils, tap_offsets)
 from cli import main
 from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS
 
@@ -150,6 +151,18 @@ def test_walls_change_the_stencil():
         assert np.abs(dense[orientation, row, col] - open_stencil).max() > 5 * QUADRATURE_TOLERANCE, case
     facing = dense[0, 3, 4].reshape(len(ACROSS_TAPS), len(ALONG_TAPS))
     assert facing[:, ALONG_TAPS.index(0)].sum() == pytest.approx(1.0)  # facing a wall: no mass gets ahead
+
+
+def test_shipped_stencil_table_is_the_default_models_quadrature_bit_for_bit():
+    """anl_ti/data/motion-stencils.npy seeds the cache: it must be what the quadrature gives the default model
+    (a changed default or kernel needs `write_stencil_table` again), and what pattern_stencils returns."""
+    table = np.load(STENCIL_TABLE)
+    assert table.shape == (PATTERNS, 9)
+    chosen = np.random.default_rng(0).choice(PATTERNS, size=6, replace=False).astype(np.int32)
+    assert np.array_equal(quadrature_stencils(chosen, MotionModel()), table[chosen])
+    assert np.array_equal(pattern_stencils(chosen, MotionModel()), table[chosen])
+    other = MotionModel(step_noise=0.04)  # another model is computed, not read from the table
+    assert not np.array_equal(pattern_stencils(chosen[:1], other), table[chosen[:1]])
 
 
 def test_motion_model_rejects_steps_the_stencil_cannot_hold():

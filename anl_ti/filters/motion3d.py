@@ -7,7 +7,9 @@ fits (`random_start`), swept to its first wall contact (`sweep`: no sliding).
 Where a cell's mass ends depends only on the walls of its 3 x 4 neighbourhood in
 the frame of the motion, its pattern (2^11 of them), so stencils are computed
 per pattern by quadrature (`kernels.filter3d.motion_stencils`) and cached for
-the process: a batch of new worlds only computes the patterns never seen before.
+the process: a batch of new worlds only computes the patterns never seen before. Under the
+default model every pattern's stencil is read from anl_ti/data/motion-stencils.npy, the same
+quadrature done once (`write_stencil_table`; a test recomputes some and compares bit for bit).
 
 Quadrature (`Quadrature`): a start_points^2 midpoint grid over the cell (points where the disc
 does not fit are dropped) times noise_nodes^2 nodes over the two noise components, each at the
@@ -16,7 +18,9 @@ tap is a step function of the noise). Its error against the closed form in the
 open is about 1e-3 per tap or less (tests/test_filter3d.py); the sampled-move
 test bounds it near walls.
 """
+import io
 from dataclasses import dataclass
+from pathlib import Path
 from statistics import NormalDist
 
 import numpy as np
@@ -24,6 +28,7 @@ import torch
 
 from anl_ti.conventions import NUM_ORIENTATIONS, ORIENTATION_STEP, WALL
 from anl_ti.errors import AnlError
+from anl_ti.fileio import atomic_write
 from kernels.filter3d import ACROSS_TAPS, ALONG_TAPS, NEIGHBOURHOOD, REACH, TAPS, motion_stencils
 
 # Noise beyond this many sd (probability < 1e-8) may leave the 3x3 stencil window.
@@ -69,6 +74,12 @@ class MotionModel:
 
 
 _stencil_cache: dict[tuple[MotionModel, int], np.ndarray] = {}
+# Every pattern's stencil under the default MotionModel(), computed by `write_stencil_table` (the same
+# quadrature, bit for bit): it seeds the cache, so that a process never spends its first batches (about
+# 10 s for the 20 test worlds) on the patterns of the default model.
+STENCIL_TABLE = Path(__file__).resolve().parents[1] / "data" / "motion-stencils.npy"
+PATTERNS = 2 ** len(NEIGHBOURHOOD)
+_seeded = False
 
 
 def noise_nodes(count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -78,24 +89,51 @@ def noise_nodes(count: int) -> tuple[np.ndarray, np.ndarray]:
     return nodes, np.full(count, 1.0 / count)
 
 
+def _seed_cache() -> None:
+    """The default model's stencils from STENCIL_TABLE into the cache, once per process (if it is there)."""
+    global _seeded
+    if _seeded:
+        return
+    _seeded = True
+    if STENCIL_TABLE.is_file():
+        table = np.load(STENCIL_TABLE)  # (PATTERNS, 9) float64
+        default = MotionModel()
+        for code in range(PATTERNS):
+            _stencil_cache.setdefault((default, code), table[code])
+
+
+def quadrature_stencils(patterns: np.ndarray, model: MotionModel) -> np.ndarray:
+    """(P, 9) float64 tap probabilities of the (P,) int32 pattern codes, by quadrature (no cache)."""
+    nodes, weights = noise_nodes(model.quadrature.noise_nodes)
+    starts = model.quadrature.start_points ** 2
+    tap_mass = np.zeros(len(patterns) * starts * TAPS)
+    fits = np.zeros(len(patterns) * starts)
+    motion_stencils(
+        patterns, nodes, weights, tap_mass, fits,
+        model.quadrature.start_points, model.step_length, model.step_noise, model.agent_radius,
+    )
+    tap_mass = tap_mass.reshape(len(patterns), starts, TAPS).sum(axis=1)
+    fitted = fits.reshape(len(patterns), starts).sum(axis=1)
+    stencils = tap_mass / fitted[:, None]
+    return stencils / stencils.sum(axis=1, keepdims=True)  # quadrature weights sum to 1 up to rounding
+
+
+def write_stencil_table(path: str | Path = STENCIL_TABLE) -> Path:
+    """Compute every pattern's stencil under the default model and write them (PATTERNS, 9) to `path`."""
+    table = quadrature_stencils(np.arange(PATTERNS, dtype=np.int32), MotionModel())
+    buffer = io.BytesIO()
+    np.save(buffer, table)
+    atomic_write(path, lambda f: f.write(buffer.getvalue()))
+    return Path(path)
+
+
 def pattern_stencils(patterns: np.ndarray, model: MotionModel) -> np.ndarray:
     """(P, 9) float64 tap probabilities of the given (P,) pattern codes (cached per model and pattern)."""
+    _seed_cache()
     patterns = np.asarray(patterns, dtype=np.int64).reshape(-1)
     missing = np.array(sorted({int(p) for p in patterns if (model, int(p)) not in _stencil_cache}), dtype=np.int32)
     if len(missing):
-        nodes, weights = noise_nodes(model.quadrature.noise_nodes)
-        starts = model.quadrature.start_points ** 2
-        tap_mass = np.zeros(len(missing) * starts * TAPS)
-        fits = np.zeros(len(missing) * starts)
-        motion_stencils(
-            missing, nodes, weights, tap_mass, fits,
-            model.quadrature.start_points, model.step_length, model.step_noise, model.agent_radius,
-        )
-        tap_mass = tap_mass.reshape(len(missing), starts, TAPS).sum(axis=1)
-        fitted = fits.reshape(len(missing), starts).sum(axis=1)
-        stencils = tap_mass / fitted[:, None]
-        stencils /= stencils.sum(axis=1, keepdims=True)  # quadrature weights sum to 1 up to rounding
-        for code, stencil in zip(missing, stencils):
+        for code, stencil in zip(missing, quadrature_stencils(missing, model)):
             _stencil_cache[(model, int(code))] = stencil
     return np.stack([_stencil_cache[(model, int(p))] for p in patterns]) if len(patterns) else np.zeros((0, TAPS))
 
