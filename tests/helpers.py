@@ -1,4 +1,4 @@
-"""Shared test helpers: random designs and beliefs."""
+"""Shared test helpers: random designs and beliefs, a stand-in for a table's evaluations."""
 import numpy as np
 import torch
 
@@ -41,3 +41,22 @@ def random_beliefs(designs, rng, sparsity=0.5):
 
 def flat(array, dtype):
     return torch.from_numpy(np.ascontiguousarray(array)).to(dtype).reshape(-1)
+
+
+def recording_run_eval(module, monkeypatch) -> list:
+    """`module.run_eval` stood in for (a table module's): each request is kept in the returned list, and answered
+    with figures that name its episodes, perception and that perception's declared information setting (no world
+    is built)."""
+    from anl_ti.perception.registry import PERCEPTIONS
+
+    requests = []
+
+    def fake_run_eval(request):
+        requests.append(request)
+        perception = dict(request.env_options)["perception"]
+        return {"env": request.env, "method": request.method, "perception": perception,
+                "setting": str(PERCEPTIONS[perception].setting), "episodes": request.episodes, "acc": 0.5,
+                "acc_within1": 0.75, "mean_entropy_final": 1.0, "seconds": 2.0, "steps_per_second": 1.0}
+
+    monkeypatch.setattr(module, "run_eval", fake_run_eval)
+    return requests

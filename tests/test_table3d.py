@@ -10,8 +10,8 @@ from anl_ti import results_table, table3d
 from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
 from anl_ti.paper import MAZE3D_SETTINGS, MAZE3D_TABLE
-from anl_ti.perception.registry import PERCEPTIONS
 from cli import main
+from helpers import recording_run_eval
 
 
 @pytest.fixture
@@ -23,19 +23,8 @@ def no_shipped_checkpoints(tmp_path, monkeypatch):
 
 @pytest.fixture
 def requests_run(monkeypatch):
-    """run_eval stood in for: each request the table makes is kept, and answered with figures that name its
-    episodes, perception and that perception's declared information setting (no world is built)."""
-    requests = []
-
-    def fake_run_eval(request):
-        requests.append(request)
-        perception = dict(request.env_options)["perception"]
-        return {"env": request.env, "method": request.method, "perception": perception,
-                "setting": str(PERCEPTIONS[perception].setting), "episodes": request.episodes, "acc": 0.5,
-                "acc_within1": 0.75, "mean_entropy_final": 1.0, "seconds": 2.0, "steps_per_second": 1.0}
-
-    monkeypatch.setattr(table3d, "run_eval", fake_run_eval)
-    return requests
+    """run_eval stood in for: each request the table makes is kept (tests/helpers.py)."""
+    return recording_run_eval(table3d, monkeypatch)
 
 
 def markdown_rows(markdown: str) -> dict[str, list[str]]:

@@ -11,8 +11,8 @@ from anl_ti.envs.registry import env_spec
 from anl_ti.errors import AnlError
 from anl_ti.evaluate import transfer_policy
 from anl_ti.paper import OFFICE_FROM_MAZE3D, OFFICE_TABLE
-from anl_ti.perception.registry import PERCEPTIONS
 from cli import main
+from helpers import recording_run_eval
 
 
 def test_rows_are_chosen_and_checked():
@@ -46,16 +46,7 @@ def test_the_paper_figure_of_each_row_and_lighting():
 def test_each_row_runs_its_policy_file_and_episodes_and_is_compared_only_in_the_papers_setting(monkeypatch):
     """anl:P runs what `anl eval office --perception P` picks, transfer:P the Maze3D policy `anl transfer` would
     (scan: its default); AML cells their first aml_episodes; the paper's figures beside paper-setting rows only."""
-    requests = []
-
-    def fake_run_eval(request):  # the request kept; figures naming its episodes and its perception's setting
-        requests.append(request)
-        perception = dict(request.env_options)["perception"]
-        return {"env": request.env, "method": request.method, "perception": perception,
-                "setting": str(PERCEPTIONS[perception].setting), "episodes": request.episodes, "acc": 0.5,
-                "acc_within1": 0.75, "mean_entropy_final": 1.0, "seconds": 2.0, "steps_per_second": 1.0}
-
-    monkeypatch.setattr(table_office, "run_eval", fake_run_eval)
+    requests = recording_run_eval(table_office, monkeypatch)
     rows = ("anl:scan", "transfer", "anl:render-lcn", "transfer:render-lcn", "markov:hog", "aml-fast:scan")
     config = table_office.office_table_config(rows, episodes=150)
     cells = table_office.run_table(config)
