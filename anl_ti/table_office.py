@@ -2,10 +2,9 @@
 
 A row is a Maze3D table row (`METHOD:PERCEPTION`, anl_ti/table3d.py) through a perception the office
 has, or `transfer:PERCEPTION`. `anl:PERCEPTION` is the policy `anl eval office --perception P` runs:
-the office's own checkpoints/office-P.pt where it is shipped, else the Maze3D one of K = 10 (scan:
-checkpoints/office-scan.pt, the Maze3D policy seeing through the office's depth network, else
-checkpoints/maze3d-k10-scan.pt, the paper's setting; render-lcn: checkpoints/office-render-lcn.pt,
-the known world's). `transfer:PERCEPTION` is the shipped Maze3D K = 10 policy of P on the office
+the office's own checkpoints/office-P.pt where it is shipped (scan: office-scan.pt, trained on the
+office through its own depth network, the paper's setting; render-lcn: office-render-lcn.pt, the
+known world's), else the Maze3D one of K = 10. `transfer:PERCEPTION` is the shipped Maze3D K = 10 policy of P on the office
 without fine-tuning, as `anl transfer maze3d-to-office` runs it (scan: its default). A bare `anl` or
 `transfer` sees through scan, the CLI's default perception. A
 column is the lighting of the test frames; the map is always known lit (as in the paper). Every row

@@ -107,8 +107,8 @@ def test_the_used_by_form_runs_the_shipped_checkpoint_through_its_perception():
 
 def test_the_defaults_follow_the_papers_setting_and_render_lcn_picks_the_known_world_files():
     """No --perception: the baselines see through scan (the office through its own depth network), --method anl
-    runs the shipped scan policy (Maze3D: trained at K = 10, for every K; the office: that policy seeing through
-    the office's network, office-scan.pt), the transfer that Maze3D policy as it is; with --perception
+    runs the shipped scan policy (Maze3D: trained at K = 10, for every K; the office: office-scan.pt, trained on
+    the office through the office's network), the transfer that Maze3D policy as it is; with --perception
     render-lcn the known-world files of each K (and the office's own) run."""
     from anl_ti.envs.registry import env_spec
     from anl_ti.evaluate import eval_request, transfer_request

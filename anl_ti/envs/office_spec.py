@@ -144,9 +144,9 @@ def policy_file(options: OfficeOptions, size: int, episode_length: int) -> str:
 
 def shipped_policy(options: OfficeOptions, size: int, episode_length: int):
     """What `anl eval office --perception P` runs by default: the office's policy through P where one is shipped
-    (render-lcn: office-render-lcn.pt, the known world's, trained on the office; scan: office-scan.pt, the
-    paper's setting: the Maze3D policy seeing through the office's depth network SCAN_NETWORK), else the Maze3D
-    one through P, transferred without fine-tuning."""
+    (render-lcn: office-render-lcn.pt, the known world's; scan: office-scan.pt, the paper's setting, seeing
+    through the office's depth network SCAN_NETWORK; both trained on the office), else the Maze3D one through P,
+    transferred without fine-tuning."""
     from anl_ti.models.checkpoint import shipped_path
 
     own = shipped_path(policy_file(options, size, episode_length))

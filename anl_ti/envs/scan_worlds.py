@@ -20,8 +20,6 @@ from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
 from anl_ti.world.maze_world import LANDMARK_COUNTS
 
-SPLITS = ("train", "validation", "held-out")
-
 
 class DesignWorlds:
     """Maze3D worlds on a split of the designs, their textures of `textures`, a landmark count drawn per draw."""
