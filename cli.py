@@ -508,7 +508,8 @@ def _training_reporter():
               help="weight of the policy's entropy bonus (default 0.01; maze3d 0.1)")
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
-                   "explore-then-turn strategy (maze3d, office)")
+                   "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the perception "
+                   "trained through (maze3d, office)")
 @click.option("--teacher-minutes", type=MINUTES, default=None, help="--teacher: minutes of imitation before A3C (default 10)")
 @click.option("--teacher-envs", type=POSITIVE, default=None,
               help="--teacher: environments per imitation rollout (default 128; maze3d and the office 32, one world each)")

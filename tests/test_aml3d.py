@@ -10,8 +10,11 @@ from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS, ORIENTATION_STEP, 
 from anl_ti.methods.aml import AMLConfig
 from anl_ti.methods.aml3d import ActiveMarkovLocalization3D, expected_entropies, grid_successors, hypotheses, plan
 from anl_ti.perception.state_features import StateFeatures
+from anl_ti.rng import episode_uniforms
+from anl_ti.train.teachers import AMLTeacher
 
 SHARPNESS = 6.0
+TIE_STREAM = 1  # aml3d's tie-break stream
 
 
 def log_likelihood(cosine):
@@ -151,3 +154,32 @@ def test_the_method_plans_valid_actions_and_same_seed_same_actions():
     first = run(5)
     assert first.dtype == torch.int32 and ((first >= 0) & (first < NUM_ACTIONS)).all()
     assert torch.equal(first, run(5))
+
+
+def test_the_aml_teacher_plans_afresh_at_every_step_on_the_belief_it_is_given():
+    # The student's moves leave any plan behind, so each label is the first action of the sequence
+    # planned on that step's belief; a new batch (step 0 again) draws the next episodes' tie-breaks.
+    rng = np.random.default_rng(4)
+    worlds, size, length, seed = 3, 6, 5, 7
+    maps = torch.from_numpy(random_maps(worlds, size, rng))
+    features = unit_features(worlds, NUM_ORIENTATIONS * size * size, 3, rng)
+    state_features = StateFeatures(features, identity_rows(worlds, features.shape[1]), torch.arange(worlds), log_likelihood)
+    spec = SimpleNamespace(make_state_features=lambda: SimpleNamespace(build=lambda known: state_features, setting=None))
+    env = SimpleNamespace(batch_size=worlds, maps=maps, step_count=0, config=SimpleNamespace(episode_length=length),
+                          known_map=lambda setting: None)
+    config = AMLConfig(lookahead=2, greedy=2, max_states=4)
+    teacher = AMLTeacher(spec, config, seed)
+    for batch in range(2):
+        uniforms = torch.from_numpy(episode_uniforms(seed, np.arange(batch * worlds, (batch + 1) * worlds), length, TIE_STREAM))
+        for step in range(length):
+            env.step_count = step
+            belief = torch.from_numpy(np.random.default_rng(10 * batch + step).random((worlds, NUM_ORIENTATIONS, size, size)))
+            belief = (belief / belief.sum(dim=(1, 2, 3), keepdim=True)).float()
+            labels = teacher.labels(env, belief)
+            horizon = min(config.lookahead, length - step)
+            want = plan(grid_successors(maps), state_features, torch.arange(worlds), belief.reshape(worlds, -1),
+                        uniforms[:, step], config.max_states, horizon)[:, 0]
+            assert labels.planned.tolist() == want.tolist(), (batch, step)
+            assert np.array_equal(labels.optimal, np.eye(NUM_ACTIONS, dtype=bool)[labels.planned])
+            assert np.array_equal(labels.safe, labels.optimal)
+    assert teacher.episodes == 2 * worlds

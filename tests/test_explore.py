@@ -68,17 +68,18 @@ def test_the_teacher_labels_its_one_action():
 
 
 @pytest.mark.slow
-def test_a_3d_imitation_round_rolls_out_keeps_no_frames_and_updates_the_policy():
+@pytest.mark.parametrize("perception, teacher", [("render", "explore"), ("scan", "aml-slow")])
+def test_a_3d_imitation_round_rolls_out_keeps_no_frames_and_updates_the_policy(perception, teacher):
     torch.manual_seed(0)
     length, envs = 8, 2
-    spec = env_spec("maze3d", landmarks=5, perception="render")
-    policy = ANL3D(70, length, perception="render")
+    spec = env_spec("maze3d", landmarks=5, perception=perception)
+    policy = ANL3D(70, length, perception=perception)
     before = {name: value.clone() for name, value in policy.state_dict().items()}
     config = ImitationConfig(rollout_envs=envs, minibatch=8, updates_per_round=2)
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
     training = spec.training_worlds(70, 0, 0, np.random.default_rng(0))
     imitator = Imitator(spec, policy, policy, optimizer, training, config, length, gamma=0.99, value_weight=0.5,
-                        seed=0, teacher="explore")
+                        seed=0, teacher=teacher)
     steps, accurate = imitator.round()
     assert steps == envs * length and 0 <= accurate <= envs
     dataset = imitator.dataset
@@ -93,6 +94,7 @@ def test_a_3d_imitation_round_rolls_out_keeps_no_frames_and_updates_the_policy()
 def test_teachers_are_checked_against_the_env():
     runner = CliRunner()
     for args in (["train", "maze2d", "--teacher", "explore", "--steps", "10"],
+                 ["train", "maze2d", "--teacher", "aml-slow", "--steps", "10"],
                  ["train", "maze3d", "--teacher", "explore", "--perception", "learned", "--steps", "10"]):
         result = runner.invoke(main, args)
         assert result.exit_code == 2 and result.output.startswith("anl: error:"), (args, result.output)

@@ -264,7 +264,7 @@ def spec(options: Maze3DOptions) -> EnvSpec:
         validation_worlds=functools.partial(validation_episodes, options),
         make_state_features=functools.partial(make_state_features, options),
         figures=(("mean_entropy_final", belief_entropy),),
-        teachers=("explore",),
+        teachers=("explore", "aml-slow"),
         policy_reads_observation=False,
         first_person=True,
         line_fields=("landmarks", "textures"),

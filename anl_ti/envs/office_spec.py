@@ -188,7 +188,7 @@ def spec(options: OfficeOptions) -> EnvSpec:
         make_state_features=functools.partial(maze3d_spec.make_state_features, options),
         figures=(("mean_entropy_final", belief_entropy),),
         policy_envs=("maze3d",),
-        teachers=("explore",),
+        teachers=("explore", "aml-slow"),
         policy_reads_observation=False,
         first_person=True,
         line_fields=("lights",),

@@ -36,6 +36,8 @@ from anl_ti.rng import episode_uniforms
 # Largest (environments x sequences x hypotheses x feature size) gathered at once.
 MAX_PLAN_ELEMENTS = 1 << 23
 _TIE_STREAM = 1  # the same stream as Maze2D AML's tie-breaks
+# The paper's 3D settings: AML (Slow) looks 3 actions ahead and takes 3 (n_l = n_g = 3, n_m = 10).
+AML_SLOW_3D = AMLConfig(lookahead=3, greedy=3, max_states=10)
 
 
 def grid_successors(maps: torch.Tensor) -> torch.Tensor:

@@ -3,8 +3,8 @@ from dataclasses import dataclass, replace
 
 from anl_ti.envs.registry import env_spec, first_person_envs
 from anl_ti.errors import AnlError
-from anl_ti.methods.aml import AML_FAST, AML_SLOW, AMLConfig, ActiveMarkovLocalization
-from anl_ti.methods.aml3d import ActiveMarkovLocalization3D
+from anl_ti.methods.aml import AML_FAST, AML_SLOW, ActiveMarkovLocalization
+from anl_ti.methods.aml3d import AML_SLOW_3D, ActiveMarkovLocalization3D
 from anl_ti.methods.explore import ExploreThenTurn
 from anl_ti.methods.anl import PolicyAgent
 from anl_ti.methods.markov import MarkovLocalization
@@ -15,8 +15,6 @@ from anl_ti.models.checkpoint import load_policy
 # The one method whose parameters the command line sets; the presets fix theirs.
 FREE_AML = "aml"
 AML_PRESETS = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW, FREE_AML: AML_FAST}
-# The paper's 3D settings: AML (Slow) looks 3 actions ahead and takes 3 (n_l = n_g = 3, n_m = 10).
-AML_SLOW_3D = AMLConfig(lookahead=3, greedy=3, max_states=10)
 AML_PRESETS_3D = {"aml-fast": AML_FAST, "aml-slow": AML_SLOW_3D, FREE_AML: AML_FAST}
 
 

@@ -98,8 +98,8 @@ class TrainConfig:
     # bfloat16 autocast of the policy's matrix products (AMX on recent Xeons);
     # the loss and the optimizer stay in float32.
     bf16: bool = False
-    # A teacher to imitate first (anl_ti.train.teachers): "optimal", the exact planner (Maze2D), or "explore",
-    # the scripted explore-then-turn strategy (3D).
+    # A teacher to imitate first (anl_ti.train.teachers): "optimal", the exact planner (Maze2D); "explore",
+    # the scripted explore-then-turn strategy, or "aml-slow", AML (Slow) replanning at every step (3D).
     teacher: str | None = None
     teacher_minutes: float = 10.0
     teacher_envs: int = ImitationConfig.rollout_envs  # environments per imitation rollout

@@ -154,7 +154,7 @@ class Imitator:
         self.env = spec.make_env(local.size, episode_length, config.rollout_envs)
         self.updater = spec.updater_for(local)
         self.dataset = ImitationDataset(dataset_capacity(config, local.size), local.size, spec.policy_reads_observation)
-        self.teacher = build_teacher(teacher, config.planner_cache)
+        self.teacher = build_teacher(teacher, spec, config.planner_cache, seed)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.rounds = 0
