@@ -585,18 +585,21 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
               help="worlds per chunk of data (default 8)")
 @click.option("--frames-per-world", type=click.IntRange(1, limits.SCAN_BATCH_MAX), default=None,
               help="frames of each world in a chunk (default 128)")
+@click.option("--furnished", type=_FiniteFloat(0, 1), default=None,
+              help="maze3d: the share of training mazes with random furniture, blocks lower than the walls (default 0)")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_fails_cleanly
 def train_perception(env, minutes, steps, output, resume, init, no_augment, learning_rate, batch_size, validate_every,
-                     worlds, frames_per_world, seed, as_json):
+                     worlds, frames_per_world, furnished, seed, as_json):
     """Train the scan perception's depth-scan network, supervised on the simulator's exact depths (maze3d: on the
     training designs; office: on the office plan, lit at random)."""
     from anl_ti.train.depth_scan import DEFAULT_MINUTES, ScanTrainingConfig, run_scan_training
 
     given = {name: value for name, value in (("learning_rate", learning_rate), ("batch_size", batch_size),
                                              ("validate_every", validate_every), ("worlds", worlds),
-                                             ("frames_per_world", frames_per_world)) if value is not None}
+                                             ("frames_per_world", frames_per_world), ("furnished", furnished))
+             if value is not None}
     config = ScanTrainingConfig(env=env, minutes=DEFAULT_MINUTES if minutes is None and steps is None else minutes,
                                 steps=steps, augment=not no_augment, seed=seed, **given)
     output = output or f"{env}-depth-scan.pt"

@@ -171,12 +171,13 @@ def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
     return TrainedPerceptionFilter(build_perception(LEARNED, model=model.perception), Filter3D())
 
 
-def scan_worlds(split: str, count: int) -> DesignWorlds:
-    """The depth-scan network's frames (anl_ti/envs/scan_worlds.py): training designs, seen textures;
-    validation designs, seen textures (choosing); validation designs, unseen textures (held out); lit at random."""
+def scan_worlds(split: str, count: int, furnished: float = 0.0) -> DesignWorlds:
+    """The depth-scan network's frames (anl_ti/envs/scan_worlds.py): training designs, seen textures, a share
+    `furnished` of them with random furniture; validation designs, seen textures (choosing); validation designs,
+    unseen textures (held out); lit at random. Validation is of the mazes as they are."""
     designs, textures = {"train": ("train", TRAINING_SPLIT), "validation": ("validation", TRAINING_SPLIT),
                          "held-out": ("validation", "unseen")}[split]
-    return DesignWorlds(designs, textures, RANDOM_LIGHTS, count)
+    return DesignWorlds(designs, textures, RANDOM_LIGHTS, count, furnished if split == "train" else 0.0)
 
 
 def make_state_features(options: Maze3DOptions):

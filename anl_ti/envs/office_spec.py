@@ -122,8 +122,11 @@ def validation_episodes(options: OfficeOptions, size: int, count: int) -> Episod
 SCAN_LIGHTS = {"train": RANDOM_LIGHTS, "validation": "on", "held-out": "off"}
 
 
-def scan_worlds(split: str, count: int) -> PlanWorlds:
-    """The office's frames for the depth-scan network: the one plan, lit as the split says (SCAN_LIGHTS)."""
+def scan_worlds(split: str, count: int, furnished: float = 0.0) -> PlanWorlds:
+    """The office's frames for the depth-scan network: the one plan, lit as the split says (SCAN_LIGHTS); it has
+    its own furniture, so no random furniture goes in."""
+    if furnished > 0:
+        raise AnlError("the office has its own furniture: --furnished is for maze3d")
     return PlanWorlds(OfficeEnv(Maze3DConfig(lights=SCAN_LIGHTS[split]), count))
 
 

@@ -11,21 +11,26 @@ it: its `worlds`, `scenes` (the map: the occupancy the true scans are cast on) a
 - "held-out": a condition reported beside the validation and never used to choose (Maze3D: the
   unseen textures; the office: lights off).
 
-Maze3D draws worlds on a split of the designs (`DesignWorlds`); the office is one floor plan, so its
-sources differ only in their lighting (`PlanWorlds`).
+Maze3D draws worlds on a split of the designs (`DesignWorlds`), a share of them furnished at random
+(anl_ti/world/furniture.py) where the training asks for it; the office is one floor plan, furniture
+and all, so its sources differ only in their lighting (`PlanWorlds`).
 """
 import numpy as np
 
 from anl_ti.datasets import load_maze3d_designs
 from anl_ti.envs.maze3d import Maze3D, Maze3DConfig
+from anl_ti.world.furniture import furnish
 from anl_ti.world.maze_world import LANDMARK_COUNTS
 
 
 class DesignWorlds:
-    """Maze3D worlds on a split of the designs, their textures of `textures`, a landmark count drawn per draw."""
+    """Maze3D worlds on a split of the designs, their textures of `textures`, a landmark count drawn per draw;
+    each world furnished with chance `furnished`."""
 
-    def __init__(self, designs: str, textures: str, lights: str, count: int):
+    def __init__(self, designs: str, textures: str, lights: str, count: int, furnished: float = 0.0):
         self.designs = load_maze3d_designs(designs).designs
+        self.textures = textures
+        self.furnished = furnished
         self.envs = [Maze3D(Maze3DConfig(landmarks=landmarks, lights=lights, textures=textures), count)
                      for landmarks in LANDMARK_COUNTS]
         self.env = self.envs[0]  # any one: they share the texture bank and the camera
@@ -34,6 +39,11 @@ class DesignWorlds:
         env = self.envs[rng.integers(len(self.envs))]
         designs = self.designs[rng.integers(len(self.designs), size=env.batch_size)]
         env.reset(seed=int(rng.integers(2**62)), designs=designs)
+        if self.furnished > 0:
+            chosen = rng.random(env.batch_size) < self.furnished
+            worlds = [furnish(world, env.bank, self.textures, rng) if pick else world
+                      for world, pick in zip(env.worlds, chosen)]
+            env.reset(worlds=worlds)  # the generators go on: fresh starts where the agent still fits
         return env
 
 

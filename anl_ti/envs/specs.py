@@ -107,9 +107,9 @@ class EnvSpec:
     # COLUMN_FLAGS; anl_ti/results_table.py), named, not imported: it sits above the envs.
     table: str | None = None
     gym: GymKind | None = None
-    # (split, worlds) -> where the depth-scan network's frames of a split come from (anl_ti/envs/scan_worlds.py;
-    # `anl train-perception ENV`); None: the kind trains none.
-    scan_worlds: Callable[[str, int], Any] | None = None
+    # (split, worlds, furnished share) -> where the depth-scan network's frames of a split come from
+    # (anl_ti/envs/scan_worlds.py; `anl train-perception ENV`); None: the kind trains none.
+    scan_worlds: Callable[[str, int, float], Any] | None = None
     # The shipped depth-scan network (in checkpoints/) the kind's `scan` perception sees through unless told.
     scan_network: str | None = None
 

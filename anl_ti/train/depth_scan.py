@@ -8,7 +8,8 @@ suggestion for robustness to the light). Each chunk of data is `worlds` worlds,
 `frames_per_world` frames each at uniformly random poses where the agent fits, and the true
 scan of each frame, ray-cast on the world's occupancy from the same pose (kernels/scan.py: the
 first occupied cell, a desk as a wall, as the map design has it). A world serves
-`chunks_per_world` chunks before new ones are drawn. With `augment`, each world is rendered
+`chunks_per_world` chunks before new ones are drawn; with `furnished`, that share of the Maze3D
+training worlds have random furniture (anl_ti/world/furniture.py). With `augment`, each world is rendered
 with one variant of its seen textures (anl_ti/train/texture_variants.py: half scale,
 recoloured) and half of every chunk's frames are mirrored, their scans reversed (a mirrored
 frame is a frame of the mirrored world). Validation is a fixed set of frames of the kind's
@@ -68,6 +69,9 @@ class ScanTrainingConfig:
     validation_frames: int = 1024
     validate_every: int = 500  # gradient steps
     augment: bool = True
+    # The share of training worlds with random furniture (anl_ti/world/furniture.py; Maze3D only), so that
+    # the network reads a block lower than the walls as occupied, as the map design has it.
+    furnished: float = 0.0
     seed: int = 0
 
     def __post_init__(self):
@@ -80,6 +84,8 @@ class ScanTrainingConfig:
         if self.worlds * self.frames_per_world > limits.SCAN_CHUNK_FRAMES_MAX:
             raise AnlError(f"a chunk of {self.worlds} worlds x {self.frames_per_world} frames is past "
                            f"{limits.SCAN_CHUNK_FRAMES_MAX} frames: give fewer worlds or frames per world")
+        if not 0.0 <= self.furnished <= 1.0:
+            raise AnlError(f"the furnished share must be in [0, 1], got {self.furnished}")
         if not 0.0 < self.final_lr_share <= 1.0:
             raise AnlError(f"the final learning-rate share must be in (0, 1], got {self.final_lr_share}")
 
@@ -155,7 +161,7 @@ class ScanSampler:
 
 def scan_source(config: ScanTrainingConfig, split: str):
     """The frames of `split` (train, validation, held-out) of the config's env kind."""
-    return env_spec(config.env).scan_worlds(split, config.worlds)
+    return env_spec(config.env).scan_worlds(split, config.worlds, config.furnished)
 
 
 def validation_batch(config: ScanTrainingConfig, rays: int, split: str = "validation") -> ScanBatch:
