@@ -10,10 +10,11 @@ scan is what the frame's columns show at eye height, sampled.
   cast_scans(views, world_index, occupancy, planes, out)
       views (N, 4) row, col, dir_row, dir_col (kernels/raycast.py `pose_views`); out (N, K) depth in
       cells; the grid walk is the ray caster's (`dda_start`).
-  scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, support, out)
-      the log-likelihood of B predicted log-depth scans at every state of their world's map
-      scans (U, S, P, K): S states, each seen from P points of its cell; robust per ray
-      (a squared error capped at RAY_COST_CAP), the P points of a state averaged.
+  scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, env, state, out)
+      the log-likelihood of B predicted log-depth scans at the N (environment, state) pairs asked
+      for, against their world's map scans (U, S, P, K): S states, each seen from P points of its
+      cell; robust per ray (a squared error capped at RAY_COST_CAP), the P points of a state
+      averaged. Only the states asked for cost anything (a narrowed belief asks for few).
 
 A frame tells the shape of its scan better than its scale (a near wall's depth is read from
 the scale of its texture, which differs between textures), so the predicted scan may be off
@@ -30,8 +31,6 @@ from kernels.raycast import dda_start
 # A ray whose squared standardised error exceeds this counts as an outlier (an occluder, a bad
 # prediction): it costs the cap, never more, so one ray cannot rule a state out alone.
 RAY_COST_CAP = 9.0
-# The log-likelihood of a state left out (off the support, or a wall): exp of it is 0 in float32.
-EXCLUDED = -1e30
 
 
 def scan_planes(rays: int, tan_half_fov: float) -> np.ndarray:
@@ -87,30 +86,29 @@ def scan_log_likelihood(
     offset_precision: ti.f32,  # 1 / variance of the scan's offset in log depth
     map_scans: ti.types.ndarray(dtype=ti.f32, ndim=4),  # (U, S, P, K) log depth seen from each point
     world: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (B,) the map of each environment
-    support: ti.types.ndarray(dtype=ti.u8, ndim=2),  # (B, S) nonzero: asked for (walls are never asked)
-    out: ti.types.ndarray(dtype=ti.f32, ndim=2),  # (B, S) log-likelihood, EXCLUDED where not asked
+    env: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (N,) the environment of each state asked for
+    state: ti.types.ndarray(dtype=ti.i32, ndim=1),  # (N,) the state asked for (never a wall)
+    out: ti.types.ndarray(dtype=ti.f32, ndim=1),  # (N,) its log-likelihood
 ):
     points = map_scans.shape[2]
     rays = map_scans.shape[3]
-    for b, s in ti.ndrange(mean.shape[0], map_scans.shape[1]):
-        value = EXCLUDED
-        if support[b, s] != 0:
-            w = world[b]
-            # log mean_p exp(-cost_p / 2), as a running log-sum-exp so that it never underflows.
-            precision = offset_precision
-            for k in range(rays):
-                precision += inv_var[b, k]
-            peak = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, 0, rays)
-            total = 1.0
-            for p in range(1, points):
-                term = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, p, rays)
-                if term > peak:
-                    total = total * ti.exp(peak - term) + 1.0
-                    peak = term
-                else:
-                    total += ti.exp(term - peak)
-            value = peak + ti.log(total / points)
-        out[b, s] = value
+    for n in range(env.shape[0]):
+        b, s = env[n], state[n]
+        w = world[b]
+        # log mean_p exp(-cost_p / 2), as a running log-sum-exp so that it never underflows.
+        precision = offset_precision
+        for k in range(rays):
+            precision += inv_var[b, k]
+        peak = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, 0, rays)
+        total = 1.0
+        for p in range(1, points):
+            term = -0.5 * _point_cost(mean, inv_var, offset_precision, precision, map_scans, b, w, s, p, rays)
+            if term > peak:
+                total = total * ti.exp(peak - term) + 1.0
+                peak = term
+            else:
+                total += ti.exp(term - peak)
+        out[n] = peak + ti.log(total / points)
 
 
 @ti.func

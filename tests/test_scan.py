@@ -85,24 +85,24 @@ def test_scan_log_likelihood_matches_reference(offset_precision):
     mean[0] = map_scans[world[0], 7, 2]  # a perfect match at one point of state 7
     inv_var = rng.uniform(1.0, 30.0, (batch, rays)).astype(np.float32)
     support = rng.random((batch, states)) < 0.7
-    out = np.empty((batch, states), dtype=np.float32)
-    scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, support.astype(np.uint8), out)
+    support[0, 7] = True
+    env, state = (index.astype(np.int32) for index in np.nonzero(support))
+    out = np.empty(len(env), dtype=np.float32)
+    scan_log_likelihood(mean, inv_var, offset_precision, map_scans, world, env, state, out)
     expected = reference_log_likelihood(mean, inv_var, map_scans, world, support, offset_precision)
-    assert np.all(out[~support] < -1e29)
     # Where the float64 reference is finite the kernel agrees; its log-sum-exp never underflows.
-    assert np.allclose(out[support], expected[support], rtol=1e-4, atol=1e-3)
-    if support[0, 7]:
-        assert out[0, 7] >= np.log(1 / points) - 1e-4
+    assert np.allclose(out, expected[support], rtol=1e-4, atol=1e-3)
+    assert out[(env == 0) & (state == 7)][0] >= np.log(1 / points) - 1e-4
 
 
 def test_one_wrong_ray_costs_at_most_the_cap():
     map_scans = np.zeros((1, 2, 1, 4), dtype=np.float32)
     map_scans[0, 1, 0, 2] = 100.0  # state 1 differs from the prediction on one ray, hugely
-    out = np.empty((1, 2), dtype=np.float32)
+    out = np.empty(2, dtype=np.float32)
     scan_log_likelihood(np.zeros((1, 4), np.float32), np.ones((1, 4), np.float32), 1e9, map_scans,
-                        np.zeros(1, np.int32), np.ones((1, 2), np.uint8), out)
-    assert out[0, 0] == pytest.approx(0.0, abs=1e-6)
-    assert out[0, 1] == pytest.approx(-0.5 * RAY_COST_CAP, abs=1e-5)
+                        np.zeros(1, np.int32), np.zeros(2, np.int32), np.arange(2, dtype=np.int32), out)
+    assert out[0] == pytest.approx(0.0, abs=1e-6)
+    assert out[1] == pytest.approx(-0.5 * RAY_COST_CAP, abs=1e-5)
 
 
 def test_an_offset_scan_costs_only_the_prior():
@@ -111,8 +111,8 @@ def test_an_offset_scan_costs_only_the_prior():
     rng = np.random.default_rng(9)
     map_scans = rng.normal(1.0, 0.5, (1, 1, 1, 6)).astype(np.float32)
     shifted = (map_scans[0, 0] + 0.4).astype(np.float32)
-    out = np.empty((1, 1), dtype=np.float32)
+    out = np.empty(1, dtype=np.float32)
     for precision, expected in ((0.0, 0.0), (2.0, -0.5 * 0.4**2 * 2.0 * 6 / 8)):
         scan_log_likelihood(shifted, np.ones((1, 6), np.float32), precision, map_scans, np.zeros(1, np.int32),
-                            np.ones((1, 1), np.uint8), out)
-        assert out[0, 0] == pytest.approx(expected, abs=1e-4)
+                            np.zeros(1, np.int32), np.zeros(1, np.int32), out)
+        assert out[0] == pytest.approx(expected, abs=1e-4)

@@ -194,22 +194,27 @@ class ScanPerception(Perception):
                            f"asked about {shape[0]} of {shape[1]} x {shape[2]}: call begin() with this map first")
 
     def _likelihood(self, frames: torch.Tensor, asked: torch.Tensor, known: PaperMap) -> torch.Tensor:
-        """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`."""
+        """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`.
+        Everything past the network is computed at the asked states alone: a narrowed belief asks for
+        a few hundredths of them."""
         log_depth, log_std = self.predict(frames)
         line = self.calibration[self.world]  # (B, 2)
         log_depth = line[:, :1] + line[:, 1:] * log_depth
         log_std = log_std + line[:, 1:].log()
         inv_var = self.sharpness / (torch.exp(2.0 * log_std) + self.std_floor**2)  # (B, K)
-        log_likelihood = torch.empty(asked.shape, dtype=torch.float32)
+        env, state = asked.nonzero(as_tuple=True)  # (N,) each
+        log_likelihood = torch.empty(len(env), dtype=torch.float32)
         offset_precision = self.sharpness / self.offset_std**2  # math.inf: any offset, the shape alone counts
         scan_log_likelihood(log_depth.contiguous(), inv_var.contiguous(), offset_precision, self.map_scans,
-                            self.world.to(torch.int32), asked.to(torch.uint8).contiguous(), log_likelihood)
-        peak = log_likelihood.amax(dim=1, keepdim=True)
-        likelihood = torch.exp(log_likelihood - peak)  # (B, S); excluded states underflow to 0
+                            self.world.to(torch.int32), env.to(torch.int32), state.to(torch.int32), log_likelihood)
+        batch = len(frames)
+        peak = torch.full((batch,), -torch.inf).scatter_reduce(0, env, log_likelihood, "amax")  # (B,)
+        likelihood = torch.exp(log_likelihood - peak[env])  # (N,)
         if self.appearance is not None:
             appearance = self.appearance.likelihood(frames, known).flatten(1)  # (B, S)
-            appearance = appearance / appearance.amax(dim=1, keepdim=True).clamp_min(torch.finfo(torch.float32).tiny)
+            appearance_peak = appearance.amax(dim=1).clamp_min(torch.finfo(torch.float32).tiny)  # over every state
+            appearance = appearance[env, state] / appearance_peak[env]
             likelihood *= appearance.clamp_min(APPEARANCE_FLOOR) ** self.appearance_weight
-        likelihood = likelihood.clamp_min_(LIKELIHOOD_FLOOR)
-        likelihood[~asked] = 0.0  # also where nothing was asked (the peak is then the exclusion itself)
-        return likelihood.view(len(frames), NUM_ORIENTATIONS, *self.grid)
+        out = torch.zeros(asked.shape, dtype=torch.float32)  # nothing where nothing was asked
+        out[env, state] = likelihood.clamp_min_(LIKELIHOOD_FLOOR)
+        return out.view(batch, NUM_ORIENTATIONS, *self.grid)
