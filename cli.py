@@ -488,6 +488,9 @@ def _training_reporter():
 @click.option("--lighting", type=click.Choice(["on", "random"]), default=None,
               help="maze3d: the training frames lit normally (on, default) or by a lighting drawn per episode "
                    "(random: ambient level, point lights on or off, intensity); memory images stay lit")
+@click.option("--init", "init_policy", type=click.Path(dir_okay=False), default=None,
+              help="start the model from this checkpoint's best (of this kind and architecture, e.g. a shipped one), "
+                   "validated first as the best to beat; not with --resume")
 @click.option("--init-perception", type=str, default=None,
               help="maze3d, office, --perception learned or scan: start the perception's network from this file (a "
                    "warm start, or another Maze3D checkpoint); not with --resume")
@@ -529,7 +532,7 @@ def _training_reporter():
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, landmarks, perception, lighting, init_perception, warmup_minutes, workers,
+def train(env, size, episode_length, landmarks, perception, lighting, init_policy, init_perception, warmup_minutes, workers,
           envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, arch,
           bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
@@ -537,8 +540,8 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_perce
 
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
-        perception=perception, lighting=lighting, init_perception=init_perception, warmup_minutes=warmup_minutes,
-        workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
+        perception=perception, lighting=lighting, init_policy=init_policy, init_perception=init_perception,
+        warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
         entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
         teacher_envs=teacher_envs, arch=arch, bf16=bf16, eval_every_seconds=eval_every_seconds,
         validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,

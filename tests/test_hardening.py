@@ -578,6 +578,7 @@ def _maze3d_run(path: Path) -> None:
     (["train", "maze2d", "--steps", "100", "-o", "run3d.pt", "--resume"], "not anl train maze2d"),
     (["train", "maze3d", "--perception", "learned", "--init-perception", "run3d.pt", "--steps", "100", "-o", "run3d.pt",
       "--resume"], "--init-perception"),  # was ignored on a resume
+    (["train", "maze3d", "--init", "run3d.pt", "--steps", "100", "-o", "run3d.pt", "--resume"], "--init"),
 ], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
 def test_train_refuses_options_that_do_not_apply_and_another_envs_run(args, named, tmp_path, no_work):
     _maze3d_run(tmp_path / "run3d.pt")

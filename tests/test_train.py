@@ -49,6 +49,22 @@ def test_tiny_training_writes_a_checkpoint_that_eval_loads_and_resume_continues(
     assert other_setting.exit_code == 2 and "l=5" in other_setting.stderr
 
 
+def test_a_run_started_from_a_checkpoint_validates_the_start_first(tmp_path):
+    runner = CliRunner()
+    start = tmp_path / "start.pt"
+    first = runner.invoke(main, ["train", "maze2d", *TINY, "--steps", "300", "-o", str(start), "--json"])
+    assert first.exit_code == 0, first.output
+    started = tmp_path / "started.pt"
+    second = runner.invoke(main, ["train", "maze2d", *TINY, "--init", str(start), "--steps", "100", "-o", str(started),
+                                  "--json"])
+    assert second.exit_code == 0, second.output
+    rows = list(csv.DictReader(started.with_suffix(".csv").read_text().splitlines()))
+    # The start's weights are the first run's best: the same validation set gives it the same figure.
+    assert rows[0]["phase"] == "start" and int(rows[0]["steps"]) == 0
+    assert float(rows[0]["validation_acc"]) == json.loads(first.stdout)["best_validation_acc"]
+    assert json.loads(second.stdout)["best_validation_acc"] >= float(rows[0]["validation_acc"])
+
+
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -48,6 +48,7 @@ from anl_ti.train.objectives import take_step, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
+START_PHASE = "start"  # the validation of a warm-started policy before any training: the best to beat
 WARMUP_REPORT_ROUNDS = 10  # a progress report every this many warm-start rounds
 SEED_STRIDE = 1_000_003  # worker seeds: seed + rank * stride
 STATS_STEPS, STATS_EPISODES, STATS_ACCURATE = 0, 1, 2
@@ -376,11 +377,11 @@ class _Validator:
         self.run.log_text += line.getvalue()
 
     def _score(self, model: torch.nn.Module):
-        snapshot = copy.deepcopy(model)
-        snapshot.eval()
+        """`model`'s validation figures; it must be no one else's (the workers keep updating the shared one)."""
+        model.eval()
         config = self.run.config
         validation = EvalConfig(config.episode_length, len(self.validation), config.seed)
-        return evaluate(self.run.spec, PolicyAgent(snapshot), self.validation, validation, self._stop_if_asked)
+        return evaluate(self.run.spec, PolicyAgent(model), self.validation, validation, self._stop_if_asked)
 
     def _stop_if_asked(self, steps: int) -> None:
         """A stop asked during a validation (minutes in 3D) ends it at once; the rows logged before are kept."""
@@ -398,11 +399,14 @@ class _Validator:
 
     def __call__(self, phase: str, train_acc: float, rate: float) -> None:
         run = self.run
-        result = self._score(run.shared)
+        # The workers go on updating the shared model while it is validated (minutes in 3D): the weights
+        # kept as the best are those that were scored.
+        snapshot = copy.deepcopy(run.shared)
+        result = self._score(snapshot)
         # Ties (a saturated validation set) go to the policy that localises sooner.
         if (result.acc, -result.mean_steps) > (run.best_acc, -run.best_mean_steps):
             run.best_acc, run.best_mean_steps = result.acc, result.mean_steps
-            run.best_model = {k: v.clone() for k, v in run.shared.state_dict().items()}
+            run.best_model = {k: v.clone() for k, v in snapshot.state_dict().items()}
             run.validation_episodes = len(self.validation)
         row = {
             "phase": phase, "seconds": round(run.seconds, 1), "steps": run.steps, "steps_per_second": round(rate, 1),
@@ -585,6 +589,8 @@ def train(config: TrainConfig, report: Callable[[str, dict], None] | None = None
 
     previous_handlers = {signum: signal.signal(signum, request_stop) for signum in STOP_SIGNALS}
     try:
+        if config.init_policy is not None and run.steps == 0 and run.best_model is None:
+            validate(START_PHASE, math.nan, 0.0)
         # A warm start opens a run; a run resumed after A3C steps keeps the perception it has.
         if config.warmup_minutes > 0 and not run.warmed_up and run.steps == 0:
             _warmup_phase(run, validate, report)
@@ -626,6 +632,8 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     settings = {**base, **dict(kind.train_defaults), **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
+    if given.get("init_policy") is not None and given.get("resume"):
+        raise AnlError("--init starts a new run from a checkpoint; a resumed run continues its own")
     if given.get("teacher") is None:
         imitation = [flag for flag, key in (("--teacher-minutes", "teacher_minutes"), ("--teacher-envs", "teacher_envs"))
                      if given.get(key) is not None]
