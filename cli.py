@@ -509,6 +509,9 @@ def _training_reporter():
               help="Adam learning rate (default 0.001; maze3d 0.0003)")
 @click.option("--entropy", "entropy_weight", type=_FiniteFloat(0, limits.ENTROPY_WEIGHT_MAX), default=None,
               help="weight of the policy's entropy bonus (default 0.01; maze3d 0.1)")
+@click.option("--final-reward", is_flag=True,
+              help="A3C pays only the 1 of an accurate episode's end, not also the belief's max at every step (the "
+                   "paper's reward, which a confidently wrong belief earns too)")
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
                    "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the perception "
@@ -532,19 +535,21 @@ def _training_reporter():
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
-def train(env, size, episode_length, landmarks, perception, lighting, init_policy, init_perception, warmup_minutes, workers,
-          envs_per_worker, minutes, steps, learning_rate, entropy_weight, teacher, teacher_minutes, teacher_envs, arch,
-          bf16, eval_every_seconds, validation_episodes, output, resume, seed, as_json):
+def train(env, size, episode_length, landmarks, perception, lighting, init_policy, init_perception, warmup_minutes,
+          workers, envs_per_worker, minutes, steps, learning_rate, entropy_weight, final_reward, teacher,
+          teacher_minutes, teacher_envs, arch, bf16, eval_every_seconds, validation_episodes, output, resume, seed,
+          as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
     from anl_ti.train.a3c import check_training_memory, train as run_training, train_config
 
     config = train_config(
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
         perception=perception, lighting=lighting, init_policy=init_policy, init_perception=init_perception,
-        warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps, learning_rate=learning_rate,
-        entropy_weight=entropy_weight, teacher=teacher, teacher_minutes=teacher_minutes,
-        teacher_envs=teacher_envs, arch=arch, bf16=bf16, eval_every_seconds=eval_every_seconds,
-        validation_episodes=validation_episodes, output=output, resume=resume, seed=seed,
+        warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps,
+        learning_rate=learning_rate, entropy_weight=entropy_weight, step_rewards=False if final_reward else None,
+        teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, arch=arch, bf16=bf16,
+        eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, output=output, resume=resume,
+        seed=seed,
     )
     size, episode_length = config.size, config.episode_length
     check_training_memory(config)

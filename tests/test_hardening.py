@@ -586,6 +586,23 @@ def test_train_refuses_options_that_do_not_apply_and_another_envs_run(args, name
     assert named in line, line
 
 
+def test_final_reward_turns_the_step_rewards_off_and_only_then(tmp_path, monkeypatch):
+    import anl_ti.train.a3c as a3c
+
+    seen = []
+
+    def trained(config, report):
+        seen.append(config.step_rewards)
+        return a3c.TrainResult(steps=config.steps, seconds=1.0, steps_per_second=None, steps_per_cpu_second=None,
+                               best_validation_acc=None, best_validation_episodes=None, output=config.output)
+
+    monkeypatch.setattr(a3c, "train", trained)
+    for extra, name in (([], "paper.pt"), (["--final-reward"], "final.pt")):
+        result = CliRunner().invoke(main, [*TRAIN, "--steps", "100", "-o", str(tmp_path / name), *extra])
+        assert result.exit_code == 0, result.output
+    assert seen == [True, False]
+
+
 def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeypatch):
     import anl_ti.train.a3c as a3c
 

@@ -13,6 +13,7 @@ from anl_ti.filters.maze2d import FusedDepthFilter, uniform_prior
 from anl_ti.maze import MazeSet, generate_maze_set
 from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.metrics import step_reward
+from anl_ti.train.objectives import final_reward
 from anl_ti.pipeline import flat_state_index
 
 MAZE2D = env_spec("maze2d")
@@ -96,6 +97,9 @@ def test_reward_is_max_belief_plus_one_when_accurate_at_the_end():
         reward = step_reward(updater.peaks(belief).value, accurate)
         expected = belief.reshape(16, -1).max(dim=1).values + (accurate.float() if step == 2 else 0)
         np.testing.assert_allclose(reward.numpy(), expected.numpy(), rtol=1e-6)
+        # Without the step rewards (anl train --final-reward) only the accurate end pays.
+        final = final_reward(reward, accurate)
+        assert torch.equal(final, accurate.float() if step == 2 else torch.zeros(16))
         assert bool(done.all()) == (step == 2)
     with pytest.raises(AnlError):
         env.step(torch.zeros(16, dtype=torch.int32))

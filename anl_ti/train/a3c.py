@@ -44,7 +44,7 @@ from anl_ti.models.checkpoint import (
 from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
-from anl_ti.train.objectives import take_step, value_loss
+from anl_ti.train.objectives import final_reward, take_step, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
@@ -90,6 +90,9 @@ class TrainConfig:
     gamma: float = 0.99
     gae_lambda: float = 1.0
     entropy_weight: float = 0.01
+    # The paper pays the belief's max at every step and 1 at an accurate end; without these step rewards only
+    # that 1 is paid, so that a belief confidently wrong earns nothing (a perception that can be).
+    step_rewards: bool = True
     value_weight: float = 0.5
     max_grad_norm: float = 40.0
     minutes: float | None = None
@@ -212,7 +215,7 @@ def run_episode(
                 history = push_history(history, actions)
                 actions = actions.to(torch.int32)
                 observation, belief, reward, accurate = take_step(spec, env, updater, belief, actions)
-                rewards.append(reward)
+                rewards.append(reward if config.step_rewards else final_reward(reward, accurate))
             if env.step_count < length:
                 with torch.no_grad():
                     bootstrap = run_policy(local, policy_inputs(env, belief, observation, history))[1].squeeze(1).float()

@@ -22,6 +22,12 @@ class RolloutStep(NamedTuple):
     accurate: torch.Tensor | None  # (B,) the spec's "acc" flags at the episode's last step, else None
 
 
+def final_reward(reward: torch.Tensor, accurate: torch.Tensor | None) -> torch.Tensor:
+    """The reward without the step rewards: (B,) 1 where the episode ended accurate, 0 elsewhere and before
+    the end (`reward` gives the dtype)."""
+    return torch.zeros_like(reward) if accurate is None else accurate.to(reward.dtype)
+
+
 def take_step(spec, env, updater, belief: torch.Tensor, actions: torch.Tensor) -> RolloutStep:
     """Step the environment and the belief by (B,) int32 actions, and reward the step."""
     observation, _, _ = env.step(actions)
