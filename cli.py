@@ -637,7 +637,7 @@ def _distributed_reporter():
 
 
 @_fails_cleanly
-def _train_distributed(env, landmarks, device, rank_timeout, as_json, **options):
+def _train_distributed(env, landmarks, device, rank_timeout, as_json, final_reward, **options):
     """Train the ANL model on every rank of a torchrun launch (anl_ti.train.distributed); run it as
     torchrun --standalone --nproc-per-node P -m anl_ti.train.distributed ENV [the options of anl train]."""
     from anl_ti.train.a3c import train_config
@@ -647,7 +647,7 @@ def _train_distributed(env, landmarks, device, rank_timeout, as_json, **options)
     rank = rank_from_env(device, rank_timeout)
     try:
         config = train_config(env, landmarks=None if landmarks is None else int(landmarks), workers=rank.world_size,
-                              **options)
+                              step_rewards=False if final_reward else None, **options)
         limits.check_memory(limits.training_bytes(config.size, config.episode_length, 1, config.envs_per_worker),
                             f"training m={config.size} with {config.envs_per_worker} environments a rank")
         limits.check_memory(limits.eval_bytes(config.size, config.episode_length, config.validation_episodes),

@@ -213,7 +213,7 @@ def _torchrun(path, *extra):
 @pytest.mark.slow
 def test_a_killed_rank_ends_the_run_with_one_line_naming_it(tmp_path):
     path = tmp_path / "killed.pt"
-    process, ranks = _torchrun(path)
+    process, ranks = _torchrun(path, "--final-reward")  # anl train's flags reach the ranks' config too
     os.kill(ranks[1], signal.SIGKILL)
     killed = time.time()
     _, stderr = process.communicate(timeout=60)
