@@ -12,6 +12,7 @@ import torch
 
 from anl_ti.conventions import NUM_ACTIONS
 from anl_ti.envs.specs import EnvSpec
+from anl_ti.methods.aml import AMLConfig
 from anl_ti.methods.aml3d import AML_SLOW_3D, ActiveMarkovLocalization3D
 from anl_ti.methods.explore import explore_actions
 from anl_ti.methods.optimal_batch import BatchOptimalPlanner, TeacherLabels, teacher_labels
@@ -43,7 +44,7 @@ class AMLTeacher:
     the student's own moves leave a plan behind, so only its first action is ever the label. Its episodes'
     tie-breaks are drawn from `seed` and a running episode count."""
 
-    def __init__(self, spec: EnvSpec, config, seed: int):
+    def __init__(self, spec: EnvSpec, config: AMLConfig, seed: int):
         source = spec.make_state_features()
         self.method = ActiveMarkovLocalization3D(replace(config, greedy=1), source.build, "aml-teacher", source.setting)
         self.seed = seed
