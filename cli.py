@@ -514,8 +514,8 @@ def _training_reporter():
                    "paper's reward, which a confidently wrong belief earns too)")
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
-                   "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the perception "
-                   "trained through (maze3d, office)")
+                   "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the "
+                   "perception trained through (maze3d, office)")
 @click.option("--teacher-minutes", type=MINUTES, default=None, help="--teacher: minutes of imitation before A3C (default 10)")
 @click.option("--teacher-envs", type=POSITIVE, default=None,
               help="--teacher: environments per imitation rollout (default 128; maze3d and the office 32, one world each)")
@@ -546,7 +546,7 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_polic
         env, size=size, episode_length=episode_length, landmarks=None if landmarks is None else int(landmarks),
         perception=perception, lighting=lighting, init_policy=init_policy, init_perception=init_perception,
         warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps,
-        learning_rate=learning_rate, entropy_weight=entropy_weight, step_rewards=False if final_reward else None,
+        learning_rate=learning_rate, entropy_weight=entropy_weight, final_reward=final_reward,
         teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, arch=arch, bf16=bf16,
         eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, output=output, resume=resume,
         seed=seed,
@@ -637,7 +637,7 @@ def _distributed_reporter():
 
 
 @_fails_cleanly
-def _train_distributed(env, landmarks, device, rank_timeout, as_json, final_reward, **options):
+def _train_distributed(env, landmarks, device, rank_timeout, as_json, **options):
     """Train the ANL model on every rank of a torchrun launch (anl_ti.train.distributed); run it as
     torchrun --standalone --nproc-per-node P -m anl_ti.train.distributed ENV [the options of anl train]."""
     from anl_ti.train.a3c import train_config
@@ -647,7 +647,7 @@ def _train_distributed(env, landmarks, device, rank_timeout, as_json, final_rewa
     rank = rank_from_env(device, rank_timeout)
     try:
         config = train_config(env, landmarks=None if landmarks is None else int(landmarks), workers=rank.world_size,
-                              step_rewards=False if final_reward else None, **options)
+                              **options)
         limits.check_memory(limits.training_bytes(config.size, config.episode_length, 1, config.envs_per_worker),
                             f"training m={config.size} with {config.envs_per_worker} environments a rank")
         limits.check_memory(limits.eval_bytes(config.size, config.episode_length, config.validation_episodes),

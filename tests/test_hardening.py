@@ -586,31 +586,33 @@ def test_train_refuses_options_that_do_not_apply_and_another_envs_run(args, name
     assert named in line, line
 
 
-def test_final_reward_turns_the_step_rewards_off_and_only_then(tmp_path, monkeypatch):
+def _stub_training(monkeypatch) -> list:
+    """`anl train` without the work: a3c.train records each config it is given and returns at once."""
     import anl_ti.train.a3c as a3c
 
-    seen = []
+    configs = []
 
     def trained(config, report):
-        seen.append(config.step_rewards)
+        configs.append(config)
         return a3c.TrainResult(steps=config.steps, seconds=1.0, steps_per_second=None, steps_per_cpu_second=None,
                                best_validation_acc=None, best_validation_episodes=None, output=config.output)
 
     monkeypatch.setattr(a3c, "train", trained)
+    return configs
+
+
+def test_final_reward_turns_the_step_rewards_off_and_only_then(tmp_path, monkeypatch):
+    configs = _stub_training(monkeypatch)
     for extra, name in (([], "paper.pt"), (["--final-reward"], "final.pt")):
         result = CliRunner().invoke(main, [*TRAIN, "--steps", "100", "-o", str(tmp_path / name), *extra])
         assert result.exit_code == 0, result.output
-    assert seen == [True, False]
+    assert [config.step_rewards for config in configs] == [True, False]
 
 
 def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeypatch):
     import anl_ti.train.a3c as a3c
 
-    def trained(config, report):
-        return a3c.TrainResult(steps=config.steps, seconds=1.0, steps_per_second=None, steps_per_cpu_second=None,
-                               best_validation_acc=None, best_validation_episodes=None, output=config.output)
-
-    monkeypatch.setattr(a3c, "train", trained)
+    _stub_training(monkeypatch)
     update = 1 * 4 * 5  # -j 1, --envs 4, -l 5 (shorter than a rollout)
     args = [*TRAIN, "--steps", "10", "-o", str(tmp_path / "x.pt")]
     result = CliRunner().invoke(main, [*args, "--json"])

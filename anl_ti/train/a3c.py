@@ -621,7 +621,7 @@ LEARNED_WARMUP_MINUTES = 40.0
 
 def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
                  init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
-                 arch: str | None = None, **given) -> TrainConfig:
+                 arch: str | None = None, final_reward: bool = False, **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults (its spec's) for what is None, flags it does
     not take refused, the default output in the current directory, named as the shipped file would be
     (maze2d-mM-lL.pt, maze3d-kK-PERCEPTION.pt, office-PERCEPTION.pt) but never in the shipped folder by default;
@@ -635,6 +635,8 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     settings = {**base, **dict(kind.train_defaults), **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
+    if final_reward:
+        settings["step_rewards"] = False  # --final-reward: only an accurate end pays
     if given.get("init_policy") is not None and given.get("resume"):
         raise AnlError("--init starts a new run from a checkpoint; a resumed run continues its own")
     if given.get("teacher") is None:

@@ -19,6 +19,12 @@ from anl_ti.methods.optimal_batch import BatchOptimalPlanner, TeacherLabels, tea
 from anl_ti.pipeline import Environment
 
 
+def one_action_labels(planned: np.ndarray) -> TeacherLabels:
+    """A teacher's (B,) int64 actions as labels whose optimal and safe sets are that one action each."""
+    only = np.eye(NUM_ACTIONS, dtype=bool)[planned]  # (B, A)
+    return TeacherLabels(planned, only, only)
+
+
 class OptimalTeacher:
     """The exact planner on Maze2D's exact beliefs: every optimal and every safe action."""
 
@@ -34,9 +40,8 @@ class ExploreTeacher:
     """The scripted explore-then-turn strategy (anl_ti/methods/explore.py): its one action is the label."""
 
     def labels(self, env: Environment, belief: torch.Tensor) -> TeacherLabels:
-        planned = explore_actions(belief, env.maps, env.step_count, env.config.episode_length).numpy().astype(np.int64)
-        only = np.eye(NUM_ACTIONS, dtype=bool)[planned]  # (B, A)
-        return TeacherLabels(planned, only, only)
+        return one_action_labels(
+            explore_actions(belief, env.maps, env.step_count, env.config.episode_length).numpy().astype(np.int64))
 
 
 class AMLTeacher:
@@ -54,9 +59,7 @@ class AMLTeacher:
         if env.step_count == 0:  # a new batch of episodes, on new worlds
             self.method.begin(env, np.arange(self.episodes, self.episodes + env.batch_size), self.seed)
             self.episodes += env.batch_size
-        planned = self.method.act(env, None, belief, {}).numpy().astype(np.int64)
-        only = np.eye(NUM_ACTIONS, dtype=bool)[planned]  # (B, A)
-        return TeacherLabels(planned, only, only)
+        return one_action_labels(self.method.act(env, None, belief, {}).numpy().astype(np.int64))
 
 
 # Each teacher from the env kind's spec, the Python planners' cache size (ImitationConfig.planner_cache, the
