@@ -84,11 +84,20 @@ class DepthScanCNN(nn.Module):
             self.strips[-1].bias.copy_(torch.tensor([INITIAL_LOG_DEPTH, 0.5 * (MIN_LOG_STD + MAX_LOG_STD)]))
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return read_strips(self.strips, self.strip_features(frames))
+
+    def strip_features(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 60, 108, 3) uint8 -> (N, C h, K): each strip's profile as the row convolution reads it."""
         count = frames.shape[0]
         x = self.rows(strip_profiles(frames, self.rays))  # (N K, C, h)
-        x = x.view(count, self.rays, -1).transpose(1, 2)  # (N, C h, K): a strip's whole profile, strips along
-        out = self.strips(x)  # (N, 2, K)
-        return out[:, 0], out[:, 1].clamp(MIN_LOG_STD, MAX_LOG_STD)
+        return x.view(count, self.rays, -1).transpose(1, 2)  # (N, C h, K): a strip's whole profile, strips along
+
+
+def read_strips(strips: nn.Module, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, C h, K) strip features -> (log depth (N, K), log std (N, K)) through `strips` (a network's own,
+    or a copy adapted to one world: anl_ti/perception/adaptation.py)."""
+    out = strips(features)  # (N, 2, K)
+    return out[:, 0], out[:, 1].clamp(MIN_LOG_STD, MAX_LOG_STD)
 
 
 def scan_nll(log_depth: torch.Tensor, log_std: torch.Tensor, target_log_depth: torch.Tensor) -> torch.Tensor:

@@ -39,13 +39,19 @@ the camera: the paper's setting; no textures, no scenes, no true pose. It is a S
 (anl_ti/pipeline.py): after the first steps of an episode the kernel visits only the
 predicted belief's support.
 """
+import hashlib
+from collections import OrderedDict
+from dataclasses import dataclass
+
 import numpy as np
 import torch
+from torch import nn
 
 from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.errors import AnlError
 from anl_ti.world.views import render_poses
-from anl_ti.models.depth_scan import DepthScanCNN
+from anl_ti.models.depth_scan import DepthScanCNN, read_strips
+from anl_ti.perception.adaptation import AdaptationConfig, adapt_strips
 from anl_ti.perception.base import Perception, check_frames, env_occupancy, unique_worlds
 from anl_ti.perception.hog import HogPerception
 from anl_ti.perception.known_map import PaperMap, Setting
@@ -71,6 +77,7 @@ FRAME_CHUNK = 1024  # frames per network pass
 CALIBRATION_IMAGES = 128  # memory images per world that calibrate the network's depths
 CALIBRATION_SLOPES = (0.5, 2.0)  # a fitted slope outside these is clamped: too few or too alike images
 IDENTITY = (0.0, 1.0)  # the calibration of a world without memory images
+ADAPTED_WORLDS_KEPT = 64  # adapted strip layers kept for worlds seen again
 
 
 def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS) -> np.ndarray:
@@ -92,6 +99,30 @@ def map_log_scans(occupancy: np.ndarray, planes: np.ndarray, points=CELL_POINTS)
     return out
 
 
+@dataclass(frozen=True)
+class LabelledMemory:
+    """Memory images with the scans the map design gives at their poses."""
+
+    images: torch.Tensor  # (C, 60, 108, 3) uint8
+    truth: torch.Tensor  # (C, K) float32 true log depths
+    world: torch.Tensor  # (C,) int64 world of each image
+
+
+def labelled_memory(memory, memory_world: torch.Tensor, occupancy: np.ndarray, planes: np.ndarray,
+                    per_world: int) -> LabelledMemory:
+    """Up to `per_world` memory images of each world (evenly spread over its own), labelled with the true
+    scans ray-cast on its occupancy from their poses."""
+    chosen = torch.cat([_spread((memory_world == w).nonzero().squeeze(1), per_world) for w in range(len(occupancy))]
+                       + [torch.zeros(0, dtype=torch.int64)])
+    world = memory_world[chosen]  # (C,)
+    poses = memory.poses[chosen].numpy().astype(np.float64)
+    views = pose_views(render_poses(poses[:, :2], poses[:, 2]))
+    depth = np.empty((len(chosen), len(planes)), dtype=np.float32)
+    if len(chosen):
+        cast_scans(views, world.numpy().astype(np.int32), np.ascontiguousarray(occupancy), planes, depth)
+    return LabelledMemory(memory.images[chosen], torch.from_numpy(np.log(depth)), world)
+
+
 def _spread(index: torch.Tensor, count: int) -> torch.Tensor:
     """At most `count` entries of `index`, evenly spread over it (deterministic)."""
     if len(index) <= count:
@@ -104,18 +135,23 @@ class ScanPerception(Perception):
     setting = Setting.PAPER
 
     def __init__(self, model: DepthScanCNN | None = None, sharpness: float = SCAN_SHARPNESS, std_floor: float = SCAN_STD_FLOOR,
-                 offset_std: float = SCAN_OFFSET_STD, appearance_weight: float = APPEARANCE_WEIGHT):
+                 offset_std: float = SCAN_OFFSET_STD, appearance_weight: float = APPEARANCE_WEIGHT,
+                 adaptation: AdaptationConfig | None = AdaptationConfig()):
         self.model = model if model is not None else DepthScanCNN()
         self.appearance_weight = appearance_weight
         self.appearance = HogPerception() if appearance_weight > 0 else None
         self.sharpness = sharpness
         self.std_floor = std_floor
         self.offset_std = offset_std
+        self.adaptation = adaptation  # None: the network as trained in every world
         self.map_scans: np.ndarray | None = None  # (U, S, P, K)
         self.free: torch.Tensor | None = None  # (U, S) bool
         self.world: torch.Tensor | None = None  # (B,) int64
         self.grid: tuple[int, int] = (0, 0)  # H, W
+        self.strips: list[nn.Module] | None = None  # (U,) each world's strip layers (the network's own if not adapted)
         self.calibration: torch.Tensor | None = None  # (U, 2) a, b of each world: true = a + b predicted
+        # Adapted strip layers by world content: a training world serves several draws, each with its begin().
+        self._adapted: OrderedDict[bytes, nn.Module] = OrderedDict()
 
     def begin(self, known: PaperMap) -> None:
         representatives, self.world = unique_worlds(known)
@@ -125,31 +161,44 @@ class ScanPerception(Perception):
         self.map_scans = map_log_scans(occupancy, planes)
         free = torch.from_numpy(occupancy == 0)  # (U, H, W)
         self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
-        self.calibration = self.calibrate(known, representatives, occupancy, planes)
+        memory = known.memory_images(envs=representatives)
+        memory_world = self.world[memory.env]  # (M,) the world of each image
+        self.strips = [self.model.strips] * len(representatives)
+        if self.adaptation is not None:
+            self.strips = self.adapt(labelled_memory(memory, memory_world, occupancy, planes, self.adaptation.images),
+                                     occupancy)
+        self.calibration = self.calibrate(labelled_memory(memory, memory_world, occupancy, planes, CALIBRATION_IMAGES),
+                                          len(representatives))
         if self.appearance is not None:
             self.appearance.begin(known)
 
-    def calibrate(self, known: PaperMap, representatives: list[int], occupancy: np.ndarray,
-                  planes: np.ndarray) -> torch.Tensor:
-        """(U, 2) the line (a, b) of each world that maps the network's log depths on its memory images
-        to the true ones the map design gives at their poses (module docstring)."""
-        memory = known.memory_images(envs=representatives)
-        world = self.world[memory.env]  # (M,) the world of each image
-        chosen = torch.cat([_spread((world == w).nonzero().squeeze(1), CALIBRATION_IMAGES)
-                            for w in range(len(representatives))])
-        calibration = torch.tensor([IDENTITY] * len(representatives), dtype=torch.float32)  # (U, 2)
-        if not len(chosen):
+    def adapt(self, labelled: "LabelledMemory", occupancy: np.ndarray) -> list[nn.Module]:
+        """(U,) the strip layers of each world, adapted on its labelled memory images
+        (anl_ti/perception/adaptation.py); a world without memory images keeps the network's."""
+        strips = []
+        for w in range(len(occupancy)):
+            rows = labelled.world == w
+            if not rows.any():
+                strips.append(self.model.strips)
+                continue
+            key = hashlib.sha1(occupancy[w].tobytes() + labelled.images[rows].numpy().tobytes()).digest()
+            if key not in self._adapted:
+                self._adapted[key] = adapt_strips(self.model, labelled.images[rows], labelled.truth[rows], self.adaptation)
+                if len(self._adapted) > ADAPTED_WORLDS_KEPT:
+                    self._adapted.popitem(last=False)
+            strips.append(self._adapted[key])
+        return strips
+
+    def calibrate(self, labelled: "LabelledMemory", worlds: int) -> torch.Tensor:
+        """(U, 2) the line (a, b) of each world that maps the (adapted) network's log depths on its memory
+        images to the true ones the map design gives at their poses (module docstring)."""
+        calibration = torch.tensor([IDENTITY] * worlds, dtype=torch.float32)  # (U, 2)
+        if not len(labelled.world):
             return calibration
-        chosen_world = world[chosen]  # (C,)
-        poses = memory.poses[chosen].numpy().astype(np.float64)
-        views = pose_views(render_poses(poses[:, :2], poses[:, 2]))
-        depth = np.empty((len(chosen), len(planes)), dtype=np.float32)
-        cast_scans(views, chosen_world.numpy().astype(np.int32), np.ascontiguousarray(occupancy), planes, depth)
-        truth = torch.from_numpy(np.log(depth))  # (C, K)
-        predicted, _ = self.predict(memory.images[chosen])  # (C, K)
-        for w in chosen_world.unique().tolist():
-            rows = chosen_world == w
-            x, y = predicted[rows].flatten().double(), truth[rows].flatten().double()
+        predicted, _ = self.predict(labelled.images, labelled.world)  # (C, K)
+        for w in labelled.world.unique().tolist():
+            rows = labelled.world == w
+            x, y = predicted[rows].flatten().double(), labelled.truth[rows].flatten().double()
             slope = float(((x - x.mean()) * (y - y.mean())).sum() / ((x - x.mean()) ** 2).sum().clamp_min(1e-12))
             slope = min(max(slope, CALIBRATION_SLOPES[0]), CALIBRATION_SLOPES[1])
             calibration[w] = torch.tensor([float(y.mean()) - slope * float(x.mean()), slope])
@@ -171,11 +220,21 @@ class ScanPerception(Perception):
 
         return StateFeatures(scans, rows, world, self.log_likelihood, pair_log_likelihood)
 
-    def predict(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, 60, 108, 3) uint8 -> log depth (N, K) and log std (N, K), without autograd."""
+    def predict(self, frames: torch.Tensor, world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 60, 108, 3) uint8 frames, (N,) int64 world of each -> log depth (N, K) and log std (N, K)
+        through each world's strip layers, without autograd."""
+        log_depth = torch.empty(len(frames), self.model.rays)
+        log_std = torch.empty(len(frames), self.model.rays)
         with torch.no_grad():
-            parts = [self.model(chunk) for chunk in frames.split(FRAME_CHUNK)]
-        return torch.cat([part[0] for part in parts]), torch.cat([part[1] for part in parts])
+            for start in range(0, len(frames), FRAME_CHUNK):
+                chunk, chunk_world = frames[start:start + FRAME_CHUNK], world[start:start + FRAME_CHUNK]
+                features = self.model.strip_features(chunk)  # (n, C h, K)
+                log_depth[start:start + len(chunk)], log_std[start:start + len(chunk)] = read_strips(self.model.strips, features)
+                for w in chunk_world.unique().tolist():
+                    if self.strips[w] is not self.model.strips:
+                        rows = (chunk_world == w).nonzero().squeeze(1)
+                        log_depth[start + rows] = read_strips(self.strips[w], features[rows])[0]
+        return log_depth, log_std
 
     def likelihood(self, frames, known: PaperMap) -> torch.Tensor:
         self._require_begun_on(known)
@@ -197,7 +256,7 @@ class ScanPerception(Perception):
         """frames (B, h, w, 3), asked (B, S) bool -> (B, 4, H, W), peak 1 per environment, 0 off `asked`.
         Everything past the network is computed at the asked states alone: a narrowed belief asks for
         a few hundredths of them."""
-        log_depth, log_std = self.predict(frames)
+        log_depth, log_std = self.predict(frames, self.world)
         line = self.calibration[self.world]  # (B, 2)
         log_depth = line[:, :1] + line[:, 1:] * log_depth
         log_std = log_std + line[:, 1:].log()
