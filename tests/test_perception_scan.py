@@ -23,6 +23,13 @@ def taichi():
     init_taichi()
 
 
+class ExactHead(torch.nn.Module):
+    """Strip layers that pass the features (N, 1, K), exact log depths, through with a log std of -4."""
+
+    def forward(self, features):
+        return torch.cat([features, torch.full_like(features, -4.0)], dim=1)  # (N, 2, K)
+
+
 class ExactScans(DepthScanCNN):
     """A network that reads the true scan of each frame's pose (from `env`), optionally off by a line
     (log depth = (truth - a) / b), so that the calibration has something to undo."""
@@ -30,14 +37,15 @@ class ExactScans(DepthScanCNN):
     def __init__(self, env: Maze3D, a: float = 0.0, b: float = 1.0):
         super().__init__()
         self.env, self.a, self.b = env, a, b
+        self.strips = ExactHead()
         self.poses = None  # (N, 2) positions and (N,) orientations of the frames about to be read
 
-    def forward(self, frames):
+    def strip_features(self, frames):
         positions, orientations, world = self.poses
         truth = np.log(true_scans(self.env, positions[: len(frames)], orientations[: len(frames)],
                                   world[: len(frames)], self.rays))
         self.poses = tuple(part[len(frames):] for part in self.poses)
-        return torch.from_numpy((truth - self.a) / self.b), torch.full((len(frames), self.rays), -4.0)
+        return torch.from_numpy((truth - self.a) / self.b)[:, None]  # (N, 1, K)
 
 
 def reset_env(count=4, seed=0):
@@ -83,7 +91,7 @@ def test_exact_scans_put_the_likelihood_on_the_true_cell_after_calibration(a, b)
     env, frames = reset_env()
     known = env.known_map(Setting.PAPER)
     model = ExactScans(env, a, b)
-    perception = ScanPerception(model, appearance_weight=0.0)
+    perception = ScanPerception(model, appearance_weight=0.0, adaptation=None)  # the line alone
     # Calibration reads the memory images it chooses, in order, then the frames come: feed the poses of both.
     memory = known.memory_images(envs=range(env.batch_size))
     chosen = torch.cat([spread((memory.env == w).nonzero().squeeze(1), CALIBRATION_IMAGES) for w in range(4)])
@@ -107,7 +115,7 @@ def test_exact_scans_put_the_likelihood_on_the_true_cell_after_calibration(a, b)
 def test_likelihood_on_a_support_is_the_whole_one_there_and_zero_elsewhere():
     env, frames = reset_env(count=2, seed=1)
     known = env.known_map(Setting.PAPER)
-    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0)
+    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0, adaptation=None)
     perception.begin(known)
     whole = perception.likelihood(frames, known)
     support = torch.zeros_like(whole, dtype=torch.bool)
@@ -122,7 +130,7 @@ def test_likelihood_on_a_support_is_the_whole_one_there_and_zero_elsewhere():
 def test_bad_frames_and_an_unbegun_perception_get_one_line_errors():
     env, frames = reset_env(count=2)
     known = env.known_map(Setting.PAPER)
-    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0)
+    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0, adaptation=None)
     with pytest.raises(AnlError, match="begin"):
         perception.likelihood(frames, known)
     perception.begin(known)
@@ -160,7 +168,7 @@ def test_state_features_are_the_map_scans_and_a_planner_on_them_keeps_the_paper_
 
     env, _ = reset_env(count=2)
     known = env.known_map(Setting.PAPER)
-    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0)
+    perception = ScanPerception(DepthScanCNN(), appearance_weight=0.0, adaptation=None)
     features = perception.state_features(known)
     free = np.argwhere(env.maps[1].numpy() == 0)
     row, col = free[len(free) // 3]

@@ -14,14 +14,19 @@ capped per ray so that one wrong ray (an occluder, a bad guess) cannot rule a st
 tempered by `sharpness` (neighbouring rays see the same wall, so their errors are not
 independent). The result is scaled so that its peak is 1 in each environment.
 
-Calibration on the memory images. How far a near wall is shows mostly in the scale of its
-texture, and textures differ: the network's log depths in a world are off by an affine map that
-depends on the world's textures (unseen textures most). The memory images are frames at known
-poses, and the map design gives the true scan at each pose, so begin() fits, per world, the
-least-squares line true = a + b predicted over up to CALIBRATION_IMAGES memory images and
-applies it to every frame of the world (the standard deviation scaled by b): on six validation
-worlds of unseen textures the mean absolute log-depth error goes from 0.46 to 0.26. What is
-left of the scale is taken as unknown within SCAN_OFFSET_STD (kernels/scan.py).
+Adaptation and calibration on the memory images. How far a near wall is shows mostly in the
+scale of its texture, and textures differ: the network's log depths in a world are off in ways
+that depend on the world's textures (unseen textures most). The memory images are frames at
+known poses, and the map design gives the true scan at each pose, so they are labelled
+examples of the world. begin() first fine-tunes a copy of the network's strip layers on each
+world's memory images (anl_ti/perception/adaptation.py: on six validation worlds, the log-depth
+error 0.154 -> 0.116 with seen textures, 0.255 -> 0.136 with unseen ones; the standard deviation
+stays the network's own, which the adapted copy, fitted on these images, would understate); then
+it fits, per world, the least-squares line true = a + b predicted over up to CALIBRATION_IMAGES
+memory images and applies it to every frame of the world (the standard deviation scaled by b;
+without the adaptation, on six validation worlds of unseen textures, the mean absolute
+log-depth error goes from 0.46 to 0.26). What is left of the scale is taken as unknown within
+SCAN_OFFSET_STD (kernels/scan.py).
 
 Landmarks: the scan sees geometry only, and a maze has many places of one shape. The memory
 images see the landmarks' textures, so the likelihood is multiplied by that of `hog` (the
