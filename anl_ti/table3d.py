@@ -294,9 +294,9 @@ class Maze3DLayout(results_table.TableLayout):
         notes = [
             SETTINGS_NOTE,
             "Perceptual models. `scan`: a horizontal depth scan read from the frame by a CNN trained on the "
-            "simulator's depths, matched against the scans the map design gives every state, calibrated on the memory "
-            "images, times `hog`'s likelihood for the landmarks (anl_ti/perception/scan.py): the paper's setting by "
-            "geometry. "
+            "simulator's depths, matched against the scans the map design gives every state, adapted to each world "
+            "and calibrated on its memory images, times `hog`'s likelihood for the landmarks "
+            "(anl_ti/perception/scan.py): the paper's setting by geometry. "
             "`hog`: a fixed descriptor, histograms of oriented gradients of the frame, "
             "against the memory images' (anl_ti/perception/hog.py). `render`: the views rendered at every free "
             "state of the known map from 4 points of its cell, compared with the frame pixel by pixel "

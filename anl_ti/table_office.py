@@ -174,9 +174,9 @@ class OfficeLayout(results_table.TableLayout):
         notes = [
             SETTINGS_NOTE,
             "Perceptual models. `scan`: a horizontal depth scan read from the frame by a CNN trained on the "
-            "simulator's depths, matched against the scans the map design gives every state, calibrated on the memory "
-            "images, times `hog`'s likelihood for the landmarks (anl_ti/perception/scan.py): the paper's setting by "
-            "geometry. "
+            "simulator's depths, matched against the scans the map design gives every state, adapted to each world "
+            "and calibrated on its memory images, times `hog`'s likelihood for the landmarks "
+            "(anl_ti/perception/scan.py): the paper's setting by geometry. "
             "`hog`: histograms of oriented gradients against the memory images "
             "(anl_ti/perception/hog.py). `render`: the views rendered lit at every free state of the plan from 4 "
             "points of its cell, compared "

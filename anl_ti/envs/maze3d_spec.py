@@ -48,7 +48,8 @@ TRAIN_LIGHTINGS = ("on", "random")
 TRAIN_DEFAULTS = (("envs_per_worker", 32), ("eval_every_seconds", 600.0), ("validation_episodes", 100),
                   ("minutes", 180.0), ("learning_rate", 3e-4), ("entropy_weight", 0.1), ("teacher_envs", 32))
 # The perception every command takes where --perception is not given, the paper's setting: a depth scan read
-# from the frame and matched against the map design, calibrated on the memory images (docs/paper-setting.md).
+# from the frame and matched against the map design, adapted and calibrated on the memory images
+# (docs/paper-setting.md).
 DEFAULT_PERCEPTION = "scan"
 # The shipped policies are named by K and perception, maze3d-kK-PERCEPTION.pt (render-lcn: one per K, the
 # known-world reference); a perception named here has one policy, trained at that K, that every K runs.
