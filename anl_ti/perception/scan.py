@@ -177,7 +177,7 @@ class ScanPerception(Perception):
         if self.appearance is not None:
             self.appearance.begin(known)
 
-    def adapt(self, labelled: "LabelledMemory", occupancy: np.ndarray) -> list[nn.Module]:
+    def adapt(self, labelled: LabelledMemory, occupancy: np.ndarray) -> list[nn.Module]:
         """(U,) the strip layers of each world, adapted on its labelled memory images
         (anl_ti/perception/adaptation.py); a world without memory images keeps the network's."""
         strips = []
@@ -194,7 +194,7 @@ class ScanPerception(Perception):
             strips.append(self._adapted[key])
         return strips
 
-    def calibrate(self, labelled: "LabelledMemory", worlds: int) -> torch.Tensor:
+    def calibrate(self, labelled: LabelledMemory, worlds: int) -> torch.Tensor:
         """(U, 2) the line (a, b) of each world that maps the (adapted) network's log depths on its memory
         images to the true ones the map design gives at their poses (module docstring)."""
         calibration = torch.tensor([IDENTITY] * worlds, dtype=torch.float32)  # (U, 2)
