@@ -8,8 +8,8 @@ part that turns the strips' row features into depths; the row convolution stays 
 fine-tuned on them, the images and their mirror images, by full-batch Adam on the network's own
 loss (anl_ti/models/depth_scan.py `scan_nll`) with the standard deviations held at the network's:
 only the depths adapt, since a copy fitted on these few images would understate its error
-elsewhere (through it, Markov grew confident and wrong). It reads the map design and the memory images
-with their poses alone: the paper's setting. On six validation worlds (256 frames each at
+elsewhere (through it, Markov grew confident and wrong). It reads the map design and the memory
+images with their poses alone: the paper's setting. On six validation worlds (256 frames each at
 random poses, not the memory images' poses), the mean absolute log-depth error goes from 0.154
 to 0.116 with the seen textures and from 0.255 to 0.136 with the unseen ones, where a line per
 world (ScanPerception's calibration) gives the first figures of each pair (docs/paper-setting.md).
