@@ -168,8 +168,9 @@ class ScanPerception(Perception):
         self.free = free[:, None].expand(-1, NUM_ORIENTATIONS, -1, -1).reshape(len(occupancy), -1)
         memory = known.memory_images(envs=representatives)
         memory_world = self.world[memory.env]  # (M,) the world of each image
-        self.strips = [self.model.strips] * len(representatives)
-        if self.adaptation is not None:
+        if self.adaptation is None:
+            self.strips = [self.model.strips] * len(representatives)
+        else:
             self.strips = self.adapt(labelled_memory(memory, memory_world, occupancy, planes, self.adaptation.images),
                                      occupancy)
         self.calibration = self.calibrate(labelled_memory(memory, memory_world, occupancy, planes, CALIBRATION_IMAGES),
