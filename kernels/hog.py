@@ -2,10 +2,10 @@
 and the grey block means and contrast normalisation of the `render` perceptions' thumbnails
 (anl_ti/perception/render.py).
 
-For each frame (the outer, parallel loop) every pixel's grey value gradient
+For each cell of each frame (the outer, parallel loop) every pixel's grey value gradient
 ([-1, 0, 1] in each direction, 0 on the frame's border rows or columns) votes
 its magnitude into the two unsigned orientation bins nearest its angle, split
-linearly, of the cell the pixel is in. Arrays are flat:
+linearly. Arrays are flat:
   frames  (N, H, W, 3) uint8 RGB
   cells   (N, rows, cols, bins) float32, rows = H // cell, cols = W // cell
   pooled  (N, rows, cols) float32, rows = H // pool, cols = W // pool
@@ -30,19 +30,51 @@ def grey(frames: ti.template(), base, row, col, width):
             + GREY_WEIGHTS[2] * ti.cast(frames[pixel + 2], ti.f32))
 
 
+# atan(z) on [0, 1] as an odd polynomial, within 1e-5 rad (Abramowitz and Stegun 4.4.49's form,
+# refitted): several times cheaper than atan2, whose cost led the histograms.
+ATAN_COEFFICIENTS = (0.99997726, -0.33262347, 0.19354346, -0.11643287, 0.05265332, -0.01172120)
+
+
+@ti.func
+def atan_unit(z):
+    z2 = z * z
+    total = 0.0
+    for k in ti.static(range(len(ATAN_COEFFICIENTS) - 1, -1, -1)):
+        total = total * z2 + ATAN_COEFFICIENTS[k]
+    return z * total
+
+
+@ti.func
+def unsigned_angle(d_row, d_col):
+    """The gradient's orientation folded into [0, pi), as atan2(d_row, d_col) mod pi; not both 0."""
+    along_row, along_col = ti.abs(d_row), ti.abs(d_col)
+    angle = 0.0
+    if along_col >= along_row:
+        angle = atan_unit(along_row / along_col)
+    else:
+        angle = 0.5 * math.pi - atan_unit(along_col / along_row)
+    if d_row * d_col < 0.0:  # the second quadrant (or the fourth, the same unsigned orientation)
+        angle = math.pi - angle
+    if angle >= math.pi:
+        angle -= math.pi
+    return angle
+
+
 @ti.kernel
 def cell_histograms(
-    frames: FLAT_U8, cells: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, cell: ti.i32, bins: ti.i32,
+    frames: FLAT_U8, cells: FLAT_F32, count: ti.i32, height: ti.i32, width: ti.i32, cell: ti.i32,
+    bins: ti.template(),
 ):
+    """The parallel loop runs over (frame, cell): each cell sums its votes in registers and writes once."""
     rows = height // cell
     cols = width // cell
-    for n in range(count):
-        out = n * rows * cols * bins
-        for k in range(rows * cols * bins):
-            cells[out + k] = 0.0
+    for n, cell_row, cell_col in ti.ndrange(count, rows, cols):
         base = n * height * width * 3
-        for row in range(rows * cell):
-            for col in range(cols * cell):
+        votes = ti.Vector([0.0] * bins)
+        for d_row_in_cell in range(cell):
+            row = cell_row * cell + d_row_in_cell
+            for d_col_in_cell in range(cell):
+                col = cell_col * cell + d_col_in_cell
                 d_row = 0.0
                 d_col = 0.0
                 if 0 < row < height - 1:
@@ -51,19 +83,15 @@ def cell_histograms(
                     d_col = grey(frames, base, row, col + 1, width) - grey(frames, base, row, col - 1, width)
                 magnitude = ti.sqrt(d_row * d_row + d_col * d_col)
                 if magnitude > 0.0:
-                    angle = ti.atan2(d_row, d_col)
-                    if angle < 0.0:
-                        angle += math.pi
-                    if angle >= math.pi:  # atan2 of a zero row gradient with a negative column one
-                        angle -= math.pi
-                    position = angle * (bins / math.pi) - 0.5  # bin centres at (k + 0.5) pi / bins
-                    lower = ti.floor(position)
-                    upper_share = position - lower
-                    lower_bin = (ti.cast(lower, ti.i32) + bins) % bins
-                    upper_bin = (lower_bin + 1) % bins
-                    target = out + ((row // cell) * cols + col // cell) * bins
-                    cells[target + lower_bin] += magnitude * (1.0 - upper_share)
-                    cells[target + upper_bin] += magnitude * upper_share
+                    position = unsigned_angle(d_row, d_col) * (bins / math.pi) - 0.5  # bin centres at (k + 0.5) pi / bins
+                    for k in ti.static(range(bins)):
+                        # The linear split between the two nearest bins, as a tent about each centre (circular).
+                        distance = ti.abs(position - k)
+                        distance = ti.min(distance, bins - distance)
+                        votes[k] += magnitude * ti.max(0.0, 1.0 - distance)
+        out = ((n * rows + cell_row) * cols + cell_col) * bins
+        for k in ti.static(range(bins)):
+            cells[out + k] = votes[k]
 
 
 @ti.func

@@ -168,6 +168,25 @@ def interpolate(
 
 
 @ti.kernel
+def interpolate_at(
+    values: FLAT, index: FLAT_I32, weight: FLAT, world: FLAT_I32, env: FLAT_I32, state: FLAT_I32, out: FLAT,
+    pairs: ti.i32, cells: ti.i32, points: ti.i32,
+):
+    """out[n] = `interpolate`'s out[env[n], state[n]] (state flat over (4, H, W)), in its order of sums,
+    so the values are the same to the bit: a narrowed belief asks for a few states of each environment."""
+    for n in range(pairs):
+        b = env[n]
+        o = state[n] // cells
+        cell = state[n] % cells
+        base = (world[b] * cells + cell) * CORNERS
+        source = (b * NUM_ORIENTATIONS + o) * points
+        total = weight[base] * values[source + index[base]]
+        for k in ti.static(range(1, CORNERS)):
+            total += weight[base + k] * values[source + index[base + k]]
+        out[n] = total
+
+
+@ti.kernel
 def interpolate_adjoint(
     grad_out: FLAT, index: FLAT_I32, weight: FLAT, world: FLAT_I32, grad_values: FLAT,
     batch: ti.i32, cells: ti.i32, points: ti.i32,

@@ -11,6 +11,7 @@ from anl_ti.perception.interpolation import (
     build_interpolation,
     free_regions,
     interpolate_memory,
+    interpolate_memory_at,
     interpolation_weights,
     memory_grid_shape,
 )
@@ -186,6 +187,21 @@ def test_environments_sharing_a_world_read_its_weights():
     assert torch.autograd.gradcheck(lambda v: interpolate_memory(v, weights.index, weights.weight, world), (values,))
     with pytest.raises(AnlError, match="world indices"):
         interpolate_memory(values, weights.index, weights.weight, torch.tensor([0, 2, 1]))
+
+
+def test_values_at_pairs_are_the_dense_values_there_bit_for_bit():
+    occupancy = random_walls(5, (2, 13, 11))
+    weights = build_interpolation(occupancy, STRIDE)
+    points = weights.memory_shape[0] * weights.memory_shape[1]
+    world = torch.tensor([1, 0, 1])
+    values = torch.rand(3, NUM_ORIENTATIONS, points)
+    dense = interpolate_memory(values, weights.index, weights.weight, world).flatten(1)  # (3, S)
+    generator = torch.Generator().manual_seed(0)
+    env = torch.randint(0, 3, (500,), generator=generator)
+    state = torch.randint(0, dense.shape[1], (500,), generator=generator)
+    at = interpolate_memory_at(values, weights.index, weights.weight, world, env, state)
+    assert torch.equal(at, dense[env, state])
+    assert len(interpolate_memory_at(values, weights.index, weights.weight, world, env[:0], state[:0])) == 0
 
 
 def test_bad_shapes_are_one_line_errors():

@@ -253,6 +253,22 @@ def test_hog_peaks_at_a_memory_image_of_the_same_view(env):
         assert likelihood[b, orientation, row, col] == likelihood[b].max()
 
 
+def test_hog_at_asked_states_is_the_dense_likelihood_there_and_its_peak(env, frames):
+    """The scan perception asks the appearance term at its support only: the values there and each
+    environment's peak over every state must be the dense grid's, bit for bit."""
+    perception = build_perception("hog")
+    perception.begin(known(env, perception))
+    noise = torch.from_numpy(np.random.default_rng(2).integers(0, 256, size=frames.shape, dtype=np.uint8))
+    for batch in (frames, noise):
+        dense = perception.likelihood(batch, known(env, perception)).flatten(1)  # (B, S)
+        free = dense > 0
+        free[0, : free.shape[1] // 2] = False  # ask half of environment 0's states
+        env_index, state = free.nonzero(as_tuple=True)
+        values, peak = perception.likelihood_at(batch, known(env, perception), env_index, state)
+        assert torch.equal(values, dense[env_index, state])
+        assert torch.equal(peak, dense.amax(dim=1))
+
+
 def test_hog_of_a_vertical_edge_votes_for_horizontal_gradients():
     frame = torch.zeros(1, 60, 108, 3, dtype=torch.uint8)
     frame[:, :, 54:] = 200

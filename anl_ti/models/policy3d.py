@@ -12,6 +12,7 @@ Divided by its maximum it keeps its shape, where the mass is, in [0, 1].
 """
 import torch
 from torch import nn
+from torch.nn import functional
 
 from anl_ti.conventions import NUM_ACTIONS, NUM_ORIENTATIONS
 from anl_ti.models.policy2d import EMBEDDING, PROJECTION, elu
@@ -55,11 +56,14 @@ class Policy3D(nn.Module):
         time_step: torch.Tensor,  # (B,) long, 1..L: the number of the action to choose
     ) -> tuple[torch.Tensor, torch.Tensor]:
         peak = belief.flatten(1).amax(dim=1).clamp(min=torch.finfo(belief.dtype).tiny)  # (B,)
-        shape = belief / peak[:, None, None, None]
-        x = torch.cat([shape, design.unsqueeze(1).to(belief.dtype)], dim=1)  # (B, 5, H, W)
-        x = x.contiguous(memory_format=torch.channels_last)  # oneDNN's fast path
-        x = elu(self.conv1(x))
-        x = elu(self.conv2(x).contiguous())  # (B, 16, s, s)
+        # conv1 of (belief / peak, design) stacked, as two convolutions (it is linear): the belief's
+        # part is divided by the peak after it, on the 16 x s x s output, and no (B, 5, H, W) copy is made.
+        weight = self.conv1.weight  # (16, 5, k, k)
+        x = (functional.conv2d(belief, weight[:, :NUM_ORIENTATIONS], None, FIRST_STRIDE) / peak[:, None, None, None]
+             + functional.conv2d(design.unsqueeze(1).to(belief.dtype), weight[:, NUM_ORIENTATIONS:], self.conv1.bias,
+                                 FIRST_STRIDE))
+        x = elu(x)
+        x = elu(self.conv2(x))  # (B, 16, s, s)
         features = torch.cat(
             [self.projection(x.flatten(1)), self.action_embedding(history).flatten(1), self.time_embedding(time_step)],
             dim=1,

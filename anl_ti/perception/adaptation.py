@@ -30,7 +30,9 @@ from anl_ti.models.depth_scan import DepthScanCNN, read_strips, scan_nll
 @dataclass(frozen=True)
 class AdaptationConfig:
     steps: int = 50  # full-batch Adam steps
-    images: int = 256  # memory images per world (evenly spread over them), each also mirrored
+    # Memory images per world (evenly spread over them), each also mirrored: 64 adapt as well as 256
+    # (docs/paper-setting.md) in a quarter of the time.
+    images: int = 64
     learning_rate: float = 1e-3
 
     def __post_init__(self):

@@ -72,5 +72,14 @@ class HogPerception(Perception):
         with torch.no_grad():
             return self.memory.likelihood(centred_descriptors(frames), self.sharpness)
 
+    def likelihood_at(self, frames, known: PaperMap, env: torch.Tensor,
+                      state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The likelihood at (env, flat state) pairs (N,) each and each environment's peak over every
+        state (B,) (MemoryGrid.likelihood_at)."""
+        self._require_begun(self.memory is not None)
+        frames = check_frames(frames, known)
+        with torch.no_grad():
+            return self.memory.likelihood_at(centred_descriptors(frames), self.sharpness, env, state)
+
     def describe(self, frames: torch.Tensor) -> torch.Tensor:
         return unit(centred_descriptors(frames))

@@ -119,3 +119,20 @@ def interpolate_memory(
     if index.numel() and int(index.max()) >= values.shape[-1]:
         raise AnlError(f"the weights index {int(index.max()) + 1} memory points, the values have {values.shape[-1]}")
     return _InterpolateMemory.apply(values, index.contiguous(), weight, world)
+
+
+def interpolate_memory_at(
+    values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor, world: torch.Tensor, env: torch.Tensor,
+    state: torch.Tensor,
+) -> torch.Tensor:
+    """(B, 4, Hm * Wm) memory values -> (N,) `interpolate_memory`'s values at the (env, flat state) pairs
+    (N,) each, bit for bit, without the rest of the grid; no gradient."""
+    _, height, width, _ = index.shape
+    out = torch.empty(len(env), dtype=values.dtype)
+    if len(env):
+        interp3d.interpolate_at(
+            values.detach().contiguous().view(-1), index.contiguous().view(-1), weight.to(values.dtype).contiguous().view(-1),
+            world.to(torch.int32).contiguous(), env.to(torch.int32).contiguous(), state.to(torch.int32).contiguous(),
+            out, len(env), height * width, values.shape[-1],
+        )
+    return out

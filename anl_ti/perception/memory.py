@@ -14,7 +14,8 @@ import torch
 from anl_ti.conventions import NUM_ORIENTATIONS
 from anl_ti.models.perception3d import similarity_likelihood
 from anl_ti.perception.base import env_occupancy, unique_worlds
-from anl_ti.perception.interpolation import InterpolationWeights, build_interpolation, interpolate_memory
+from anl_ti.perception.interpolation import (InterpolationWeights, build_interpolation, interpolate_memory,
+                                            interpolate_memory_at)
 from anl_ti.perception.known_map import PaperMap
 
 
@@ -91,3 +92,14 @@ class MemoryGrid:
         """(B, F) frame features -> (B, 4, H, W) likelihood at every state, each against its own world."""
         at_memory = memory_cosine_likelihood(unit(frame_features), self.features, self.layout, self.world, sharpness)
         return interpolate_memory(at_memory, self.interpolation.index, self.interpolation.weight, self.world)
+
+    def likelihood_at(self, frame_features: torch.Tensor, sharpness, env: torch.Tensor,
+                      state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, F) frame features, (env, flat state) pairs (N,) each -> the likelihood there (N,) and each
+        environment's peak over every state (B,), without the rest of the grid. The interpolation's
+        weights are convex and a memory point's own cell reads it alone, so the peak over the states is
+        the peak over the memory points."""
+        at_memory = memory_cosine_likelihood(unit(frame_features), self.features, self.layout, self.world, sharpness)
+        values = interpolate_memory_at(at_memory, self.interpolation.index, self.interpolation.weight, self.world,
+                                       env, state)
+        return values, at_memory.flatten(1).amax(dim=1)

@@ -276,9 +276,8 @@ class ScanPerception(Perception):
         peak = torch.full((batch,), -torch.inf).scatter_reduce(0, env, log_likelihood, "amax")  # (B,)
         likelihood = torch.exp(log_likelihood - peak[env])  # (N,)
         if self.appearance is not None:
-            appearance = self.appearance.likelihood(frames, known).flatten(1)  # (B, S)
-            appearance_peak = appearance.amax(dim=1).clamp_min(torch.finfo(torch.float32).tiny)  # over every state
-            appearance = appearance[env, state] / appearance_peak[env]
+            appearance, appearance_peak = self.appearance.likelihood_at(frames, known, env, state)  # (N,), (B,)
+            appearance = appearance / appearance_peak.clamp_min(torch.finfo(torch.float32).tiny)[env]
             likelihood *= appearance.clamp_min(APPEARANCE_FLOOR) ** self.appearance_weight
         out = torch.zeros(asked.shape, dtype=torch.float32)  # nothing where nothing was asked
         out[env, state] = likelihood.clamp_min_(LIKELIHOOD_FLOOR)
