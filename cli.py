@@ -512,6 +512,9 @@ def _training_reporter():
 @click.option("--final-reward", is_flag=True,
               help="A3C pays only the 1 of an accurate episode's end, not also the belief's max at every step (the "
                    "paper's reward, which a confidently wrong belief earns too)")
+@click.option("--true-state-reward", is_flag=True,
+              help="A3C pays the belief's mass at the true state at every step (the simulator knows it while "
+                   "training), in place of its max, and the 1 of an accurate end")
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
                    "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the "
@@ -536,7 +539,7 @@ def _training_reporter():
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object at the end")
 @_fails_cleanly
 def train(env, size, episode_length, landmarks, perception, lighting, init_policy, init_perception, warmup_minutes,
-          workers, envs_per_worker, minutes, steps, learning_rate, entropy_weight, final_reward, teacher,
+          workers, envs_per_worker, minutes, steps, learning_rate, entropy_weight, final_reward, true_state_reward, teacher,
           teacher_minutes, teacher_envs, arch, bf16, eval_every_seconds, validation_episodes, output, resume, seed,
           as_json):
     """Train the ANL model with A3C; the best checkpoint by validation accuracy is kept."""
@@ -547,6 +550,7 @@ def train(env, size, episode_length, landmarks, perception, lighting, init_polic
         perception=perception, lighting=lighting, init_policy=init_policy, init_perception=init_perception,
         warmup_minutes=warmup_minutes, workers=workers, envs_per_worker=envs_per_worker, minutes=minutes, steps=steps,
         learning_rate=learning_rate, entropy_weight=entropy_weight, final_reward=final_reward,
+        true_state_reward=true_state_reward,
         teacher=teacher, teacher_minutes=teacher_minutes, teacher_envs=teacher_envs, arch=arch, bf16=bf16,
         eval_every_seconds=eval_every_seconds, validation_episodes=validation_episodes, output=output, resume=resume,
         seed=seed,

@@ -601,12 +601,15 @@ def _stub_training(monkeypatch) -> list:
     return configs
 
 
-def test_final_reward_turns_the_step_rewards_off_and_only_then(tmp_path, monkeypatch):
+def test_reward_flags_choose_what_a_step_pays_and_only_then(tmp_path, monkeypatch):
     configs = _stub_training(monkeypatch)
-    for extra, name in (([], "paper.pt"), (["--final-reward"], "final.pt")):
+    for extra, name in (([], "paper.pt"), (["--final-reward"], "final.pt"), (["--true-state-reward"], "true.pt")):
         result = CliRunner().invoke(main, [*TRAIN, "--steps", "100", "-o", str(tmp_path / name), *extra])
         assert result.exit_code == 0, result.output
-    assert [config.step_rewards for config in configs] == [True, False]
+    assert [config.reward for config in configs] == ["belief-max", "final", "true-state"]
+    both = CliRunner().invoke(main, [*TRAIN, "--steps", "100", "-o", str(tmp_path / "both.pt"), "--final-reward",
+                                     "--true-state-reward"])
+    assert both.exit_code != 0 and both.output.strip().splitlines()[-1].startswith("anl: error: --final-reward")
 
 
 def test_a_step_budget_below_one_update_is_rounded_up_and_said(tmp_path, monkeypatch):

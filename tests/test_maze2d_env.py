@@ -13,7 +13,7 @@ from anl_ti.filters.maze2d import FusedDepthFilter, uniform_prior
 from anl_ti.maze import MazeSet, generate_maze_set
 from anl_ti.methods.markov import MarkovLocalization
 from anl_ti.metrics import step_reward
-from anl_ti.train.objectives import final_reward
+from anl_ti.train.objectives import FINAL_REWARD, REWARDS, final_reward, take_step, true_state_mass
 from anl_ti.pipeline import flat_state_index
 
 MAZE2D = env_spec("maze2d")
@@ -103,6 +103,44 @@ def test_reward_is_max_belief_plus_one_when_accurate_at_the_end():
         assert bool(done.all()) == (step == 2)
     with pytest.raises(AnlError):
         env.step(torch.zeros(16, dtype=torch.int32))
+
+
+def test_each_reward_pays_what_it_says_on_the_same_rollout():
+    """take_step's rewards on one seeded rollout: the belief's max (the paper's), its mass at the true state
+    (never more than the max, and less where the belief's peak is elsewhere), or the accurate end alone."""
+    paid = {}
+    for reward in REWARDS:
+        env = Maze2D(Maze2DConfig(size=7, episode_length=4), batch_size=16)
+        updater = FusedDepthFilter()
+        belief = updater.reset(env, env.reset(seed=4))
+        rng = np.random.default_rng(5)
+        steps = []
+        for step in range(4):
+            actions = torch.from_numpy(rng.integers(NUM_ACTIONS, size=16)).to(torch.int32)
+            observation, belief, value, accurate = take_step(MAZE2D, env, updater, belief, actions, reward)
+            at_truth = belief.reshape(16, -1).gather(1, flat_state_index(env.true_states(), 7, 7)[:, None]).squeeze(1)
+            steps.append((value, at_truth, belief.reshape(16, -1).max(dim=1).values, accurate))
+        paid[reward] = steps
+    for (paper, at_truth, peak, accurate), (true, *_), (final, *_) in zip(*(paid[name] for name in REWARDS)):
+        end = accurate.float() if accurate is not None else torch.zeros(16)
+        torch.testing.assert_close(paper, peak + end)
+        torch.testing.assert_close(true, at_truth + end)
+        assert torch.equal(final, end)
+    # Maze2D's depth filter is exact, so the true state holds the max there; a belief that peaks elsewhere:
+    class Posed:
+        def true_states(self):
+            return torch.tensor([[2, 3, 1], [1, 1, 0]])
+
+    belief = torch.zeros(2, 4, 7, 7)
+    belief[0, 1, 2, 3], belief[0, 0, 5, 5] = 0.25, 0.75  # the truth holds 0.25, the peak is elsewhere
+    belief[1, 0, 1, 1] = 1.0
+    assert true_state_mass(Posed(), belief).tolist() == [0.25, 1.0]
+    env = Maze2D(Maze2DConfig(size=7, episode_length=4), batch_size=2)
+    updater = FusedDepthFilter()
+    belief = updater.reset(env, env.reset(seed=4))
+    with pytest.raises(AnlError, match="unknown reward"):
+        take_step(MAZE2D, env, updater, belief, torch.zeros(2, dtype=torch.int32), "belief")
+    assert FINAL_REWARD in REWARDS
 
 
 def test_reset_rejects_a_maze_without_a_wall_border():

@@ -44,7 +44,7 @@ from anl_ti.models.checkpoint import (
 from anl_ti.pipeline import BeliefUpdater, Environment, policy_inputs, push_history, run_policy, start_history
 from anl_ti.runtime import init_taichi
 from anl_ti.train.imitation import ImitationConfig, Imitator
-from anl_ti.train.objectives import final_reward, take_step, value_loss
+from anl_ti.train.objectives import BELIEF_MAX_REWARD, FINAL_REWARD, TRUE_STATE_REWARD, take_step, value_loss
 from anl_ti.train.shared_adam import adam_state_to_save, hand_gradients, load_adam_state, new_adam_state, shared_adam
 
 A3C_PHASE, IMITATION_PHASE, WARMUP_PHASE = "a3c", "imitation", "warmup"
@@ -90,9 +90,9 @@ class TrainConfig:
     gamma: float = 0.99
     gae_lambda: float = 1.0
     entropy_weight: float = 0.01
-    # The paper pays the belief's max at every step and 1 at an accurate end; without these step rewards only
-    # that 1 is paid, so that a belief confidently wrong earns nothing (a perception that can be).
-    step_rewards: bool = True
+    # What a step pays (anl_ti/train/objectives.py REWARDS): the paper's belief max, the mass at the true
+    # state, or only the 1 of an accurate end.
+    reward: str = BELIEF_MAX_REWARD
     value_weight: float = 0.5
     max_grad_norm: float = 40.0
     minutes: float | None = None
@@ -214,8 +214,8 @@ def run_episode(
                 values.append(value.float().squeeze(1))
                 history = push_history(history, actions)
                 actions = actions.to(torch.int32)
-                observation, belief, reward, accurate = take_step(spec, env, updater, belief, actions)
-                rewards.append(reward if config.step_rewards else final_reward(reward, accurate))
+                observation, belief, reward, accurate = take_step(spec, env, updater, belief, actions, config.reward)
+                rewards.append(reward)
             if env.step_count < length:
                 with torch.no_grad():
                     bootstrap = run_policy(local, policy_inputs(env, belief, observation, history))[1].squeeze(1).float()
@@ -621,7 +621,8 @@ LEARNED_WARMUP_MINUTES = 40.0
 
 def train_config(env: str, *, landmarks: int | None = None, perception: str | None = None,
                  init_perception: str | None = None, output: str | None = None, lighting: str | None = None,
-                 arch: str | None = None, final_reward: bool = False, **given) -> TrainConfig:
+                 arch: str | None = None, final_reward: bool = False, true_state_reward: bool = False,
+                 **given) -> TrainConfig:
     """The TrainConfig `anl train ENV` means: the env kind's defaults (its spec's) for what is None, flags it does
     not take refused, the default output in the current directory, named as the shipped file would be
     (maze2d-mM-lL.pt, maze3d-kK-PERCEPTION.pt, office-PERCEPTION.pt) but never in the shipped folder by default;
@@ -635,8 +636,12 @@ def train_config(env: str, *, landmarks: int | None = None, perception: str | No
     settings = {**base, **dict(kind.train_defaults), **{key: value for key, value in given.items() if value is not None}}
     if given.get("steps") is not None and given.get("minutes") is None:
         settings.pop("minutes", None)  # a step budget alone replaces the default minutes
+    if final_reward and true_state_reward:
+        raise AnlError("--final-reward pays the end alone, --true-state-reward every step too: give one of them")
     if final_reward:
-        settings["step_rewards"] = False  # --final-reward: only an accurate end pays
+        settings["reward"] = FINAL_REWARD
+    if true_state_reward:
+        settings["reward"] = TRUE_STATE_REWARD
     if given.get("init_policy") is not None and given.get("resume"):
         raise AnlError("--init starts a new run from a checkpoint; a resumed run continues its own")
     if given.get("teacher") is None:
