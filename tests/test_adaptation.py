@@ -133,3 +133,15 @@ def test_without_adaptation_every_world_reads_through_the_network():
 def test_a_bad_adaptation_config_gets_a_one_line_error(options, message):
     with pytest.raises(AnlError, match=message):
         AdaptationConfig(**options)
+
+
+@pytest.mark.parametrize("env, images", [("maze3d", 64), ("office", 256)])
+def test_each_env_kind_adapts_on_its_own_share_of_memory_images(env, images):
+    """Maze3D adapts to each of a column's 20 worlds on 64 memory images; the office, one world of rooms
+    adapted to once for all its episodes, on 256 (its spec's SCAN_ADAPTATION)."""
+    from anl_ti.envs.registry import env_spec
+    from anl_ti.models.anl3d import ANL3D
+
+    spec = env_spec(env, perception="scan")
+    assert spec.make_perception().adaptation.images == images
+    assert spec.updater_for(ANL3D(70, 30, perception="scan")).perception.adaptation.images == images

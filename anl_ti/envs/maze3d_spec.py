@@ -24,6 +24,7 @@ from anl_ti.filters.filter3d import Filter3D
 from anl_ti.maze import load_maze_set
 from anl_ti.metrics import belief_entropy, maze3d_metrics
 from anl_ti.models.anl3d import ANL3D, LEARNED, PERCEPTION_MODULES, SCAN, architecture_for
+from anl_ti.perception.adaptation import AdaptationConfig
 from anl_ti.perception.registry import PERCEPTIONS, build_perception
 from anl_ti.pipeline import PerceptionFilter, TrainedPerceptionFilter
 from anl_ti.perception.state_features import state_feature_source
@@ -37,6 +38,9 @@ EPISODE_LENGTH = Maze3DConfig.episode_length  # actions per episode (the paper's
 DEFAULT_LANDMARKS = 5  # the landmark count a command takes when none is given
 TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
 SCAN_NETWORK = "maze3d-depth-scan.pt"  # the shipped depth-scan network (anl train-perception maze3d)
+# 64 memory images a world adapt the network as well as 256 do, in a quarter of the time, and a test column
+# adapts it to 20 worlds (docs/paper-setting.md).
+SCAN_ADAPTATION = AdaptationConfig(images=64)
 # --lighting: the observations' lighting in training (the map is always known lit); random draws it per
 # episode (anl_ti/world/maze_world.py `random_lighting`).
 TRAIN_LIGHTINGS = ("on", "random")
@@ -102,9 +106,10 @@ def file_episodes(options: Maze3DOptions, path: str, size: int) -> EpisodeSet:
     return test_episode_set(options.textures, options.landmarks, load_maze_set(path, expected_size=design_size).designs)
 
 
-def make_perception(options: Maze3DOptions, scan_network: str = SCAN_NETWORK):
+def make_perception(options: Maze3DOptions, scan_network: str = SCAN_NETWORK,
+                    adaptation: AdaptationConfig = SCAN_ADAPTATION):
     """The options' perception; one with weights (`scan`, `learned`) reads them from the options' file, else
-    the shipped one of its kind (`scan`: checkpoints/`scan_network`)."""
+    the shipped one of its kind (`scan`: checkpoints/`scan_network`, adapted to each world as `adaptation` says)."""
     if options.perception in PERCEPTION_MODULES:
         from anl_ti.models.checkpoint import load_perception_model, shipped_perception_path
 
@@ -112,8 +117,10 @@ def make_perception(options: Maze3DOptions, scan_network: str = SCAN_NETWORK):
         if checkpoint is None:
             raise AnlError(f"the {options.perception} perception needs a checkpoint: pass --checkpoint FILE "
                            "(or --perception scan|hog|render)")
-        return build_perception(options.perception,
-                                model=load_perception_model(checkpoint, options.perception))
+        model = load_perception_model(checkpoint, options.perception)
+        if options.perception == SCAN:
+            return build_perception(SCAN, model=model, adaptation=adaptation)
+        return build_perception(options.perception, model=model)
     return build_perception(options.perception)
 
 
@@ -162,13 +169,13 @@ def validation_episodes(options: Maze3DOptions, size: int, count: int) -> Episod
     return test_episode_set(TRAINING_SPLIT, options.landmarks, load_maze3d_designs("validation").designs, count)
 
 
-def trained_updater(options: Maze3DOptions, model: ANL3D) -> PerceptionFilter:
+def trained_updater(options: Maze3DOptions, model: ANL3D, adaptation: AdaptationConfig = SCAN_ADAPTATION) -> PerceptionFilter:
     """The model's own perceptual CNN against the memory images, then the 3D filter; a model
     without a CNN sees through the options' fixed perception."""
     if model.perception is None:
         return PerceptionFilter(make_perception(options), Filter3D())
     if isinstance(model.perception, PERCEPTION_MODULES[SCAN]):  # supervised before, not trained through
-        return PerceptionFilter(build_perception(SCAN, model=model.perception), Filter3D())
+        return PerceptionFilter(build_perception(SCAN, model=model.perception, adaptation=adaptation), Filter3D())
     return TrainedPerceptionFilter(build_perception(LEARNED, model=model.perception), Filter3D())
 
 

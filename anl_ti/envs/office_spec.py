@@ -27,6 +27,7 @@ from anl_ti.errors import AnlError
 from anl_ti.filters.filter3d import Filter3D
 from anl_ti.metrics import belief_entropy, maze3d_metrics
 from anl_ti.models.anl3d import ANL3D, architecture_for
+from anl_ti.perception.adaptation import AdaptationConfig
 from anl_ti.perception.registry import PERCEPTIONS
 from anl_ti.conventions import LIGHTS
 from anl_ti.world.office import GRID_SIZE, office_world
@@ -40,6 +41,9 @@ TRAIN_FLAGS = ("perception", "init_perception", "warmup_minutes")
 # The depth-scan network the office's `scan` sees through: trained on the office plan, lit at random
 # (`anl train-perception office`; the paper trains its office model on the office, lights on).
 SCAN_NETWORK = "office-depth-scan.pt"
+# The office is one world, adapted to once for all its episodes, and its rooms and furniture need more of
+# its memory images than a maze's corridors: with 64, ANL fell from 0.749 to 0.723 (docs/paper-setting.md).
+SCAN_ADAPTATION = AdaptationConfig(images=256)
 
 
 @dataclass(frozen=True)
@@ -179,11 +183,11 @@ def spec(options: OfficeOptions) -> EnvSpec:
         make_env=functools.partial(make_office, options),
         test_worlds=functools.partial(test_worlds, options),
         load_worlds=functools.partial(load_worlds, options),
-        make_perception=functools.partial(maze3d_spec.make_perception, options, SCAN_NETWORK),
+        make_perception=functools.partial(maze3d_spec.make_perception, options, SCAN_NETWORK, SCAN_ADAPTATION),
         make_filter=Filter3D,
         architecture=architecture_for(options.perception),
         build_policy=functools.partial(ANL3D, perception=options.perception),
-        make_trained_updater=functools.partial(maze3d_spec.trained_updater, options),
+        make_trained_updater=functools.partial(maze3d_spec.trained_updater, options, adaptation=SCAN_ADAPTATION),
         metrics=maze3d_metrics,
         reported_metrics=("acc", "acc_within1"),
         training_worlds=functools.partial(training_episodes, options),

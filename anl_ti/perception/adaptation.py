@@ -9,10 +9,11 @@ fine-tuned on them, the images and their mirror images, by full-batch Adam on th
 loss (anl_ti/models/depth_scan.py `scan_nll`) with the standard deviations held at the network's:
 only the depths adapt, since a copy fitted on these few images would understate its error
 elsewhere (through it, Markov grew confident and wrong). It reads the map design and the memory
-images with their poses alone: the paper's setting. On six validation worlds (256 frames each at
-random poses, not the memory images' poses), the mean absolute log-depth error goes from 0.154
-to 0.116 with the seen textures and from 0.255 to 0.136 with the unseen ones, where a line per
-world (ScanPerception's calibration) gives the first figures of each pair (docs/paper-setting.md).
+images with their poses alone: the paper's setting. On twelve validation worlds per texture split
+(256 frames each at random poses, not the memory images' poses), the mean absolute log-depth error
+of the network alone, 0.150 with the seen textures and 0.330 with the unseen ones, goes to 0.116 and
+0.156 adapted on 64 memory images (on 256: 0.121 and 0.158, in four times the time;
+docs/paper-setting.md).
 
 Full-batch steps from a fixed start on a fixed set of images: the same world gives the same
 weights, so evaluation stays a function of its seed.
