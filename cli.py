@@ -513,8 +513,8 @@ def _training_reporter():
               help="A3C pays only the 1 of an accurate episode's end, not also the belief's max at every step (the "
                    "paper's reward, which a confidently wrong belief earns too)")
 @click.option("--true-state-reward", is_flag=True,
-              help="A3C pays the belief's mass at the true state at every step (the simulator knows it while "
-                   "training), in place of its max, and the 1 of an accurate end")
+              help="A3C pays the belief's mass at the true state at every step over the episode's length (the "
+                   "simulator knows it while training), in place of its max, and the 1 of an accurate end")
 @click.option("--teacher", type=str, metavar="NAME", default=None,
               help="imitate a teacher first (DAgger): optimal, the exact planner (maze2d); explore, the scripted "
                    "explore-then-turn strategy, or aml-slow, AML (Slow) planning afresh at every step, through the "

@@ -107,7 +107,7 @@ def test_reward_is_max_belief_plus_one_when_accurate_at_the_end():
 
 def test_each_reward_pays_what_it_says_on_the_same_rollout():
     """take_step's rewards on one seeded rollout: the belief's max (the paper's), its mass at the true state
-    (never more than the max, and less where the belief's peak is elsewhere), or the accurate end alone."""
+    over the episode's length, or the accurate end alone, each with the 1 of an accurate end."""
     paid = {}
     for reward in REWARDS:
         env = Maze2D(Maze2DConfig(size=7, episode_length=4), batch_size=16)
@@ -124,7 +124,7 @@ def test_each_reward_pays_what_it_says_on_the_same_rollout():
     for (paper, at_truth, peak, accurate), (true, *_), (final, *_) in zip(*(paid[name] for name in REWARDS)):
         end = accurate.float() if accurate is not None else torch.zeros(16)
         torch.testing.assert_close(paper, peak + end)
-        torch.testing.assert_close(true, at_truth + end)
+        torch.testing.assert_close(true, at_truth / 4 + end)  # the mass over the episode's 4 steps
         assert torch.equal(final, end)
     # Maze2D's depth filter is exact, so the true state holds the max there; a belief that peaks elsewhere:
     class Posed:

@@ -14,8 +14,10 @@ VALUE_LOSS_SCALE = 0.5
 # What a step pays (TrainConfig.reward), plain strings so that a checkpoint's config loads weights-only.
 # belief-max: the paper's, the belief's max at every step and 1 at an accurate end; a belief confidently
 #   wrong earns it too (a perception that can be: turning on the spot then pays).
-# true-state: the belief's mass at the true state at every step and 1 at an accurate end: the simulator
-#   knows the truth while training (supervision, not test-time information), and only a right belief pays.
+# true-state: the belief's mass at the true state at every step, over the episode's length, and 1 at an
+#   accurate end: the simulator knows the truth while training (supervision, not test-time information),
+#   and only a right belief pays. At full weight thirty steps of it outweighed the end, and turning on the
+#   spot, which concentrates the belief soonest, won (validation 0.85 -> 0.72 in 8 minutes).
 # final: only the 1 of an accurate end.
 BELIEF_MAX_REWARD, TRUE_STATE_REWARD, FINAL_REWARD = "belief-max", "true-state", "final"
 REWARDS = (BELIEF_MAX_REWARD, TRUE_STATE_REWARD, FINAL_REWARD)
@@ -54,6 +56,8 @@ def take_step(spec, env, updater, belief: torch.Tensor, actions: torch.Tensor,
     observation, _, _ = env.step(actions)
     belief = updater.step(belief, actions, observation, env)
     accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == env.config.episode_length else None
-    paid = true_state_mass(env, belief) if reward == TRUE_STATE_REWARD else updater.peaks(belief).value
-    paid = step_reward(paid, accurate)
+    if reward == TRUE_STATE_REWARD:
+        paid = step_reward(true_state_mass(env, belief) / env.config.episode_length, accurate)
+    else:
+        paid = step_reward(updater.peaks(belief).value, accurate)
     return RolloutStep(observation, belief, final_reward(paid, accurate) if reward == FINAL_REWARD else paid, accurate)
