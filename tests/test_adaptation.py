@@ -143,5 +143,10 @@ def test_each_env_kind_adapts_on_its_own_share_of_memory_images(env, images):
     from anl_ti.models.anl3d import ANL3D
 
     spec = env_spec(env, perception="scan")
-    assert spec.make_perception().adaptation.images == images
+    perception = spec.make_perception()
+    assert perception.adaptation.images == images
     assert spec.updater_for(ANL3D(70, 30, perception="scan")).perception.adaptation.images == images
+    # AML's world model is built through the env kind's own network too (the office's, not the Maze3D one).
+    shipped = load_perception_model(f"checkpoints/{spec.scan_network}", "scan").state_dict()
+    for model in (perception.model, spec.make_state_features().build.__self__.model):
+        assert all(torch.equal(value, shipped[key]) for key, value in model.state_dict().items())

@@ -188,9 +188,10 @@ def scan_worlds(split: str, count: int, furnished: float = 0.0) -> DesignWorlds:
     return DesignWorlds(designs, textures, RANDOM_LIGHTS, count, furnished if split == "train" else 0.0)
 
 
-def make_state_features(options: Maze3DOptions):
-    """AML's world model: what the options' perception predicts every state looks like (StateFeatureSource)."""
-    return state_feature_source(make_perception(options))
+def make_state_features(options: Maze3DOptions, scan_network: str = SCAN_NETWORK):
+    """AML's world model: what the options' perception (`scan`: through checkpoints/`scan_network`, the env
+    kind's own) predicts every state looks like (StateFeatureSource)."""
+    return state_feature_source(make_perception(options, scan_network))
 
 
 def eval_options(given: dict) -> tuple:

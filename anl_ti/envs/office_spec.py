@@ -192,7 +192,7 @@ def spec(options: OfficeOptions) -> EnvSpec:
         reported_metrics=("acc", "acc_within1"),
         training_worlds=functools.partial(training_episodes, options),
         validation_worlds=functools.partial(validation_episodes, options),
-        make_state_features=functools.partial(maze3d_spec.make_state_features, options),
+        make_state_features=functools.partial(maze3d_spec.make_state_features, options, SCAN_NETWORK),
         figures=(("mean_entropy_final", belief_entropy),),
         policy_envs=("maze3d",),
         teachers=("explore", "aml-slow"),
