@@ -160,11 +160,18 @@ def interpolate(
     for b, cell in ti.ndrange(batch, cells):
         base = (world[b] * cells + cell) * CORNERS
         for o in ti.static(range(NUM_ORIENTATIONS)):
-            source = (b * NUM_ORIENTATIONS + o) * points
-            total = weight[base] * values[source + index[base]]  # a local of the arrays' float type
-            for k in ti.static(range(1, CORNERS)):
-                total += weight[base + k] * values[source + index[base + k]]
-            out[(b * NUM_ORIENTATIONS + o) * cells + cell] = total
+            out[(b * NUM_ORIENTATIONS + o) * cells + cell] = corner_sum(
+                values, index, weight, base, (b * NUM_ORIENTATIONS + o) * points)
+
+
+@ti.func
+def corner_sum(values: ti.template(), index: ti.template(), weight: ti.template(), base, source):
+    """sum_k weight[base + k] * values[source + index[base + k]], in corner order: `interpolate` and
+    `interpolate_at` add alike, so their values agree to the bit."""
+    total = weight[base] * values[source + index[base]]  # a local of the arrays' float type
+    for k in ti.static(range(1, CORNERS)):
+        total += weight[base + k] * values[source + index[base + k]]
+    return total
 
 
 @ti.kernel
@@ -172,18 +179,14 @@ def interpolate_at(
     values: FLAT, index: FLAT_I32, weight: FLAT, world: FLAT_I32, env: FLAT_I32, state: FLAT_I32, out: FLAT,
     pairs: ti.i32, cells: ti.i32, points: ti.i32,
 ):
-    """out[n] = `interpolate`'s out[env[n], state[n]] (state flat over (4, H, W)), in its order of sums,
-    so the values are the same to the bit: a narrowed belief asks for a few states of each environment."""
+    """out[n] = `interpolate`'s out[env[n], state[n]] (state flat over (4, H, W)), the same to the bit
+    (`corner_sum`): a narrowed belief asks for a few states of each environment."""
     for n in range(pairs):
         b = env[n]
         o = state[n] // cells
         cell = state[n] % cells
-        base = (world[b] * cells + cell) * CORNERS
-        source = (b * NUM_ORIENTATIONS + o) * points
-        total = weight[base] * values[source + index[base]]
-        for k in ti.static(range(1, CORNERS)):
-            total += weight[base + k] * values[source + index[base + k]]
-        out[n] = total
+        out[n] = corner_sum(values, index, weight, (world[b] * cells + cell) * CORNERS,
+                            (b * NUM_ORIENTATIONS + o) * points)
 
 
 @ti.kernel

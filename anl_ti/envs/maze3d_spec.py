@@ -38,9 +38,8 @@ EPISODE_LENGTH = Maze3DConfig.episode_length  # actions per episode (the paper's
 DEFAULT_LANDMARKS = 5  # the landmark count a command takes when none is given
 TRAINING_SPLIT = "seen"  # every training world is textured from the seen split
 SCAN_NETWORK = "maze3d-depth-scan.pt"  # the shipped depth-scan network (anl train-perception maze3d)
-# 64 memory images a world adapt the network as well as 256 do, in a quarter of the time, and a test column
-# adapts it to 20 worlds (docs/paper-setting.md).
-SCAN_ADAPTATION = AdaptationConfig(images=64)
+# How `scan` adapts to each world: the defaults (64 memory images a world; a test column has 20 worlds).
+SCAN_ADAPTATION = AdaptationConfig()
 # --lighting: the observations' lighting in training (the map is always known lit); random draws it per
 # episode (anl_ti/world/maze_world.py `random_lighting`).
 TRAIN_LIGHTINGS = ("on", "random")

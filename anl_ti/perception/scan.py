@@ -19,9 +19,9 @@ scale of its texture, and textures differ: the network's log depths in a world a
 that depend on the world's textures (unseen textures most). The memory images are frames at
 known poses, and the map design gives the true scan at each pose, so they are labelled
 examples of the world. begin() first fine-tunes a copy of the network's strip layers on each
-world's memory images (anl_ti/perception/adaptation.py: on six validation worlds, the log-depth
-error 0.154 -> 0.116 with seen textures, 0.255 -> 0.136 with unseen ones; the standard deviation
-stays the network's own, which the adapted copy, fitted on these images, would understate); then
+world's memory images (anl_ti/perception/adaptation.py, whose docstring has the figures; the
+standard deviation stays the network's own, which the adapted copy, fitted on these images, would
+understate); then
 it fits, per world, the least-squares line true = a + b predicted over up to CALIBRATION_IMAGES
 memory images and applies it to every frame of the world (the standard deviation scaled by b;
 without the adaptation, on six validation worlds of unseen textures, the mean absolute

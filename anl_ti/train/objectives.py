@@ -58,6 +58,8 @@ def take_step(spec, env, updater, belief: torch.Tensor, actions: torch.Tensor,
     accurate = spec.measure(env, updater, belief)["acc"] if env.step_count == env.config.episode_length else None
     if reward == TRUE_STATE_REWARD:
         paid = step_reward(true_state_mass(env, belief) / env.config.episode_length, accurate)
+    elif reward == FINAL_REWARD:
+        paid = final_reward(belief.new_zeros(env.batch_size), accurate)
     else:
         paid = step_reward(updater.peaks(belief).value, accurate)
-    return RolloutStep(observation, belief, final_reward(paid, accurate) if reward == FINAL_REWARD else paid, accurate)
+    return RolloutStep(observation, belief, paid, accurate)
